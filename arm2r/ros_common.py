@@ -1,0 +1,244 @@
+"""ROS plumbing shared by the arm2r nodes: parameters, input rejection, diagnostics, main().
+
+Kept thin on purpose: the maths is in the ROS-free core, the validation rules in
+:mod:`arm2r.params` and in each node's config dataclass. This module only connects them to rclpy:
+
+* :class:`ParameterBinding` declares a node's parameters once (descriptors with ranges and units),
+  builds the node's config dataclass from them, and guards runtime ``set_parameters``: a change is
+  accepted only if the whole new config validates; otherwise it is rejected with the reason and
+  nothing changes.
+* :class:`NodeDiagnostics` counts every rejected input by reason, warns (throttled) naming what
+  was wrong, and publishes ``/diagnostics`` at 1 Hz of wall time.
+* :func:`run_node` is the body of every executable's ``main``: ``--help``, one-line start-up
+  errors with exit code 1 (no traceback), clean shutdown on SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, Generic, TypeVar
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from arm2r.params import ParamSpec, check_value
+
+ConfigT = TypeVar('ConfigT')
+
+
+# --------------------------------------------------------------------------- parameters
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS ParameterDescriptor of a spec: description with unit, range, read-only flag."""
+    text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
+    if spec.choices:
+        text += ' (one of: ' + ', '.join(spec.choices) + ')'
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
+    if spec.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    is_number = isinstance(spec.default, (int, float)) and not isinstance(spec.default, bool)
+    if is_number and (spec.minimum is not None or spec.maximum is not None):
+        lo = spec.minimum if spec.minimum is not None else -sys.float_info.max
+        hi = spec.maximum if spec.maximum is not None else sys.float_info.max
+        if isinstance(spec.default, int):
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                         to_value=float(hi), step=0.0)]
+    return d
+
+
+def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare each spec'd parameter on ``node`` once; return the values it starts with."""
+    values = {}
+    for spec in specs:
+        default = list(spec.default) if isinstance(spec.default, list) else spec.default
+        param = node.declare_parameter(spec.name, default, descriptor(spec))
+        values[spec.name] = param.value
+    return values
+
+
+class ParameterBinding(Generic[ConfigT]):
+    """A node's parameters bound to its validated config dataclass.
+
+    ``build(values) -> config`` must raise ``ValueError`` for any invalid combination. At
+    construction an invalid start-up value raises (``run_node`` turns it into a one-line error).
+    At runtime a rejected ``set_parameters`` returns the reason and leaves config untouched; an
+    accepted one calls ``on_change(new_config)`` after ROS stored the values.
+    """
+
+    def __init__(self, node: Node, specs: Sequence[ParamSpec],
+                 build: Callable[[dict[str, Any]], ConfigT],
+                 on_change: Callable[[ConfigT], None] | None = None) -> None:
+        self._specs = {s.name: s for s in specs}
+        self._build = build
+        self._on_change = on_change
+        self.values = declare_parameters(node, specs)
+        self.config: ConfigT = build(dict(self.values))
+        self._pending: tuple[dict[str, Any], ConfigT] | None = None
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._commit)
+
+    def _validate(self, params: list[rclpy.parameter.Parameter]) -> SetParametersResult:
+        merged = dict(self.values)
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is None:
+                continue  # e.g. use_sim_time: rclpy's own
+            value = p.value
+            if isinstance(value, (tuple,)) or type(value).__name__ == 'array':
+                value = list(value)
+            try:
+                merged[p.name] = check_value(spec, value)
+            except ValueError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        try:
+            config = self._build(merged)
+        except ValueError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self._pending = (merged, config)
+        return SetParametersResult(successful=True)
+
+    def _commit(self, params: list[rclpy.parameter.Parameter]) -> None:
+        if self._pending is None:
+            return
+        self.values, self.config = self._pending
+        self._pending = None
+        if self._on_change is not None:
+            self._on_change(self.config)
+
+
+# --------------------------------------------------------------------------- diagnostics
+
+class NodeDiagnostics:
+    """Counts rejected inputs per reason and publishes /diagnostics at 1 Hz (wall time).
+
+    ``status()`` is called at each publication and returns extra key/values (loop rate,
+    watchdog state, ...) and an optional (level, message) override.
+    """
+
+    def __init__(self, node: Node, status: Callable[[], dict[str, Any]] | None = None,
+                 period: float = 1.0) -> None:
+        self._node = node
+        self._status = status
+        self.rejections: collections.Counter[str] = collections.Counter()
+        self.level = DiagnosticStatus.OK
+        self.message = 'ok'
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Wall clock on purpose: a lockstep simulation runs sim time far faster than real time.
+        self._timer = node.create_timer(
+            period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejections.values())
+
+    def reject(self, topic: str, reason: str) -> None:
+        """Count a rejected input under ``topic: reason`` and warn (throttled per reason)."""
+        key = f'{topic}: {reason}'
+        self.rejections[key] += 1
+        self._node.get_logger().warning(
+            f'rejected message on {topic}: {reason} (rejected so far: {self.rejections[key]})',
+            throttle_duration_sec=1.0)
+
+    def publish(self) -> None:
+        extra = self._status() if self._status is not None else {}
+        level, message = extra.pop('__level__', (self.level, self.message))
+        status = DiagnosticStatus(
+            level=level, name=self._node.get_fully_qualified_name(), message=message,
+            hardware_id='arm2r')
+        status.values = [KeyValue(key='rejected_inputs', value=str(self.rejected_total))]
+        status.values += [KeyValue(key=f'rejected[{k}]', value=str(n))
+                          for k, n in sorted(self.rejections.items())]
+        status.values += [KeyValue(key=str(k), value=str(v)) for k, v in extra.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(array)
+
+
+# --------------------------------------------------------------------------- time
+
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+# --------------------------------------------------------------------------- main()
+
+def parameter_help(specs: Sequence[ParamSpec]) -> str:
+    return 'parameters (set with --ros-args -p name:=value or --params-file FILE):\n' + '\n'.join(
+        '  ' + s.help_line() for s in specs)
+
+
+def parse_cli(prog: str, description: str, argv: Sequence[str] | None,
+              specs: Sequence[ParamSpec] = (), add_arguments: Callable | None = None
+              ) -> tuple[argparse.Namespace, list[str]]:
+    """Parse an executable's own options (``--help``), leaving ``--ros-args ...`` for rclpy.
+
+    Returns (options, argv for rclpy.init).
+    """
+    argv = list(sys.argv if argv is None else argv)
+    own = rclpy.utilities.remove_ros_args(args=argv)[1:]
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description, epilog=parameter_help(specs) if specs else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    if add_arguments is not None:
+        add_arguments(parser)
+    options = parser.parse_args(own)
+    return options, argv
+
+
+def make_executor(context=None):
+    """The executor every arm2r executable spins (see README: chosen by measurement)."""
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
+
+
+def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -> int:
+    """Init rclpy, build the node(s), spin until SIGINT/shutdown; return the exit code.
+
+    A ``ValueError`` (invalid parameter) or a ROS parameter exception raised while building the
+    nodes is printed as one line on stderr and gives exit code 1, with no traceback.
+    """
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=list(argv))
+    nodes: list[Node] = []
+    try:
+        try:
+            made = make_nodes()
+        except (ValueError, ParameterException, TypeError) as err:
+            print(f'error: {err}', file=sys.stderr)
+            return 1
+        nodes = made if isinstance(made, list) else [made]
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return 0
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
