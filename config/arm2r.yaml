@@ -25,9 +25,18 @@
 dynamics:
   ros__parameters: {}
 
-kinematics:
+# "/**/kinematics" (not "kinematics") so the section also applies under a namespace
+# (e.g. /left_arm/kinematics); a plain key only matches the node at the root namespace.
+/**/kinematics:
   ros__parameters:
     use_sim_time: true
+    joint_names: [joint1, joint2]   # read-only
+    branch: nearest          # up (q2 <= 0) | down (q2 >= 0) | nearest to the current state
+    unreachable: reject      # reject (empty ik_solution) | clamp to the workspace boundary
+    marker_rate: 30.0        # Hz (wall), maximum rate of ~/markers
+    target_timeout: 0.5      # s (sim): older ik_request stamps are stale
+    max_target_lead: 3600.0  # s (sim): ik_request stamps further ahead are rejected
+    force_arrow_scale: 0.02  # m/N, force target arrow in ~/markers
 
 torque_controller:
   ros__parameters:

@@ -1,0 +1,881 @@
+"""Rigid-body dynamics of the planar 2R arm (numpy only, no ROS).
+
+Derived from the Lagrangian ``L = K - V`` in RELATIVE joint angles (docs/derivation.md):
+
+    M(q) qdd + C(q, qd) qd + g(q) + f(qd) = tau
+
+with ``a1 = I1 + I2 + m1 r1^2 + m2 (l1^2 + r2^2)``, ``a2 = m2 l1 r2``, ``a3 = I2 + m2 r2^2``:
+
+    M = [[a1 + 2 a2 c2, a3 + a2 c2], [a3 + a2 c2, a3]]
+    C = [[-h qd2, -h (qd1 + qd2)], [h qd1, 0]],  h = a2 s2   (Christoffel form)
+    g = dV/dq,  V = -m1 gvec . p_c1 - m2 gvec . p_c2   (any gravity vector gvec)
+    f = b qd + fc tanh(qd / coulomb_eps)              (viscous + smooth Coulomb)
+
+``r_i`` is the distance of link i's centre of mass from its proximal joint, ``I_i`` its inertia
+about that centre (:class:`arm2r.model.ArmParams`). Angles rad, rates rad/s, torques N m,
+energies J. ``c2 = cos q2``, ``s2 = sin q2``, ``c12 = cos(q1 + q2)``, ``s12 = sin(q1 + q2)``.
+
+Every function takes one configuration (pairs of shape ``(2,)``) or a batch (``(..., 2)``,
+broadcast against each other) and returns the matching leading shape. One configuration runs
+on plain floats (``math``); a batch is vectorised with numpy. The ``*_scalar`` kernels take and
+return plain floats for the simulator's hot loop. Bad inputs (wrong shape, non-numeric,
+non-finite, dt <= 0, unknown method) raise ``ValueError`` naming the argument.
+
+Parameters whose mass matrix is singular somewhere (``det M = (I1 + m1 r1^2 + m2 l1^2) a3 -
+a2^2 cos^2 q2`` reaching 0, e.g. ``I2 = r2 = 0``) are rejected by the functions that invert M.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from arm2r.kinematics import _batch, _pair
+from arm2r.model import ArmParams
+
+__all__ = [
+    'METHODS', 'apply_joint_limits', 'coriolis_matrix', 'forward_dynamics',
+    'forward_dynamics_scalar', 'friction_torque', 'gravity_vector', 'inverse_dynamics',
+    'kinetic_energy', 'mass_matrix', 'physics_step_scalar', 'potential_energy',
+    'saturate_effort', 'simulate', 'step', 'step_scalar', 'step_symplectic_euler_scalar',
+    'total_energy',
+]
+
+#: Integration methods of :func:`step`.
+METHODS = ('rk4', 'symplectic_euler')
+
+#: Fixed-point tolerance of the implicit momentum update of symplectic Euler (relative to |p|).
+SYMPLECTIC_TOLERANCE = 1e-14
+SYMPLECTIC_MAX_ITERATIONS = 50
+
+_sin, _cos, _tanh = math.sin, math.cos, math.tanh
+_array = np.array
+
+
+# --------------------------------------------------------------------------- derived constants
+
+class _Constants:
+    """Numbers derived from one ArmParams, computed once and cached by identity."""
+
+    __slots__ = ('params', 'a1', 'a2', 'a3', 'j1', 'd0', 'a2sq', 'kg1', 'kg2', 'gx', 'gy',
+                 'phi', 'G1', 'G2', 'b1', 'b2', 'fc1', 'fc2', 'inv_eps', 'fd', 'tau1_max',
+                 'tau2_max', 'limits', 'singular')
+
+    def __init__(self, p: ArmParams) -> None:
+        self.params = p
+        m1, m2, l1, r1, r2 = p.m1, p.m2, p.l1, p.r1, p.r2
+        self.a1 = p.I1 + p.I2 + m1 * r1 * r1 + m2 * (l1 * l1 + r2 * r2)
+        self.a2 = m2 * l1 * r2
+        self.a3 = p.I2 + m2 * r2 * r2
+        # a1 - a3 without the cancellation: link 1 about joint 1 plus the elbow mass.
+        self.j1 = p.I1 + m1 * r1 * r1 + m2 * l1 * l1
+        # det M = j1 a3 - a2^2 c2^2 (expanded once here so the hot loop does two multiplies).
+        self.d0 = self.j1 * self.a3
+        self.a2sq = self.a2 * self.a2
+        # Static moments: m1 r1 + m2 l1 about joint 1 (link 1 + elbow), m2 r2 of link 2.
+        self.kg1 = m1 * r1 + m2 * l1
+        self.kg2 = m2 * r2
+        self.gx, self.gy = p.gravity
+        # gx sin(a) - gy cos(a) = |g| sin(a - phi) with phi = atan2(gy, gx): one sine per link
+        # in the hot loop instead of a sine, a cosine and three multiplies.
+        g_norm = math.hypot(self.gx, self.gy)
+        self.phi = math.atan2(self.gy, self.gx)
+        self.G1 = self.kg1 * g_norm
+        self.G2 = self.kg2 * g_norm
+        self.b1, self.b2, self.fc1, self.fc2 = p.b1, p.b2, p.fc1, p.fc2
+        self.inv_eps = 1.0 / p.coulomb_eps
+        self.fd = (self.a1, self.a2, self.a3, self.d0, self.a2sq, self.G1, self.G2, self.phi,
+                   self.b1, self.b2, self.fc1, self.fc2, self.inv_eps)
+        self.tau1_max, self.tau2_max = p.tau1_max, p.tau2_max
+        self.limits = (p.q1_min, p.q1_max, p.q2_min, p.q2_max)
+        det_min = self.d0 - self.a2sq
+        self.singular = None
+        if not det_min > 1e-12 * self.d0:
+            self.singular = (
+                'the mass matrix is singular for these parameters (det M = '
+                f'(I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2) - (m2 l1 r2 cos q2)^2 reaches '
+                f'{det_min:.3g} at q2 = 0): give link 1 or link 2 rotational inertia '
+                f'(I1={p.I1}, I2={p.I2}, r1={r1}, r2={r2})')
+
+
+_CACHE: dict[int, _Constants] = {}
+
+
+def _constants(p: ArmParams) -> _Constants:
+    # By identity, as in arm2r.kinematics: hashing ArmParams costs ~0.5 us per call.
+    k = _CACHE.get(id(p))
+    if k is not None and k.params is p:
+        return k
+    if not isinstance(p, ArmParams):
+        raise TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
+    if len(_CACHE) >= 64:
+        _CACHE.clear()
+    k = _Constants(p)
+    _CACHE[id(p)] = k
+    return k
+
+
+def _invertible(p: ArmParams) -> _Constants:
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p:
+        k = _constants(p)
+    if k.singular is not None:
+        raise ValueError(k.singular)
+    return k
+
+
+# --------------------------------------------------------------------------- input parsing
+
+def _parse(names: tuple[str, ...], *values):
+    """Flat plain floats if every value is one pair, else broadcast (..., 2) float arrays.
+
+    Returns ``(floats, None)`` or ``(None, arrays)``; ValueError for bad shapes/values.
+    """
+    flat: list[float] = []
+    for v in values:
+        pair = _pair(v)
+        if pair is None:
+            break
+        flat += pair
+    else:
+        total = sum(flat)  # ~3x cheaper than math.isfinite on each value
+        if total - total != 0.0:  # NaN/inf somewhere (or an overflowing sum: check exactly)
+            for i, x in enumerate(flat):
+                if not math.isfinite(x):
+                    name = names[i // 2]
+                    raise ValueError(f'{name} must be finite (got {values[i // 2]!r})')
+        return flat, None
+    arrays = [_batch(v, name) for v, name in zip(values, names, strict=True)]
+    try:
+        return None, np.broadcast_arrays(*arrays)
+    except ValueError:
+        shapes = ', '.join(f'{n} {a.shape}' for n, a in zip(names, arrays, strict=True))
+        raise ValueError(f'shapes do not broadcast: {shapes}') from None
+
+
+def _stack2(a, b) -> np.ndarray:
+    a, b = np.broadcast_arrays(a, b)
+    out = np.empty(a.shape + (2,))
+    out[..., 0] = a
+    out[..., 1] = b
+    return out
+
+
+def _matrix(m11, m12, m21, m22) -> np.ndarray:
+    m11, m12, m21, m22 = np.broadcast_arrays(m11, m12, m21, m22)
+    out = np.empty(m11.shape + (2, 2))
+    out[..., 0, 0] = m11
+    out[..., 0, 1] = m12
+    out[..., 1, 0] = m21
+    out[..., 1, 1] = m22
+    return out
+
+
+def _check_dt(dt) -> float:
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f'dt must be a number of seconds (got {dt!r})') from None
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f'dt must be finite and > 0 s (got {dt!r})')
+    return dt
+
+
+# --------------------------------------------------------------------------- the model terms
+
+def mass_matrix(p: ArmParams, q):
+    """Joint-space inertia ``M(q)`` (kg m^2), symmetric positive definite.
+
+    ``M11 = I1 + I2 + m1 r1^2 + m2 (l1^2 + r2^2 + 2 l1 r2 c2)``,
+    ``M12 = M21 = I2 + m2 (r2^2 + l1 r2 c2)``, ``M22 = I2 + m2 r2^2`` (depends on q2 only).
+    Shape ``(2, 2)`` or ``(..., 2, 2)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)  # uniform rods
+        >>> mass_matrix(p, (0.0, math.pi / 2)).round(6).tolist()
+        [[1.304, 0.170667], [0.170667, 0.170667]]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q',), q)
+    if flat is not None:
+        a2c = k.a2 * _cos(flat[1])
+        m12 = k.a3 + a2c
+        return _array(((k.a1 + 2.0 * a2c, m12), (m12, k.a3)))
+    a2c = k.a2 * np.cos(arrays[0][..., 1])
+    m12 = k.a3 + a2c
+    return _matrix(k.a1 + 2.0 * a2c, m12, m12, k.a3)
+
+
+def coriolis_matrix(p: ArmParams, q, qd):
+    """Coriolis/centrifugal matrix ``C(q, qd)`` (kg m^2/s), Christoffel form.
+
+    ``h = m2 l1 r2 sin q2``; ``C = [[-h qd2, -h (qd1 + qd2)], [h qd1, 0]]``, so that
+    ``C qd = [-h (2 qd1 qd2 + qd2^2), h qd1^2]`` and ``dM/dt - 2 C`` is skew-symmetric.
+    Shape ``(2, 2)`` or ``(..., 2, 2)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> coriolis_matrix(p, (0.0, math.pi / 2), (1.0, 0.0)).round(12).tolist()
+        [[-0.0, -0.32], [0.32, 0.0]]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q', 'qd'), q, qd)
+    if flat is not None:
+        h = k.a2 * _sin(flat[1])
+        v1, v2 = flat[2], flat[3]
+        return _array(((-h * v2, -h * (v1 + v2)), (h * v1, 0.0)))
+    qa, va = arrays
+    h = k.a2 * np.sin(qa[..., 1])
+    v1 = va[..., 0]
+    v2 = va[..., 1]
+    return _matrix(-h * v2, -h * (v1 + v2), h * v1, np.zeros_like(h))
+
+
+def gravity_vector(p: ArmParams, q):
+    """Gravity torques ``g(q) = dV/dq`` (N m) for the gravity vector ``(gx, gy) = p.gravity``.
+
+    ``g2 = m2 r2 (gx s12 - gy c12)``, ``g1 = (m1 r1 + m2 l1)(gx s1 - gy c1) + g2``; with the
+    default ``(0, -9.81)``: ``g1 = 9.81 ((m1 r1 + m2 l1) c1 + m2 r2 c12)``. Holding the arm
+    still takes ``tau = g(q)``. Shape ``(2,)`` or ``(..., 2)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> gravity_vector(p, (0.0, 0.0)).round(6).tolist()
+        [15.8922, 3.1392]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q',), q)
+    gx, gy = k.gx, k.gy
+    if flat is not None:
+        q1, q2 = flat
+        q12 = q1 + q2
+        g2 = k.kg2 * (gx * _sin(q12) - gy * _cos(q12))
+        return _array((k.kg1 * (gx * _sin(q1) - gy * _cos(q1)) + g2, g2))
+    qa = arrays[0]
+    q1 = qa[..., 0]
+    q12 = q1 + qa[..., 1]
+    g2 = k.kg2 * (gx * np.sin(q12) - gy * np.cos(q12))
+    return _stack2(k.kg1 * (gx * np.sin(q1) - gy * np.cos(q1)) + g2, g2)
+
+
+def friction_torque(p: ArmParams, qd):
+    """Joint friction ``f_i = b_i qd_i + fc_i tanh(qd_i / coulomb_eps)`` (N m), opposing motion.
+
+    The tanh is a smooth Coulomb model: ``+-fc`` once ``|qd| >> coulomb_eps`` (rad/s), zero at
+    rest, so the ODE stays non-stiff enough for fixed steps. Shape ``(2,)`` or ``(..., 2)``.
+
+    Example:
+        >>> p = ArmParams(b1=0.1, b2=0.2, fc1=0.5, fc2=0.0)
+        >>> friction_torque(p, (2.0, -1.0)).round(12).tolist()
+        [0.7, -0.2]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('qd',), qd)
+    if flat is not None:
+        v1, v2 = flat
+        return _array((k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps),
+                       k.b2 * v2 + k.fc2 * _tanh(v2 * k.inv_eps)))
+    va = arrays[0]
+    return _friction_arrays(k, va[..., 0], va[..., 1], _stack=True)
+
+
+def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
+    f1 = k.b1 * v1
+    f2 = k.b2 * v2
+    if k.fc1 != 0.0:
+        f1 = f1 + k.fc1 * np.tanh(v1 * k.inv_eps)
+    if k.fc2 != 0.0:
+        f2 = f2 + k.fc2 * np.tanh(v2 * k.inv_eps)
+    return _stack2(f1, f2) if _stack else (f1, f2)
+
+
+def _qdd_scalar(k: _Constants, q1, q2, v1, v2, t1, t2):
+    """Plain-float forward dynamics (the formula of :func:`forward_dynamics`)."""
+    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
+    s2 = _sin(q2)
+    c2 = _cos(q2)
+    h = a2 * s2
+    a2c = a2 * c2
+    m12 = a3 + a2c
+    g2 = G2 * _sin(q1 + q2 - phi)
+    r1 = t1 + h * v2 * (v1 + v1 + v2) - G1 * _sin(q1 - phi) - g2 - b1 * v1
+    r2 = t2 - h * v1 * v1 - g2 - b2 * v2
+    if fc1 != 0.0:
+        r1 -= fc1 * _tanh(v1 * inv_eps)
+    if fc2 != 0.0:
+        r2 -= fc2 * _tanh(v2 * inv_eps)
+    det = d0 - a2sq * c2 * c2
+    return (a3 * r1 - m12 * r2) / det, ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+
+
+def _qdd_arrays(k: _Constants, q1, q2, v1, v2, t1, t2):
+    """Vectorised :func:`_qdd_scalar` on component arrays."""
+    s2 = np.sin(q2)
+    c2 = np.cos(q2)
+    h = k.a2 * s2
+    a2c = k.a2 * c2
+    m12 = k.a3 + a2c
+    g2 = k.G2 * np.sin(q1 + q2 - k.phi)
+    f1, f2 = _friction_arrays(k, v1, v2)
+    r1 = t1 + h * v2 * (2.0 * v1 + v2) - k.G1 * np.sin(q1 - k.phi) - g2 - f1
+    r2 = t2 - h * v1 * v1 - g2 - f2
+    det = k.d0 - k.a2sq * c2 * c2
+    return (k.a3 * r1 - m12 * r2) / det, ((k.a1 + 2.0 * a2c) * r2 - m12 * r1) / det
+
+
+def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
+                            tau1: float, tau2: float) -> tuple[float, float]:
+    """Plain-float kernel of :func:`forward_dynamics`: ``(qdd1, qdd2)`` in rad/s^2.
+
+    No input validation (non-finite in gives non-finite out).
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> forward_dynamics_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        (0.0, 0.0)
+    """
+    return _qdd_scalar(_invertible(p), q1, q2, qd1, qd2, tau1, tau2)
+
+
+def forward_dynamics(p: ArmParams, q, qd, tau):
+    """Joint accelerations ``qdd = M^-1 (tau - C qd - g - f)`` (rad/s^2).
+
+    ``tau`` (N m) is the applied joint torque (not saturated here); ``f`` is
+    :func:`friction_torque`. M is inverted in closed form, ``det M = (I1 + m1 r1^2 + m2 l1^2)
+    (I2 + m2 r2^2) - (m2 l1 r2 c2)^2 > 0``. Shape ``(2,)`` or ``(..., 2)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> tau = gravity_vector(p, (0.3, 0.5))  # holding torque
+        >>> bool(abs(forward_dynamics(p, (0.3, 0.5), (0.0, 0.0), tau)).max() < 1e-12)
+        True
+    """
+    k = _invertible(p)
+    flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
+    if flat is not None:
+        return _array(_qdd_scalar(k, *flat))
+    qa, va, ta = arrays
+    a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
+                         ta[..., 1])
+    return _stack2(a1, a2)
+
+
+def inverse_dynamics(p: ArmParams, q, qd, qdd):
+    """Joint torques ``tau = M qdd + C qd + g + f`` (N m) producing accelerations ``qdd``.
+
+    Inverse of :func:`forward_dynamics`; the computed-torque feed-forward. Shape ``(2,)`` or
+    ``(..., 2)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8, gravity=(0.0, 0.0))
+        >>> inverse_dynamics(p, (0.0, math.pi / 2), (0.0, 0.0), (1.0, 0.0)).round(6).tolist()
+        [1.304, 0.170667]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q', 'qd', 'qdd'), q, qd, qdd)
+    if flat is not None:
+        q1, q2, v1, v2, u1, u2 = flat
+        s1 = _sin(q1)
+        c1 = _cos(q1)
+        s2 = _sin(q2)
+        c2 = _cos(q2)
+        q12 = q1 + q2
+        h = k.a2 * s2
+        a2c = k.a2 * c2
+        m12 = k.a3 + a2c
+        g2 = k.kg2 * (k.gx * _sin(q12) - k.gy * _cos(q12))
+        t1 = ((k.a1 + 2.0 * a2c) * u1 + m12 * u2 - h * v2 * (2.0 * v1 + v2)
+              + k.kg1 * (k.gx * s1 - k.gy * c1) + g2 + k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps))
+        t2 = (m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + k.b2 * v2
+              + k.fc2 * _tanh(v2 * k.inv_eps))
+        return _array((t1, t2))
+    qa, va, ua = arrays
+    q1 = qa[..., 0]
+    q2 = qa[..., 1]
+    v1 = va[..., 0]
+    v2 = va[..., 1]
+    u1 = ua[..., 0]
+    u2 = ua[..., 1]
+    q12 = q1 + q2
+    h = k.a2 * np.sin(q2)
+    a2c = k.a2 * np.cos(q2)
+    m12 = k.a3 + a2c
+    g2 = k.kg2 * (k.gx * np.sin(q12) - k.gy * np.cos(q12))
+    f1, f2 = _friction_arrays(k, v1, v2)
+    t1 = ((k.a1 + 2.0 * a2c) * u1 + m12 * u2 - h * v2 * (2.0 * v1 + v2)
+          + k.kg1 * (k.gx * np.sin(q1) - k.gy * np.cos(q1)) + g2 + f1)
+    t2 = m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + f2
+    return _stack2(t1, t2)
+
+
+# --------------------------------------------------------------------------- energies
+
+def kinetic_energy(p: ArmParams, q, qd):
+    """Kinetic energy ``K = 1/2 qd^T M(q) qd`` (J).
+
+    Equals ``sum_i 1/2 m_i |v_ci|^2 + 1/2 I_i w_i^2`` with ``w1 = qd1``, ``w2 = qd1 + qd2``.
+    Returns a float (one configuration) or an array of shape ``(...)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> round(kinetic_energy(p, (0.0, math.pi / 2), (1.0, 0.0)), 12)
+        0.652
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q', 'qd'), q, qd)
+    if flat is not None:
+        _, q2, v1, v2 = flat
+        a2c = k.a2 * _cos(q2)
+        return 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
+    qa, va = arrays
+    a2c = k.a2 * np.cos(qa[..., 1])
+    v1 = va[..., 0]
+    v2 = va[..., 1]
+    return 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
+
+
+def potential_energy(p: ArmParams, q):
+    """Gravitational potential ``V = -m1 gvec . p_c1 - m2 gvec . p_c2`` (J), zero at the base.
+
+    ``p_c1 = r1 (c1, s1)``, ``p_c2 = l1 (c1, s1) + r2 (c12, s12)``; for ``gvec = (0, -g)`` this
+    is ``g (m1 y_c1 + m2 y_c2)``. Returns a float or an array of shape ``(...)``.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> round(potential_energy(p, (math.pi / 2, 0.0)), 12)  # straight up
+        15.8922
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q',), q)
+    if flat is not None:
+        q1, q2 = flat
+        q12 = q1 + q2
+        return -(k.kg1 * (k.gx * _cos(q1) + k.gy * _sin(q1))
+                 + k.kg2 * (k.gx * _cos(q12) + k.gy * _sin(q12)))
+    qa = arrays[0]
+    q1 = qa[..., 0]
+    q12 = q1 + qa[..., 1]
+    return -(k.kg1 * (k.gx * np.cos(q1) + k.gy * np.sin(q1))
+             + k.kg2 * (k.gx * np.cos(q12) + k.gy * np.sin(q12)))
+
+
+def total_energy(p: ArmParams, q, qd):
+    """Total mechanical energy ``E = K + V`` (J); conserved without torque and friction.
+
+    Example:
+        >>> p = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)
+        >>> round(total_energy(p, (math.pi / 2, 0.0), (0.0, 0.0)), 12)
+        15.8922
+    """
+    return kinetic_energy(p, q, qd) + potential_energy(p, q)
+
+
+# --------------------------------------------------------------------------- actuator & stops
+
+def saturate_effort(p: ArmParams, tau):
+    """Clip torques to the actuator limits: ``tau_i -> min(max(tau_i, -tau_i_max), tau_i_max)``.
+
+    Units N m. Shape ``(2,)`` or ``(..., 2)``; non-finite torques raise ValueError.
+
+    Example:
+        >>> p = ArmParams(tau1_max=50.0, tau2_max=25.0)
+        >>> saturate_effort(p, (80.0, -30.0)).tolist()
+        [50.0, -25.0]
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('tau',), tau)
+    if flat is not None:
+        t1, t2 = flat
+        m1, m2 = k.tau1_max, k.tau2_max
+        return _array((m1 if t1 > m1 else (-m1 if t1 < -m1 else t1),
+                       m2 if t2 > m2 else (-m2 if t2 < -m2 else t2)))
+    limit = np.array((k.tau1_max, k.tau2_max))
+    return np.clip(arrays[0], -limit, limit)
+
+
+def _limit_scalar(lo: float, hi: float, q: float, v: float):
+    """One joint against its hard stops: (q, v, at_limit)."""
+    if q <= lo:
+        return lo, (v if v > 0.0 else 0.0), True
+    if q >= hi:
+        return hi, (v if v < 0.0 else 0.0), True
+    return q, v, False
+
+
+def apply_joint_limits(p: ArmParams, q, qd):
+    """Hard stops: clamp ``q`` into ``[q_min, q_max]`` and zero the velocity pointing further out.
+
+    Inelastic stop: at (or past) a limit the joint is put on it and an outward ``qd_i`` becomes
+    0; an inward ``qd_i`` is kept so the joint can leave the stop. Returns ``(q, qd, at_limit)``
+    with ``at_limit`` a bool array ``(2,)`` or ``(..., 2)``, True where the joint sits on a stop.
+    Infinite limits never engage. Units rad, rad/s.
+
+    Example:
+        >>> p = ArmParams(q2_min=-1.0, q2_max=1.0)
+        >>> q, qd, hit = apply_joint_limits(p, (0.0, 1.2), (0.5, 2.0))
+        >>> q.tolist(), qd.tolist(), hit.tolist()
+        ([0.0, 1.0], [0.5, 0.0], [False, True])
+    """
+    k = _constants(p)
+    flat, arrays = _parse(('q', 'qd'), q, qd)
+    lo1, hi1, lo2, hi2 = k.limits
+    if flat is not None:
+        q1, v1, at1 = _limit_scalar(lo1, hi1, flat[0], flat[2])
+        q2, v2, at2 = _limit_scalar(lo2, hi2, flat[1], flat[3])
+        return _array((q1, q2)), _array((v1, v2)), _array((at1, at2))
+    qa, va = arrays
+    lo = np.array((lo1, lo2))
+    hi = np.array((hi1, hi2))
+    below = qa <= lo
+    above = qa >= hi
+    q_out = np.clip(qa, lo, hi)
+    qd_out = np.where(below, np.maximum(va, 0.0), np.where(above, np.minimum(va, 0.0), va))
+    return q_out, qd_out, below | above
+
+
+# --------------------------------------------------------------------------- integrators
+
+def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
+                tau1: float, tau2: float, dt: float) -> tuple[float, float, float, float]:
+    """One classical Runge-Kutta 4 step of the state ``(q, qd)`` with torque held over ``dt``.
+
+    ``x = (q, qd)``, ``xdot = (qd, forward_dynamics(q, qd, tau))``; ``k1..k4`` at ``t``,
+    ``t + dt/2`` (twice), ``t + dt``; ``x += dt (k1 + 2 k2 + 2 k3 + k4) / 6``. Plain floats in
+    and out (rad, rad/s, N m, s); the simulator's hot-loop kernel. Raises ValueError for
+    non-finite input or a step that diverges to non-finite values (dt far too large).
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> step_scalar(p, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.5)  # free spin of the stretched arm
+        (0.5, 0.0, 1.0, 0.0)
+    """
+    k = _invertible(p)
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
+    if x - x != 0.0 or not dt > 0.0:
+        _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
+    out = _rk4(k, q1, q2, qd1, qd2, tau1, tau2, dt)
+    x = out[0] + out[1] + out[2] + out[3]
+    if x - x != 0.0:
+        _diverged(out, dt)
+    return out
+
+
+def _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt) -> None:
+    for name, value in (('q1', q1), ('q2', q2), ('qd1', qd1), ('qd2', qd2), ('tau1', tau1),
+                        ('tau2', tau2)):
+        if not math.isfinite(value):
+            raise ValueError(f'{name} must be finite (got {value!r})')
+    _check_dt(dt)
+
+
+def _diverged(state, dt) -> None:
+    if not all(math.isfinite(v) for v in state):
+        raise ValueError(f'the integration step diverged to {tuple(state)!r}; dt = {dt!r} s is '
+                         'too large for this state and torque')
+
+
+def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
+    f = _qdd_scalar
+    h2 = 0.5 * dt
+    a1, b1 = f(k, q1, q2, v1, v2, t1, t2)
+    x1 = v1 + h2 * a1
+    x2 = v2 + h2 * b1
+    a2, b2 = f(k, q1 + h2 * v1, q2 + h2 * v2, x1, x2, t1, t2)
+    y1 = v1 + h2 * a2
+    y2 = v2 + h2 * b2
+    a3, b3 = f(k, q1 + h2 * x1, q2 + h2 * x2, y1, y2, t1, t2)
+    z1 = v1 + dt * a3
+    z2 = v2 + dt * b3
+    a4, b4 = f(k, q1 + dt * y1, q2 + dt * y2, z1, z2, t1, t2)
+    s = dt / 6.0
+    return (q1 + s * (v1 + 2.0 * (x1 + y1) + z1),
+            q2 + s * (v2 + 2.0 * (x2 + y2) + z2),
+            v1 + s * (a1 + 2.0 * (a2 + a3) + a4),
+            v2 + s * (b1 + 2.0 * (b2 + b3) + b4))
+
+
+def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
+                                 tau1: float, tau2: float,
+                                 dt: float) -> tuple[float, float, float, float]:
+    """One symplectic Euler step in canonical momenta ``p = M(q) qd``; plain floats.
+
+    ``H(q, p) = 1/2 p^T M(q)^-1 p + V(q)``. Momentum first, implicit in p:
+    ``p' = p + dt (Q - dH/dq(q, p'))``, then ``q' = q + dt M(q)^-1 p'``; returned
+    ``qd' = M(q')^-1 p'``. ``dH/dq1 = g1`` and ``dH/dq2 = g2 + h w1 (w1 + w2)`` with
+    ``w = M(q)^-1 p'`` and ``h = m2 l1 r2 sin q2``, so only ``p2'`` needs the fixed-point
+    iteration (to ``SYMPLECTIC_TOLERANCE`` relative to ``|p'|``). The non-conservative force
+    ``Q = tau - f(qd)`` (torque and friction) is taken at the start of the step (explicit), which
+    keeps the stiff smooth-Coulomb term out of the iteration. Without Q the energy error stays
+    bounded (no drift) at first order in dt. ValueError if the iteration does not converge or
+    the inputs are not finite.
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> [round(v, 12) for v in step_symplectic_euler_scalar(p, 0, 0, 1.0, 0, 0, 0, 0.5)]
+        [0.5, 0.0, 1.0, 0.0]
+    """
+    k = _invertible(p)
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
+    if x - x != 0.0 or not dt > 0.0:
+        _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
+    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
+    s2 = _sin(q2)
+    c2 = _cos(q2)
+    h = a2 * s2
+    m12 = a3 + a2 * c2
+    m11 = a1 + 2.0 * a2 * c2
+    inv_det = 1.0 / (d0 - a2sq * c2 * c2)
+    g2 = G2 * _sin(q1 + q2 - phi)
+    g1 = G1 * _sin(q1 - phi) + g2
+    f1 = b1 * qd1 + fc1 * _tanh(qd1 * inv_eps)
+    f2 = b2 * qd2 + fc2 * _tanh(qd2 * inv_eps)
+    p1 = m11 * qd1 + m12 * qd2
+    p2 = m12 * qd1 + a3 * qd2
+    new_p1 = p1 + dt * (tau1 - f1 - g1)
+    base2 = p2 + dt * (tau2 - f2 - g2)
+    new_p2 = base2 - dt * h * qd1 * (qd1 + qd2)
+    for _ in range(SYMPLECTIC_MAX_ITERATIONS):
+        w1 = (a3 * new_p1 - m12 * new_p2) * inv_det
+        w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
+        guess = base2 - dt * h * w1 * (w1 + w2)
+        done = abs(guess - new_p2) <= SYMPLECTIC_TOLERANCE * (abs(guess) + abs(new_p1))
+        new_p2 = guess
+        if done:
+            break
+    else:
+        raise ValueError(f'symplectic Euler: the implicit momentum update did not converge in '
+                         f'{SYMPLECTIC_MAX_ITERATIONS} iterations; dt = {dt!r} s is too large')
+    w1 = (a3 * new_p1 - m12 * new_p2) * inv_det
+    w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
+    n1 = q1 + dt * w1
+    n2 = q2 + dt * w2
+    c2n = _cos(n2)
+    m12n = a3 + a2 * c2n
+    inv_det_n = 1.0 / (d0 - a2sq * c2n * c2n)
+    out = (n1, n2, (a3 * new_p1 - m12n * new_p2) * inv_det_n,
+           ((a1 + 2.0 * a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
+    x = out[0] + out[1] + out[2] + out[3]
+    if x - x != 0.0:
+        _diverged(out, dt)
+    return out
+
+
+_SCALAR_STEPS = {'rk4': step_scalar, 'symplectic_euler': step_symplectic_euler_scalar}
+
+
+def _check_method(method) -> None:
+    if method not in _SCALAR_STEPS:
+        raise ValueError(f'method must be one of {METHODS} (got {method!r})')
+
+
+def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
+    """Advance ``(q, qd)`` by ``dt`` seconds with torque ``tau`` held constant.
+
+    ``method='rk4'``: classical Runge-Kutta 4 (:func:`step_scalar`); ``'symplectic_euler'``:
+    symplectic Euler in canonical momenta (:func:`step_symplectic_euler_scalar`). No saturation
+    or joint limits inside: compose ``tau = saturate_effort(p, tau); q, qd = step(...);
+    q, qd, hit = apply_joint_limits(p, q, qd)`` (what :func:`simulate` does). Returns
+    ``(q_next, qd_next)``, shape ``(2,)`` or ``(..., 2)``.
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> q, qd = step(p, (0.0, 0.0), (1.0, 0.0), (0.0, 0.0), 0.5)
+        >>> q.tolist(), qd.tolist()
+        ([0.5, 0.0], [1.0, 0.0])
+    """
+    _check_method(method)
+    dt = _check_dt(dt)
+    k = _invertible(p)
+    flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
+    if flat is not None:
+        if method == 'rk4':
+            out = _rk4(k, *flat, dt)
+            x = out[0] + out[1] + out[2] + out[3]
+            if x - x != 0.0:
+                _diverged(out, dt)
+        else:
+            out = step_symplectic_euler_scalar(p, *flat, dt)
+        return _array((out[0], out[1])), _array((out[2], out[3]))
+    qa, va, ta = arrays
+    comps = (qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0], ta[..., 1])
+    if method == 'rk4':
+        n1, n2, w1, w2 = _rk4_arrays(k, *comps, dt)
+    else:
+        n1, n2, w1, w2 = _symplectic_arrays(k, *comps, dt)
+    q_next = _stack2(n1, n2)
+    qd_next = _stack2(w1, w2)
+    if not (np.isfinite(q_next).all() and np.isfinite(qd_next).all()):
+        raise ValueError(f'the integration step diverged to non-finite values; dt = {dt!r} s is '
+                         'too large for some state and torque of the batch')
+    return q_next, qd_next
+
+
+def _rk4_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
+    f = _qdd_arrays
+    h2 = 0.5 * dt
+    a1, b1 = f(k, q1, q2, v1, v2, t1, t2)
+    x1 = v1 + h2 * a1
+    x2 = v2 + h2 * b1
+    a2, b2 = f(k, q1 + h2 * v1, q2 + h2 * v2, x1, x2, t1, t2)
+    y1 = v1 + h2 * a2
+    y2 = v2 + h2 * b2
+    a3, b3 = f(k, q1 + h2 * x1, q2 + h2 * x2, y1, y2, t1, t2)
+    z1 = v1 + dt * a3
+    z2 = v2 + dt * b3
+    a4, b4 = f(k, q1 + dt * y1, q2 + dt * y2, z1, z2, t1, t2)
+    s = dt / 6.0
+    return (q1 + s * (v1 + 2.0 * (x1 + y1) + z1),
+            q2 + s * (v2 + 2.0 * (x2 + y2) + z2),
+            v1 + s * (a1 + 2.0 * (a2 + a3) + a4),
+            v2 + s * (b1 + 2.0 * (b2 + b3) + b4))
+
+
+def _symplectic_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
+    """Vectorised :func:`step_symplectic_euler_scalar` (iterates until every entry converged)."""
+    s1 = np.sin(q1)
+    c1 = np.cos(q1)
+    s2 = np.sin(q2)
+    c2 = np.cos(q2)
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    h = k.a2 * s2
+    m12 = k.a3 + k.a2 * c2
+    m11 = k.a1 + 2.0 * k.a2 * c2
+    inv_det = 1.0 / (k.d0 - k.a2sq * c2 * c2)
+    g2 = k.kg2 * (k.gx * s12 - k.gy * c12)
+    g1 = k.kg1 * (k.gx * s1 - k.gy * c1) + g2
+    f1, f2 = _friction_arrays(k, v1, v2)
+    p1 = m11 * v1 + m12 * v2
+    p2 = m12 * v1 + k.a3 * v2
+    new_p1 = p1 + dt * (t1 - f1 - g1)
+    base2 = p2 + dt * (t2 - f2 - g2)
+    new_p2 = base2 - dt * h * v1 * (v1 + v2)
+    for _ in range(SYMPLECTIC_MAX_ITERATIONS):
+        w1 = (k.a3 * new_p1 - m12 * new_p2) * inv_det
+        w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
+        guess = base2 - dt * h * w1 * (w1 + w2)
+        done = np.abs(guess - new_p2) <= SYMPLECTIC_TOLERANCE * (np.abs(guess) + np.abs(new_p1))
+        new_p2 = guess
+        if done.all():
+            break
+    else:
+        raise ValueError(f'symplectic Euler: the implicit momentum update did not converge in '
+                         f'{SYMPLECTIC_MAX_ITERATIONS} iterations; dt = {dt!r} s is too large')
+    w1 = (k.a3 * new_p1 - m12 * new_p2) * inv_det
+    w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
+    n1 = q1 + dt * w1
+    n2 = q2 + dt * w2
+    c2n = np.cos(n2)
+    m12n = k.a3 + k.a2 * c2n
+    inv_det_n = 1.0 / (k.d0 - k.a2sq * c2n * c2n)
+    return (n1, n2, (k.a3 * new_p1 - m12n * new_p2) * inv_det_n,
+            ((k.a1 + 2.0 * k.a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
+
+
+def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
+                        tau1: float, tau2: float, dt: float, method: str = 'rk4',
+                        saturate: bool = True, limits: bool = True):
+    """One simulator physics step on plain floats: saturate, integrate, hard stops.
+
+    ``tau <- saturate_effort(tau)`` (if ``saturate``), ``(q, qd) <- step(q, qd, tau, dt,
+    method)``, ``(q, qd, at) <- apply_joint_limits(q, qd)`` (if ``limits``). Returns
+    ``(q1, q2, qd1, qd2, at_limit1, at_limit2)``. This is the step :func:`simulate` repeats for
+    one configuration, so a node built on it reproduces :func:`simulate` exactly.
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0), q1_max=0.1)
+        >>> physics_step_scalar(p, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.5)
+        (0.1, 0.0, 0.0, 0.0, True, False)
+    """
+    k = _constants(p)
+    if saturate:
+        m1, m2 = k.tau1_max, k.tau2_max
+        tau1 = m1 if tau1 > m1 else (-m1 if tau1 < -m1 else tau1)
+        tau2 = m2 if tau2 > m2 else (-m2 if tau2 < -m2 else tau2)
+    try:
+        kernel = _SCALAR_STEPS[method]
+    except (KeyError, TypeError):
+        _check_method(method)
+        raise
+    q1, q2, qd1, qd2 = kernel(p, q1, q2, qd1, qd2, tau1, tau2, dt)
+    if not limits:
+        return q1, q2, qd1, qd2, False, False
+    lo1, hi1, lo2, hi2 = k.limits
+    q1, qd1, at1 = _limit_scalar(lo1, hi1, q1, qd1)
+    q2, qd2, at2 = _limit_scalar(lo2, hi2, q2, qd2)
+    return q1, q2, qd1, qd2, at1, at2
+
+
+TorqueInput = Callable[[float, np.ndarray, np.ndarray], object]
+
+
+def simulate(p: ArmParams, q0, qd0, tau, dt: float, n_steps: int, method: str = 'rk4',
+             saturate: bool = True, limits: bool = True):
+    """Reference trajectory: ``n_steps`` physics steps of ``dt`` from ``(q0, qd0)``.
+
+    Each step is ``saturate_effort`` (if ``saturate``), :func:`step` with ``method``, then
+    ``apply_joint_limits`` (if ``limits``) -- exactly the dynamics node's physics step.
+    ``tau`` is a constant torque (shape ``(2,)`` or broadcastable to the batch) or a callable
+    ``tau(t, q, qd)`` evaluated at the start of every step (``t = i dt``). Returns
+    ``(q_traj, qd_traj)`` of shape ``(n_steps + 1, 2)`` (or ``(n_steps + 1, ..., 2)`` for a
+    batch ``q0``), row 0 being the initial state as given.
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> q, qd = simulate(p, (0.0, 0.0), (1.0, 0.0), (0.0, 0.0), 0.25, 2)
+        >>> q[:, 0].tolist(), qd[-1].tolist()
+        ([0.0, 0.25, 0.5], [1.0, 0.0])
+    """
+    _check_method(method)
+    dt = _check_dt(dt)
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+        raise ValueError(f'n_steps must be an integer >= 0 (got {n_steps!r})')
+    n_steps = int(n_steps)
+    _invertible(p)
+    torque_fn = tau if callable(tau) else None
+    flat, arrays = (_parse(('q0', 'qd0'), q0, qd0) if torque_fn is not None
+                    else _parse(('q0', 'qd0', 'tau'), q0, qd0, tau))
+    if flat is not None:
+        return _simulate_scalar(p, flat, torque_fn, dt, n_steps, method, saturate, limits)
+    q, qd = arrays[0], arrays[1]
+    tau_const = arrays[2] if torque_fn is None else None
+    q_traj = np.empty((n_steps + 1,) + q.shape)
+    qd_traj = np.empty((n_steps + 1,) + q.shape)
+    q_traj[0] = q
+    qd_traj[0] = qd
+    for i in range(n_steps):
+        if torque_fn is not None:
+            torque = _batch(torque_fn(i * dt, q.copy(), qd.copy()), 'tau(t, q, qd)')
+        else:
+            torque = tau_const
+        if saturate:
+            torque = saturate_effort(p, torque)
+        q, qd = step(p, q, qd, torque, dt, method)
+        if limits:
+            q, qd, _ = apply_joint_limits(p, q, qd)
+        q_traj[i + 1] = q
+        qd_traj[i + 1] = qd
+    return q_traj, qd_traj
+
+
+def _simulate_scalar(p, state, torque_fn, dt, n_steps, method, saturate, limits):
+    q1, q2, v1, v2 = state[:4]
+    if torque_fn is None:
+        t1, t2 = state[4], state[5]
+    traj = np.empty((n_steps + 1, 4))
+    traj[0] = (q1, q2, v1, v2)
+    for i in range(n_steps):
+        if torque_fn is not None:
+            torque = torque_fn(i * dt, _array((q1, q2)), _array((v1, v2)))
+            t1, t2 = _parse(('tau(t, q, qd)',), torque)[0] or _single_torque_error(torque)
+        q1, q2, v1, v2, _, _ = physics_step_scalar(p, q1, q2, v1, v2, t1, t2, dt, method,
+                                                   saturate, limits)
+        traj[i + 1] = (q1, q2, v1, v2)
+    return traj[:, :2].copy(), traj[:, 2:].copy()
+
+
+def _single_torque_error(torque):
+    raise ValueError(f'tau(t, q, qd) must return one torque pair of shape (2,) for a single '
+                     f'configuration (got {np.shape(torque)})')

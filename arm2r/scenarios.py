@@ -1,0 +1,341 @@
+"""Scenario bags (``make bags``): small, deterministic recordings of the real nodes.
+
+``python -m arm2r.scenarios --out bags [NAME ...]`` records, for each scenario of
+:data:`SCENARIOS`, the nodes of :func:`arm2r.bringup.build_nodes` (or the simulator alone) in
+lockstep with the in-process :class:`arm2r.bag_tool.BagRecorder`, to ``<out>/<name>.mcap``:
+
+* ``free_fall``: the simulator alone, no controller: the arm starts horizontal at rest and falls
+  (lockstep with a 1 ms lockstep timeout, so the loop runs without commands: zero torque).
+* ``reach``: joint mode, IK requests on ``kinematics/ik_request`` (one out of reach, refused).
+* ``wrench_push``: wrench mode from the start, streams of force targets on
+  ``torque_controller/target_wrench``.
+* ``impedance``: cartesian mode, pose targets on ``torque_controller/target_pose``.
+
+Determinism, so that a bag can be replayed and compared to 1e-9 (test/test_bag_replay.py):
+
+* every input is stamped with the sim time at which it takes effect; the nodes hold a future
+  stamp until they process the joint state with that stamp (docs/NODES.md);
+* the recording itself works like a replay: the simulator is paused, every input of the
+  scenario is published (the :class:`arm2r.demo.ScenarioDriver` preloads the scenario's steps),
+  one period is stepped (``dynamics/step``: the controller has not seen the initial state, so
+  that period has zero torque, as a lockstep timeout would), and the simulator is un-paused;
+* one controller mode per bag (no runtime switch), and a long ``lockstep_timeout`` for
+  closed-loop scenarios, so no wall-clock timing can change what is simulated;
+* the configuration is stored in the bag as an MCAP metadata record named
+  :data:`METADATA_NAME` (values are JSON): ``nodes``, ``mode``, ``overrides`` (the scenario's
+  parameters over config/arm2r.yaml), ``parameters`` (every node's complete parameter values
+  at start, so a replay does not depend on the YAML), ``initial_positions``,
+  ``initial_velocities``, ``input_topics``, ``steps``, ``end_time``.
+
+Recorded topics: ``/joint_states``, ``/clock``, ``/effort_controller/commands``, the scenario's
+input topic, and the kinematics outputs (``end_effector_pose``, ``end_effector_twist``,
+``ik_solution``); not the markers (size). Log times are the recorder's wall clock; the sim
+time is in the stamps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from arm2r.demo import (
+    COMMANDS,
+    EE_POSE,
+    EE_TWIST,
+    IK_REQUEST,
+    IK_SOLUTION,
+    JOINT_STATES,
+    NS_PER_S,
+    TARGET_POSE,
+    TARGET_WRENCH,
+    ImpedanceTarget,
+    PushWrench,
+    ReachTarget,
+    ScenarioDriver,
+    Step,
+    StepResult,
+)
+
+METADATA_NAME = 'arm2r.scenario'
+FORMAT_VERSION = '1'
+#: Wall seconds the simulator waits for a controller answer before integrating anyway. Long in
+#: closed-loop scenarios: in a recording every period is answered, and a timeout firing on a
+#: loaded machine would change the simulated torque.
+CLOSED_LOOP_LOCKSTEP_TIMEOUT = 2.0
+#: Parameters rclpy itself declares on every node that a replay must not set.
+_NOT_REPLAYED = ('start_type_description_service',)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One bag: which nodes, which controller mode, parameter overrides, timed steps, end."""
+
+    name: str
+    description: str
+    mode: str | None  # the controller mode; None = the simulator alone
+    steps: tuple[Step, ...]
+    end: float  # sim seconds
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    @property
+    def nodes(self) -> tuple[str, ...]:
+        if self.mode is None:
+            return ('dynamics',)
+        return ('dynamics', 'kinematics', 'torque_controller')
+
+    @property
+    def input_topics(self) -> tuple[str, ...]:
+        topics = []
+        for step in self.steps:
+            topic = {ReachTarget: IK_REQUEST, PushWrench: TARGET_WRENCH,
+                     ImpedanceTarget: TARGET_POSE}[type(step)]
+            if topic not in topics:
+                topics.append(topic)
+        return tuple(topics)
+
+    @property
+    def recorded_topics(self) -> tuple[str, ...]:
+        if self.mode is None:
+            return (JOINT_STATES, '/clock')
+        outputs = (EE_POSE, EE_TWIST) + ((IK_SOLUTION,) if IK_REQUEST in self.input_topics
+                                         else ())
+        return (JOINT_STATES, '/clock', COMMANDS) + self.input_topics + outputs
+
+    def node_overrides(self) -> dict[str, dict[str, Any]]:
+        """Parameter overrides per node (over config/arm2r.yaml), incl. the lockstep wiring."""
+        out = {name: dict(values) for name, values in self.overrides.items()}
+        dynamics = out.setdefault('dynamics', {})
+        dynamics['lockstep'] = True
+        if self.mode is not None:
+            dynamics.setdefault('lockstep_timeout', CLOSED_LOOP_LOCKSTEP_TIMEOUT)
+            out.setdefault('torque_controller', {})['mode'] = self.mode
+        return out
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    Scenario(
+        'free_fall',
+        'the simulator alone (no controller, zero torque): the arm starts horizontal at rest '
+        'and falls under gravity, a damped double pendulum',
+        mode=None, steps=(), end=3.0,
+        overrides={'dynamics': {'initial_positions': [0.0, 0.0], 'lockstep_timeout': 0.001}}),
+    Scenario(
+        'reach',
+        'joint mode: IK requests to three reachable targets and one out of reach (refused, '
+        'empty IK answer); the IK answer drives the controller joint target',
+        mode='joint', end=8.0, steps=(
+            ReachTarget('reach A', 1.2, 0.3, at=0.1),
+            ReachTarget('reach B', 0.4, 1.1, at=2.5),
+            ReachTarget('unreachable', 2.0, 0.5, reachable=False, at=4.9),
+            ReachTarget('reach C', -0.6, 0.9, at=5.0),
+        )),
+    Scenario(
+        'wrench_push',
+        'wrench mode from the start: two pushes, each a 20 Hz stream of force targets '
+        '(accelerate, brake, then zero force) after which the controller holds the pose',
+        mode='wrench', end=5.0, steps=(
+            PushWrench('push +x', ((2.0, 0.0, 0.3), (-2.0, 0.0, 0.3)), at=0.1),
+            PushWrench('push -y', ((0.0, -2.0, 0.3), (0.0, 2.0, 0.3)), at=2.5),
+        )),
+    Scenario(
+        'impedance',
+        'cartesian mode: Cartesian impedance to three pose targets',
+        mode='cartesian', end=6.0, steps=(
+            ImpedanceTarget('impedance E', 0.9, 0.7, at=0.1),
+            ImpedanceTarget('impedance F', 1.1, 1.0, at=2.1),
+            ImpedanceTarget('impedance G', 0.3, 1.2, at=4.1),
+        )),
+)}
+
+
+def step_record(step: Step) -> dict[str, Any]:
+    """A step as JSON-able data (its dataclass fields plus its type name)."""
+    return {'type': type(step).__name__, **asdict(step)}
+
+
+def node_parameters(node) -> dict[str, Any]:
+    """Every parameter value of a node (JSON-able), except rclpy's own start-up switches."""
+    values = {}
+    for name, parameter in sorted(node.get_parameters_by_prefix('').items()):
+        if name in _NOT_REPLAYED or parameter.value is None:
+            continue
+        value = parameter.value
+        if not isinstance(value, (bool, int, float, str)):
+            value = list(value)
+        values[name] = value
+    return values
+
+
+def build_scenario_nodes(scenario: Scenario, context=None, overrides=None) -> list:
+    """The nodes of a scenario, built with ``overrides`` (default: the scenario's own).
+
+    Closed-loop scenarios use :func:`arm2r.bringup.build_nodes`; the simulator-alone one a
+    :class:`~arm2r.dynamics_node.DynamicsNode` on the same package config file.
+    """
+    from rclpy.parameter import Parameter
+
+    from arm2r.bringup import build_nodes, config_file
+    from arm2r.dynamics_node import DynamicsNode
+
+    overrides = scenario.node_overrides() if overrides is None else overrides
+    if 'kinematics' in scenario.nodes:
+        return list(build_nodes(context=context, overrides=overrides, lockstep=True))
+    values = {**overrides.get('/**', {}), **overrides.get('dynamics', {})}
+    return [DynamicsNode(context=context,
+                         cli_args=['--ros-args', '--params-file', str(config_file())],
+                         parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])]
+
+
+@dataclass
+class Recording:
+    """What :func:`record_scenario` wrote."""
+
+    path: Path
+    results: list[StepResult]
+    metadata: dict[str, str]
+    messages: int
+    size_bytes: int
+    wall_seconds: float
+
+
+def scenario_metadata(scenario: Scenario, nodes: Sequence) -> dict[str, str]:
+    """The metadata record (string values, JSON-encoded) describing a scenario's bag."""
+    parameters = {node.get_name(): node_parameters(node) for node in nodes}
+    dynamics = parameters['dynamics']
+    return {
+        'format_version': FORMAT_VERSION,
+        'name': scenario.name,
+        'description': scenario.description,
+        'nodes': json.dumps(list(scenario.nodes)),
+        'mode': json.dumps(scenario.mode),
+        'overrides': json.dumps(scenario.node_overrides(), sort_keys=True),
+        'parameters': json.dumps(parameters, sort_keys=True),
+        'initial_positions': json.dumps(dynamics['initial_positions']),
+        'initial_velocities': json.dumps(dynamics['initial_velocities']),
+        'input_topics': json.dumps(['/' + t for t in scenario.input_topics]),
+        'steps': json.dumps([step_record(s) for s in scenario.steps]),
+        'end_time': json.dumps(scenario.end),
+        'replay': ('build the nodes with "parameters" (lockstep), pause the simulator '
+                   '(dynamics/pause), publish every message of "input_topics" and wait until '
+                   'they were received, step one period (dynamics/step), un-pause, run until '
+                   'the last joint_states stamp'),
+    }
+
+
+def record_scenario(scenario: Scenario, path: str | Path, context=None,
+                    verbose: bool = False) -> Recording:
+    """Record ``scenario`` to ``path`` (overwritten); an rclpy context must be initialised."""
+    from arm2r.bag import bag_summary
+    from arm2r.bag_tool import BagRecorder
+    from arm2r.ros_common import make_executor
+
+    wall_start = time.monotonic()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    executor = make_executor(context)
+    # The driver first: it then receives the simulator's initial state (sim time 0).
+    driver = ScenarioDriver(executor, context)
+    nodes = build_scenario_nodes(scenario, context)
+    recorder = None
+    try:
+        for node in nodes:
+            executor.add_node(node)
+        metadata = scenario_metadata(scenario, nodes)
+        # After the nodes and the driver: every recorded topic has its publisher by now.
+        recorder = BagRecorder(str(path), topics=['/' + t.lstrip('/')
+                                                  for t in scenario.recorded_topics],
+                               context=context, overwrite=True, discovery_period=0.1)
+        executor.add_node(recorder)
+        driver.wait_for_first_state()
+        if scenario.mode is not None:
+            driver.pause_simulation(True)
+            driver.preload(scenario.steps)
+            driver.step_simulation()
+            driver.pause_simulation(False)
+        results = driver.run(scenario.steps, preloaded=True, end_s=scenario.end)
+        driver.wait_for_sim_time(round(scenario.end * NS_PER_S))
+        driver.pause_simulation(True)
+        driver.spin_for(0.1)  # the recorder takes the last messages
+        _add_metadata(recorder.writer, METADATA_NAME, metadata)
+    finally:
+        if recorder is not None:
+            recorder.close()
+            executor.remove_node(recorder)
+            recorder.destroy_node()
+        for node in nodes:
+            if node in executor.get_nodes():
+                executor.remove_node(node)
+            node.destroy_node()
+        driver.destroy()
+        executor.shutdown()
+    summary = bag_summary(path)
+    if verbose:
+        for result in results:
+            print(f'  {result.name}: {result.result}')
+    return Recording(path, results, metadata, summary.message_count, summary.size_bytes,
+                     time.monotonic() - wall_start)
+
+
+def _add_metadata(writer, name: str, values: Mapping[str, str]) -> None:
+    """Write an MCAP metadata record through the bag tool's writer."""
+    writer.add_metadata(name, dict(values))
+
+
+def read_scenario_metadata(path: str | Path) -> dict[str, Any]:
+    """The :data:`METADATA_NAME` record of a bag, JSON values decoded (KeyError if absent)."""
+    from arm2r.bag import BagReader
+
+    reader = BagReader(path)
+    for _ in reader.messages():
+        pass  # the reader collects the metadata records while streaming the file
+    raw = reader.metadata[METADATA_NAME]
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        try:
+            out[key] = json.loads(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m arm2r.scenarios --out bags [NAME ...]``."""
+    import rclpy
+    from rclpy.context import Context
+
+    parser = argparse.ArgumentParser(
+        prog='scenarios', description='Record the arm2r scenario bags (deterministic, '
+        'replayable MCAP files): ' + ', '.join(SCENARIOS) + '.')
+    parser.add_argument('--out', default='bags', metavar='DIR',
+                        help='output directory (default: bags/)')
+    parser.add_argument('names', nargs='*', metavar='NAME',
+                        help='scenarios to record (default: all)')
+    args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
+    unknown = [n for n in args.names if n not in SCENARIOS]
+    if unknown:
+        parser.error(f'unknown scenario(s) {", ".join(unknown)} (have {", ".join(SCENARIOS)})')
+    context = Context()
+    rclpy.init(args=[], context=context)
+    failed = False
+    try:
+        for name in args.names or list(SCENARIOS):
+            recording = record_scenario(SCENARIOS[name], Path(args.out) / f'{name}.mcap',
+                                        context)
+            bad = [r for r in recording.results if not r.ok]
+            failed |= bool(bad)
+            print(f'{recording.path}: {recording.messages} messages, '
+                  f'{recording.size_bytes / 1024:.1f} KiB, {recording.wall_seconds:.1f} s wall'
+                  + ''.join(f'\n  {r.name}: {r.result}' for r in recording.results))
+    finally:
+        rclpy.try_shutdown(context=context)
+    return 1 if failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,516 @@
+"""ROS figures, one measurement per process: ``ros_bench.py CASE --executor KIND``.
+
+bench/run.py starts each case in a fresh process with its own ROS_DOMAIN_ID (so no run sees
+another) and reads the JSON line the case prints last. Cases:
+
+* ``pingpong-1proc`` / ``pingpong-2proc``: the bare rclpy two-hop loop with the message types
+  of the arm loop: a "sim" node publishes JointState on ``joint_states``; a "controller" node
+  answers each with a Float64MultiArray on ``effort_controller/commands``; the sim publishes the
+  next JointState from that callback (a 50 ms restart timer, reset on each publish, covers a
+  lost message as DynamicsNode's lockstep timeout does). Cycles/s. 2proc: controller in a child.
+* ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
+  and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
+* ``lockstep-2proc``: the same two nodes, each in its own child process; cycles/s from
+  DynamicsNode's /diagnostics (publish_periods over the receive times of two reports).
+* ``realtime-1khz``: DynamicsNode free-running (publish_rate 1000, real_time_factor 1) and
+  TorqueControllerNode in one child process; this process records the wall receive time of each
+  joint_states: achieved rate, p50/p99/max period.
+* ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped, stamp 0 = solve
+  at the next joint state) and then a JointState, and waits for the answer on
+  ``kinematics/ik_solution``; the next request goes out from the answer callback. ``ik-roundtrip``
+  talks to KinematicsNode in a child process, ``ik-bare`` to a bare echo node in a child that
+  answers the first JointState after a request with a JointState (the same message pattern,
+  no work). p50/p99 round trip.
+
+Executors: ``single`` (rclpy SingleThreadedExecutor) or ``events``
+(rclpy.experimental.EventsExecutor), used by every process of the case (the probe/client side
+too). Spinning happens in a background thread; the main thread only sleeps and reads counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+sys.path.insert(1, ROOT)
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+
+import timing  # noqa: E402
+
+RELIABLE10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+JOINTS = ['joint1', 'joint2']
+RESTART_S = 0.05
+
+
+def make_executor(kind: str, context: Context):
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(f'unknown executor {kind!r} (single | events)')
+
+
+class Spinner:
+    """An executor spinning its nodes in THIS thread, for a while or until a condition.
+
+    Always the main thread: rclpy 7.1's EventsExecutor spun from a background thread starves
+    and then hangs in shutdown (measured), and SingleThreadedExecutor.spin() is this same
+    spin_once loop anyway.
+    """
+
+    def __init__(self, kind: str, nodes: list[Node], context: Context) -> None:
+        self.executor = make_executor(kind, context)
+        self.context = context
+        self.nodes = nodes
+        for node in nodes:
+            self.executor.add_node(node)
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.perf_counter() + seconds
+        spin_once = self.executor.spin_once
+        while time.perf_counter() < deadline:
+            spin_once(timeout_sec=0.05)
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        deadline = time.perf_counter() + timeout
+        spin_once = self.executor.spin_once
+        while not predicate():
+            if time.perf_counter() >= deadline:
+                return False
+            spin_once(timeout_sec=0.05)
+        return True
+
+    def stop(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+
+
+# --------------------------------------------------------------------------- bare nodes
+
+class BareSim(Node):
+    """Publishes a JointState per received command (the lockstep pattern, no physics)."""
+
+    def __init__(self, context: Context) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        super().__init__('bare_sim', context=context)
+        self.cycles = 0
+        self._t_ns = 0
+        self._js = JointState()
+        self._js.name = list(JOINTS)
+        self._js.position = [0.3, 0.9]
+        self._js.velocity = [0.0, 0.0]
+        self._js.effort = [0.0, 0.0]
+        self._pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
+        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                 self._on_command, 10)
+        from rclpy.clock import Clock, ClockType
+        self._restart = self.create_timer(RESTART_S, self._publish,
+                                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_command(self, msg) -> None:
+        if len(msg.data) != 2:
+            return
+        self.cycles += 1
+        self._publish()
+
+    def _publish(self) -> None:
+        self._t_ns += 1_000_000
+        stamp = self._js.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
+        self._pub.publish(self._js)
+        self._restart.reset()
+
+
+class BareController(Node):
+    """Answers each JointState with a Float64MultiArray (no control law)."""
+
+    def __init__(self, context: Context) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        super().__init__('bare_controller', context=context)
+        self._cmd = Float64MultiArray()
+        self._cmd.data = [0.0, 0.0]
+        self._pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_state, RELIABLE10)
+
+    def _on_state(self, msg) -> None:
+        if len(msg.position) != 2:
+            return
+        self._pub.publish(self._cmd)
+
+
+class BareIK(Node):
+    """Answers the first JointState after a PoseStamped request with a JointState."""
+
+    def __init__(self, context: Context) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+
+        super().__init__('kinematics', context=context)
+        self._pending = []
+        self._answer = JointState()
+        self._answer.name = list(JOINTS)
+        self._pub = self.create_publisher(JointState, '~/ik_solution', RELIABLE10)
+        self.create_subscription(PoseStamped, '~/ik_request', self._on_request,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(JointState, 'joint_states', self._on_state, RELIABLE10)
+
+    def _on_request(self, msg) -> None:
+        self._pending.append(msg)
+
+    def _on_state(self, msg) -> None:
+        while self._pending:
+            request = self._pending.pop(0)
+            self._answer.header = request.header
+            self._answer.position = [request.pose.position.x, request.pose.position.y]
+            self._pub.publish(self._answer)
+
+
+# --------------------------------------------------------------------------- arm2r nodes
+
+def _overrides(values: dict[str, Any]) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def arm2r_node(name: str, context: Context, overrides: dict[str, Any]) -> Node:
+    if name == 'dynamics':
+        from arm2r.dynamics_node import DynamicsNode
+        return DynamicsNode(context=context, parameter_overrides=_overrides(overrides))
+    if name == 'controller':
+        from arm2r.torque_controller_node import TorqueControllerNode
+        values = {'use_sim_time': True, **overrides}
+        return TorqueControllerNode(context=context, parameter_overrides=_overrides(values))
+    if name == 'kinematics':
+        from arm2r.kinematics_node import KinematicsNode
+        values = {'use_sim_time': True, **overrides}
+        return KinematicsNode(context=context, parameter_overrides=_overrides(values))
+    raise ValueError(f'unknown node {name!r}')
+
+
+LOCKSTEP = {'lockstep': True, 'publish_rate': 1000.0}
+REALTIME = {'lockstep': False, 'publish_rate': 1000.0, 'real_time_factor': 1.0}
+
+
+# --------------------------------------------------------------------------- children
+
+def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]]) -> int:
+    """Child process: build the named nodes, spin until SIGTERM, print 'ready' once built."""
+    context = Context()
+    rclpy.init(context=context)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    nodes: list[Node] = []
+    for name in names:
+        if name == 'bare-controller':
+            nodes.append(BareController(context))
+        elif name == 'bare-ik':
+            nodes.append(BareIK(context))
+        else:
+            nodes.append(arm2r_node(name, context, overrides.get(name, {})))
+    spinner = Spinner(kind, nodes, context)
+    print('ready', flush=True)
+    spinner.spin_until(stop.is_set, timeout=3600.0)
+    spinner.stop()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
+class Children:
+    """Child processes of a case (same executor kind, same ROS domain), ended on exit."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, kind: str, names: list[str],
+              overrides: dict[str, dict[str, Any]] | None = None) -> None:
+        cmd = [sys.executable, os.path.abspath(__file__), 'serve', '--executor', kind,
+               '--nodes', ','.join(names), '--overrides', json.dumps(overrides or {})]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        self.procs.append(proc)
+        line = proc.stdout.readline()
+        if line.strip() != 'ready':
+            proc.wait(timeout=5)
+            raise RuntimeError(f'child {names} failed to start (exit code {proc.returncode})')
+
+    def __enter__(self) -> Children:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+# --------------------------------------------------------------------------- cases
+
+def rate_of(spinner: Spinner, counter, warmup: float, duration: float) -> dict[str, float]:
+    """Cycles/s of a monotonic counter over ``duration`` after ``warmup`` (wall seconds)."""
+    spinner.spin_for(warmup)
+    c0, t0 = counter(), time.perf_counter()
+    spinner.spin_for(duration)
+    c1, t1 = counter(), time.perf_counter()
+    rate = (c1 - c0) / (t1 - t0)
+    return {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'), 'cycles': c1 - c0}
+
+
+def case_pingpong(kind: str, duration: float, two_processes: bool) -> dict[str, Any]:
+    context = Context()
+    rclpy.init(context=context)
+    with Children() as children:
+        sim = BareSim(context)
+        nodes: list[Node] = [sim]
+        if two_processes:
+            children.start(kind, ['bare-controller'])
+        else:
+            nodes.append(BareController(context))
+        spinner = Spinner(kind, nodes, context)
+        result = rate_of(spinner, lambda: sim.cycles, 1.0 if two_processes else 0.3, duration)
+        spinner.stop()
+    rclpy.try_shutdown(context=context)
+    return result
+
+
+def case_lockstep_1proc(kind: str, duration: float) -> dict[str, Any]:
+    context = Context()
+    rclpy.init(context=context)
+    dyn = arm2r_node('dynamics', context, LOCKSTEP)
+    ctrl = arm2r_node('controller', context, {})
+    period = dyn.config.period_ns
+    spinner = Spinner(kind, [dyn, ctrl], context)
+    result = rate_of(spinner, lambda: dyn.sim_time_ns // period, 0.3, duration)
+    spinner.stop()
+    rclpy.try_shutdown(context=context)
+    return result
+
+
+class DiagnosticsProbe(Node):
+    """Records (receive time, value) of one key of /diagnostics (any status carrying it)."""
+
+    def __init__(self, context: Context, key: str) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        super().__init__('bench_diagnostics_probe', context=context)
+        self.key = key
+        self.samples: list[tuple[float, float]] = []
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+
+    def _on_diag(self, msg) -> None:
+        now = time.perf_counter()
+        for status in msg.status:
+            for kv in status.values:
+                if kv.key == self.key:
+                    self.samples.append((now, float(kv.value)))
+
+
+def case_lockstep_2proc(kind: str, duration: float) -> dict[str, Any]:
+    context = Context()
+    rclpy.init(context=context)
+    probe = DiagnosticsProbe(context, 'publish_periods')
+    spinner = Spinner(kind, [probe], context)
+    with Children() as children:
+        children.start(kind, ['dynamics'], {'dynamics': LOCKSTEP})
+        children.start(kind, ['controller'])
+        spinner.spin_for(1.5)  # discovery, first cycles
+        start = len(probe.samples)
+
+        def long_enough() -> bool:
+            window = probe.samples[start:]
+            return len(window) >= 2 and window[-1][0] - window[0][0] >= duration
+        spinner.spin_until(long_enough, duration + 2.5)
+        window = probe.samples[start:]
+    spinner.stop()
+    rclpy.try_shutdown(context=context)
+    if len(window) < 2:
+        raise RuntimeError('fewer than two /diagnostics reports from the dynamics node')
+    (t0, c0), (t1, c1) = window[0], window[-1]
+    rate = (c1 - c0) / (t1 - t0)
+    return {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'),
+            'cycles': c1 - c0}
+
+
+class JointStateProbe(Node):
+    def __init__(self, context: Context) -> None:
+        from sensor_msgs.msg import JointState
+
+        super().__init__('bench_joint_state_probe', context=context)
+        self.times: list[float] = []
+        self.stamps: list[int] = []
+        self.create_subscription(JointState, 'joint_states', self._on_state, RELIABLE10)
+
+    def _on_state(self, msg) -> None:
+        self.times.append(time.perf_counter())
+        self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+
+def case_realtime(kind: str, duration: float) -> dict[str, Any]:
+    context = Context()
+    rclpy.init(context=context)
+    probe = JointStateProbe(context)
+    spinner = Spinner(kind, [probe], context)
+    with Children() as children:
+        children.start(kind, ['dynamics', 'controller'], {'dynamics': REALTIME})
+        spinner.spin_for(1.5)
+        start = len(probe.times)
+        spinner.spin_for(duration)
+        times = probe.times[start:]
+        stamps = probe.stamps[start:]
+    spinner.stop()
+    rclpy.try_shutdown(context=context)
+    if len(times) < 10:
+        raise RuntimeError(f'only {len(times)} joint states received')
+    periods = sorted(b - a for a, b in zip(times[:-1], times[1:], strict=True))
+    wall = times[-1] - times[0]
+    return {
+        'rate': (len(times) - 1) / wall,
+        'sim_rate': (stamps[-1] - stamps[0]) / 1e9 / wall,
+        'p50_s': timing.percentile(periods, 0.50),
+        'p99_s': timing.percentile(periods, 0.99),
+        'max_s': periods[-1],
+        'messages': len(times),
+    }
+
+
+class IKClient(Node):
+    """Sends request + joint state, waits for the answer, repeats from the answer callback."""
+
+    def __init__(self, context: Context) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+
+        super().__init__('bench_ik_client', context=context)
+        self.round_trips: list[float] = []
+        self.running = False
+        self._sent_at = 0.0
+        self._t_ns = 0
+        self._n = 0
+        self._request = PoseStamped()
+        self._request.header.frame_id = 'base_link'
+        self._state = JointState()
+        self._state.name = list(JOINTS)
+        self._state.position = [0.3, 0.9]
+        self._state.velocity = [0.0, 0.0]
+        self._state.effort = [0.0, 0.0]
+        self._req_pub = self.create_publisher(
+            PoseStamped, 'kinematics/ik_request',
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._js_pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
+        self.create_subscription(JointState, 'kinematics/ik_solution', self._on_answer,
+                                 RELIABLE10)
+        from rclpy.clock import Clock, ClockType
+        self._retry = self.create_timer(0.5, self.send,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def ready(self) -> bool:
+        return (self._req_pub.get_subscription_count() > 0
+                and self._js_pub.get_subscription_count() > 0
+                and self.count_publishers('kinematics/ik_solution') > 0)
+
+    def send(self) -> None:
+        if not self.running:
+            return
+        self._n += 1
+        # Two reachable targets in turn, so each answer is a real move of the nearest branch.
+        x, y = (1.0, 0.5) if self._n % 2 else (0.6, 1.1)
+        self._request.pose.position.x = x
+        self._request.pose.position.y = y
+        self._t_ns += 1_000_000
+        stamp = self._state.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
+        self._sent_at = time.perf_counter()
+        self._req_pub.publish(self._request)
+        self._js_pub.publish(self._state)
+        self._retry.reset()
+
+    def _on_answer(self, msg) -> None:
+        now = time.perf_counter()
+        if not self.running:
+            return
+        if len(msg.position) == 2:
+            self.round_trips.append(now - self._sent_at)
+        self.send()
+
+
+def case_ik(kind: str, duration: float, bare: bool) -> dict[str, Any]:
+    context = Context()
+    rclpy.init(context=context)
+    client = IKClient(context)
+    spinner = Spinner(kind, [client], context)
+    with Children() as children:
+        children.start(kind, ['bare-ik' if bare else 'kinematics'])
+        spinner.spin_until(client.ready, 5.0)
+        spinner.spin_for(0.3)
+        client.running = True
+        client.send()
+        spinner.spin_for(0.3)
+        start = len(client.round_trips)
+        spinner.spin_for(duration)
+        client.running = False
+        rtts = sorted(client.round_trips[start:])
+    spinner.stop()
+    rclpy.try_shutdown(context=context)
+    if len(rtts) < 10:
+        raise RuntimeError(f'only {len(rtts)} IK answers received')
+    return {'p50_s': timing.percentile(rtts, 0.5), 'p99_s': timing.percentile(rtts, 0.99),
+            'round_trips': len(rtts)}
+
+
+CASES = {
+    'pingpong-1proc': lambda k, d: case_pingpong(k, d, two_processes=False),
+    'pingpong-2proc': lambda k, d: case_pingpong(k, d, two_processes=True),
+    'lockstep-1proc': case_lockstep_1proc,
+    'lockstep-2proc': case_lockstep_2proc,
+    'realtime-1khz': case_realtime,
+    'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
+    'ik-bare': lambda k, d: case_ik(k, d, bare=True),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description='one ROS benchmark case (see module docstring)')
+    parser.add_argument('case', choices=[*CASES, 'serve'])
+    parser.add_argument('--executor', choices=('single', 'events'), default='single')
+    parser.add_argument('--duration', type=float, default=3.0)
+    parser.add_argument('--nodes', default='', help='serve: comma-separated node names')
+    parser.add_argument('--overrides', default='{}', help='serve: JSON {node: {param: value}}')
+    args = parser.parse_args(argv)
+    if args.case == 'serve':
+        return serve(args.executor, args.nodes.split(','), json.loads(args.overrides))
+    try:
+        result = CASES[args.case](args.executor, args.duration)
+    except Exception as err:  # noqa: BLE001 - the harness reports it as a row
+        result = {'error': f'{type(err).__name__}: {err}'}
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,351 @@
+"""Bringup: the three nodes wired together move the simulated arm to a requested pose.
+
+In-process (one executor, lockstep), namespaced, parameter precedence, the executable in a
+subprocess driven from this process over DDS (the cross-process bar), and the launch file (which
+cannot run here: launch/launch_ros are not installed; it is executed against recording stand-ins).
+The end effector is measured from joint_states with the closed-form FK written here.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import py_compile
+import re
+import signal
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from arm2r import bringup
+from arm2r.ros_common import stamp_to_ns
+
+REPO = Path(__file__).resolve().parents[1]
+L1, L2 = 1.0, 0.8  # config/arm2r.yaml
+Q0 = (0.3, 0.9)  # the dynamics node's default initial_positions
+NS = 1_000_000_000
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+TARGET = (1.2, 0.6)
+#: The arm must be within 1 mm of a reachable target by this sim time after the request.
+SETTLE_SIM_S = 6.0
+
+
+def fk(q) -> tuple[float, float]:
+    return (L1 * math.cos(q[0]) + L2 * math.cos(q[0] + q[1]),
+            L1 * math.sin(q[0]) + L2 * math.sin(q[0] + q[1]))
+
+
+def distance_to(state: JointState, target) -> float:
+    q = dict(zip(state.name, state.position, strict=True))
+    x, y = fk((q['joint1'], q['joint2']))
+    return math.hypot(x - target[0], y - target[1])
+
+
+class Operator(Node):
+    """What a user does: request poses, watch joint_states and the IK answers."""
+
+    def __init__(self, context, namespace: str = '') -> None:
+        super().__init__('operator', context=context, namespace=namespace or None)
+        self.states: list[JointState] = []
+        self.answers: list[JointState] = []
+        self.clock: list[int] = []
+        self.request_pub = self.create_publisher(PoseStamped, 'kinematics/ik_request', RELIABLE)
+        self.create_subscription(JointState, 'joint_states', self.states.append, RELIABLE)
+        self.create_subscription(JointState, 'kinematics/ik_solution', self.answers.append,
+                                 RELIABLE)
+        self.create_subscription(
+            Clock, '/clock', lambda m: self.clock.append(stamp_to_ns(m.clock)), RELIABLE)
+
+    def request(self, x: float, y: float) -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = 'base_link'
+        msg.pose.position.x, msg.pose.position.y = float(x), float(y)
+        msg.pose.orientation.w = 1.0
+        self.request_pub.publish(msg)
+
+    def sim_now(self) -> int:
+        return stamp_to_ns(self.states[-1].header.stamp) if self.states else -1
+
+
+def _wait(executor, predicate, timeout: float, what: str) -> None:
+    assert spin_until(executor, predicate, timeout), f'timed out waiting for {what}'
+
+
+def _move_and_measure(executor, operator: Operator, target) -> int:
+    """Request ``target`` and return the sim time (ns after the request) the arm got within 1 mm.
+
+    Then let it run 0.5 s (sim) more and check it stays within 1 mm.
+    """
+    _wait(executor, lambda: operator.states, 10.0, 'joint_states')
+    _wait(executor, lambda: operator.request_pub.get_subscription_count() > 0, 10.0, 'matching')
+    start = operator.sim_now()
+    operator.request(*target)
+    _wait(executor, lambda: operator.states and distance_to(operator.states[-1], target) < 1e-3
+          or operator.sim_now() - start > SETTLE_SIM_S * NS, 60.0, 'the arm to move')
+    reached = operator.sim_now() - start
+    assert distance_to(operator.states[-1], target) < 1e-3, (
+        f'end effector {distance_to(operator.states[-1], target):.4f} m from the target after '
+        f'{reached / NS:.2f} s of sim time')
+    _wait(executor, lambda: operator.sim_now() - start > reached + NS // 2, 30.0, 'settling')
+    assert distance_to(operator.states[-1], target) < 1e-3
+    answers = [a for a in operator.answers if len(a.position)]
+    assert answers and fk(answers[-1].position) == pytest.approx(target, abs=1e-9)
+    return reached
+
+
+def _build(executor, ros_context, **kwargs):
+    nodes = bringup.build_nodes(context=ros_context, **kwargs)
+    for node in nodes:
+        executor.add_node(node)
+    return nodes
+
+
+# ----------------------------------------------------------------------------- in process
+
+def test_lockstep_ik_request_moves_the_arm_there(executor, ros_context):
+    dynamics, kinematics, controller = _build(executor, ros_context, lockstep=True)
+    assert dynamics.get_parameter('lockstep').value is True
+    assert dynamics.get_parameter('use_sim_time').value is False
+    assert kinematics.get_parameter('use_sim_time').value is True
+    assert controller.get_parameter('use_sim_time').value is True
+    assert controller.get_parameter('mode').value == 'joint'
+    operator = Operator(ros_context)
+    executor.add_node(operator)
+    reached = _move_and_measure(executor, operator, TARGET)
+    assert 0 < reached <= SETTLE_SIM_S * NS
+    # the controller held the initial pose until the request: the first states are at Q0
+    first = dict(zip(operator.states[0].name, operator.states[0].position, strict=True))
+    assert (first['joint1'], first['joint2']) == pytest.approx(Q0, abs=1e-2)
+    # /clock is the joint_states time base
+    assert operator.clock and max(operator.clock) >= stamp_to_ns(operator.states[0].header.stamp)
+
+    # an unreachable request: empty answer, the arm stays where it is
+    count = len(operator.answers)
+    operator.request(3.0, 0.0)
+    _wait(executor, lambda: len(operator.answers) > count, 10.0, 'the IK answer')
+    assert len(operator.answers[-1].position) == 0
+    assert kinematics.ik_unsolved['beyond_reach'] == 1
+    start = operator.sim_now()
+    _wait(executor, lambda: operator.sim_now() - start > NS // 2, 30.0, 'sim time')
+    assert distance_to(operator.states[-1], TARGET) < 1e-3
+
+
+def test_namespaced_bringup_uses_the_same_relative_wiring(executor, ros_context):
+    nodes = _build(executor, ros_context, lockstep=True, namespace='/left_arm')
+    assert [n.get_fully_qualified_name() for n in nodes] == [
+        '/left_arm/dynamics', '/left_arm/kinematics', '/left_arm/torque_controller']
+    # the YAML's /** section reached all three under the namespace (b1: 0.05, default 0.0)
+    assert all(n.get_parameter('b1').value == 0.05 for n in nodes)
+    operator = Operator(ros_context, namespace='/left_arm')
+    executor.add_node(operator)
+    target = (-0.4, 1.3)
+    _move_and_measure(executor, operator, target)
+    # nothing leaked to the root namespace
+    assert [n for n in nodes[2].get_publisher_names_and_types_by_node(
+        'torque_controller', '/left_arm') if n[0].startswith('/effort_controller')] == []
+
+
+def test_user_parameters_win_over_the_package_yaml(ros_context, tmp_path):
+    user = tmp_path / 'mine.yaml'
+    user.write_text('/**:\n  ros__parameters:\n    l2: 0.7\n'
+                    'kinematics:\n  ros__parameters:\n    branch: up\n')
+    nodes = bringup.build_nodes(
+        context=ros_context, ros_args=['--params-file', str(user), '-p', 'dynamics:dt:=0.002'],
+        overrides={'torque_controller': {'kp': [80.0, 40.0]}, '/**': {'b2': 0.1}})
+    try:
+        dynamics, kinematics, controller = nodes
+        assert [n.get_parameter('l2').value for n in nodes] == [0.7, 0.7, 0.7]
+        assert [n.get_parameter('b2').value for n in nodes] == [0.1, 0.1, 0.1]
+        assert [n.get_parameter('b1').value for n in nodes] == [0.05, 0.05, 0.05]  # package
+        assert kinematics.get_parameter('branch').value == 'up'
+        assert dynamics.get_parameter('dt').value == 0.002
+        assert list(controller.get_parameter('kp').value) == [80.0, 40.0]
+        assert kinematics.config.arm.l2 == 0.7
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
+def test_invalid_parameter_fails_cleanly_and_builds_nothing(ros_context):
+    with pytest.raises(ValueError, match='branch'):
+        bringup.build_nodes(context=ros_context, overrides={'kinematics': {'branch': 'left'}})
+    with pytest.raises(ValueError, match='unknown node'):
+        bringup.build_nodes(context=ros_context, overrides={'kinematic': {'branch': 'up'}})
+
+
+def test_config_file_and_ros_arguments():
+    assert bringup.config_file() == REPO / 'config' / 'arm2r.yaml'
+    argv = ['bringup', '--lockstep', '--ros-args', '-p', 'a:=1', '--', 'x', '--ros-args', '-r',
+            '__ns:=/n']
+    assert bringup.ros_arguments(argv) == ['-p', 'a:=1', '-r', '__ns:=/n']
+
+
+# ----------------------------------------------------------------------------- executable
+
+def _bringup_cmd(*args: str) -> list[str]:
+    return [sys.executable, '-m', 'arm2r.bringup', *args]
+
+
+def test_help_exits_0():
+    result = subprocess.run(_bringup_cmd('--help'), capture_output=True, text=True, timeout=60,
+                            cwd=REPO)
+    assert result.returncode == 0, result.stderr
+    assert 'usage' in result.stdout.lower() and '--lockstep' in result.stdout
+    assert 'kinematics/ik_request' in result.stdout
+
+
+def test_invalid_start_up_parameter_is_one_line_exit_1():
+    result = subprocess.run(_bringup_cmd('--ros-args', '-p', 'kinematics:branch:=left'),
+                            capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error:') and 'branch' in lines[0], lines
+
+
+def _call(executor, client, request, timeout: float = 10.0):
+    _wait(executor, client.service_is_ready, timeout, f'service {client.srv_name}')
+    future = client.call_async(request)
+    _wait(executor, future.done, timeout, f'the answer of {client.srv_name}')
+    return future.result()
+
+
+def test_bringup_process_driven_from_another_process(executor, ros_context):
+    """The executable runs in its own process; this one requests, watches, resets, configures."""
+    process = subprocess.Popen(
+        _bringup_cmd('--ros-args', '-p', 'dynamics:real_time_factor:=4.0'),
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        operator = Operator(ros_context)
+        executor.add_node(operator)
+        _wait(executor, lambda: len(operator.states) > 5 and len(operator.clock) > 5, 30.0,
+              'joint_states and /clock from the bringup process')
+        assert operator.clock == sorted(operator.clock)
+        get_params = operator.create_client(GetParameters, '/dynamics/get_parameters')
+        value = _call(executor, get_params, GetParameters.Request(names=['real_time_factor']))
+        assert value.values[0].double_value == 4.0  # the user's -p reached the node
+
+        _move_and_measure(executor, operator, TARGET)
+
+        reset = operator.create_client(Trigger, '/dynamics/reset')
+        assert _call(executor, reset, Trigger.Request()).success
+        before = operator.sim_now()
+
+        def back_at_start():
+            if operator.sim_now() <= before:
+                return False
+            q = dict(zip(operator.states[-1].name, operator.states[-1].position, strict=True))
+            return math.dist((q['joint1'], q['joint2']), Q0) < 0.05
+
+        _wait(executor, back_at_start, 10.0, 'the reset state')
+        assert operator.clock == sorted(operator.clock)  # reset never turns time back
+
+        set_params = operator.create_client(SetParameters, '/kinematics/set_parameters')
+        bad = _call(executor, set_params, SetParameters.Request(
+            parameters=[Parameter('branch', value='left').to_parameter_msg()]))
+        assert not bad.results[0].successful and 'branch' in bad.results[0].reason
+        good = _call(executor, set_params, SetParameters.Request(
+            parameters=[Parameter('branch', value='up').to_parameter_msg()]))
+        assert good.results[0].successful
+        get_kin = operator.create_client(GetParameters, '/kinematics/get_parameters')
+        value = _call(executor, get_kin, GetParameters.Request(names=['branch']))
+        assert value.values[0].string_value == 'up'
+        # the new branch is used: the answer to the next request has q2 <= 0
+        count = len(operator.answers)
+        operator.request(*TARGET)
+        _wait(executor, lambda: len(operator.answers) > count, 10.0, 'the IK answer')
+        assert operator.answers[-1].position[1] < 0.0
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            _out, err = process.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            _out, err = process.communicate()
+    assert process.returncode == 0, err[-2000:]
+    assert 'Traceback' not in err
+
+
+# ----------------------------------------------------------------------------- launch file
+
+LAUNCH_FILE = REPO / 'launch' / 'arm2r.launch.py'
+
+
+def _console_scripts() -> dict[str, str]:
+    text = (REPO / 'setup.py').read_text()
+    return dict(re.findall(r"'(\w+) = (arm2r\.\w+):main'", text))
+
+
+def test_launch_file_compiles(tmp_path):
+    py_compile.compile(str(LAUNCH_FILE), doraise=True, cfile=str(tmp_path / 'launch.pyc'))
+
+
+def test_launch_file_wiring(monkeypatch):
+    """Run generate_launch_description against stand-ins for launch / launch_ros."""
+
+    class Recorded:
+        kind = ''
+
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    def kind(name: str) -> type:
+        return type(name, (Recorded,), {'kind': name})
+
+    modules = {
+        'launch': {'LaunchDescription': kind('LaunchDescription')},
+        'launch.actions': {'DeclareLaunchArgument': kind('DeclareLaunchArgument')},
+        'launch.substitutions': {'LaunchConfiguration': kind('LaunchConfiguration')},
+        'launch_ros': {},
+        'launch_ros.actions': {'Node': kind('Node')},
+        'launch_ros.parameter_descriptions': {'ParameterValue': kind('ParameterValue')},
+        'ament_index_python': {},
+        'ament_index_python.packages': {
+            'get_package_share_directory': lambda pkg: str(REPO) if pkg == 'arm2r' else 1 / 0},
+    }
+    for name, attributes in modules.items():
+        module = types.ModuleType(name)
+        module.__dict__.update(attributes)
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location('arm2r_launch', LAUNCH_FILE)
+    launch_module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(launch_module)
+    description = launch_module.generate_launch_description()
+
+    entities = description.args[0]
+    arguments = {e.args[0]: e for e in entities if e.kind == 'DeclareLaunchArgument'}
+    assert set(arguments) == {'namespace', 'lockstep'}
+    nodes = {e.kwargs['name']: e.kwargs for e in entities if e.kind == 'Node'}
+    assert set(nodes) == {'dynamics', 'kinematics', 'torque_controller',
+                          'robot_state_publisher'}
+    scripts = _console_scripts()
+    for name in ('dynamics', 'kinematics', 'torque_controller'):
+        node = nodes[name]
+        assert node['package'] == 'arm2r'
+        module = scripts[node['executable']]  # an installed executable
+        assert (REPO / (module.replace('.', '/') + '.py')).is_file()
+        params_file, overrides = node['parameters']
+        assert Path(params_file) == REPO / 'config' / 'arm2r.yaml' and Path(params_file).is_file()
+        assert overrides['use_sim_time'] is (name != 'dynamics')
+        namespace = node['namespace']
+        assert namespace.kind == 'LaunchConfiguration' and namespace.args == ('namespace',)
+    lockstep = nodes['dynamics']['parameters'][1]['lockstep']
+    assert lockstep.args[0].args == ('lockstep',) and lockstep.kwargs == {'value_type': bool}
+    assert nodes['torque_controller']['parameters'][1]['mode'] == 'joint'
+    remap_from, remap_to = bringup.IK_TO_CONTROLLER.split(':=')
+    assert nodes['torque_controller']['remappings'] == [(remap_from, remap_to)]
+    rsp = nodes['robot_state_publisher']
+    assert rsp['package'] == rsp['executable'] == 'robot_state_publisher'
+    assert rsp['parameters'][0]['robot_description'] == (REPO / 'urdf' / 'arm2r.urdf').read_text()
+    assert rsp['parameters'][0]['use_sim_time'] is True

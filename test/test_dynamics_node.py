@@ -1,0 +1,414 @@
+"""The dynamics simulator node: trajectories equal arm2r.dynamics.simulate, services, watchdog,
+input rejection, parameters, start-up errors, and a second process over DDS.
+
+Expected trajectories come from the numeric core (:func:`arm2r.dynamics.simulate`), which the
+node must reproduce sample by sample; the node is never used to compute its own expectation.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Log
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from arm2r.dynamics import simulate
+from arm2r.dynamics_node import DynamicsNode
+from arm2r.model import ArmParams
+
+NS = 1_000_000_000
+Q0 = (0.3, 0.9)  # the documented default initial_positions
+_ns_counter = itertools.count()
+RELIABLE10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Probe(Node):
+    """The test's side of the topics: records joint_states and /clock, answers with commands."""
+
+    def __init__(self, context, namespace: str) -> None:
+        super().__init__('probe', context=context, namespace=namespace)
+        self.states: list[tuple[int, tuple, tuple, tuple]] = []
+        self.names: list[list[str]] = []
+        self.clock: list[int] = []
+        #: answer(stamp_ns) -> list of commands (each a list of floats) to send for that state
+        self.answer = None
+        self.cmd_pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                             RELIABLE10)
+        self.create_subscription(JointState, 'joint_states', self._on_state, RELIABLE10)
+        self.create_subscription(Clock, '/clock', self._on_clock, RELIABLE10)
+        self.srv = {
+            'reset': self.create_client(Trigger, 'dynamics/reset'),
+            'pause': self.create_client(SetBool, 'dynamics/pause'),
+            'step': self.create_client(Trigger, 'dynamics/step'),
+        }
+
+    def _on_state(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        self.states.append((stamp, tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)))
+        self.names.append(list(msg.name))
+        if self.answer is not None:
+            for command in self.answer(stamp):
+                self.send(command)
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock.append(msg.clock.sec * NS + msg.clock.nanosec)
+
+    def send(self, values) -> None:
+        msg = Float64MultiArray()
+        msg.data = [float(v) for v in values]
+        self.cmd_pub.publish(msg)
+
+
+def call(executor, client, request, timeout: float = 5.0):
+    assert spin_until(executor, client.service_is_ready, timeout), 'service not available'
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout), 'no service response'
+    return future.result()
+
+
+def setup(executor, ros_context, **params):
+    """A dynamics node and a probe in a fresh namespace, matched both ways."""
+    namespace = f'/dyn_test_{os.getpid()}_{next(_ns_counter)}'
+    probe = Probe(ros_context, namespace)
+    executor.add_node(probe)
+    node = DynamicsNode(context=ros_context, namespace=namespace,
+                        parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    executor.add_node(node)
+    js_pub = next(p for p in node.publishers if p.topic_name.endswith('/joint_states'))
+    assert spin_until(executor, lambda: js_pub.get_subscription_count() > 0
+                      and probe.cmd_pub.get_subscription_count() > 0)
+    return node, probe
+
+
+def reference(p: ArmParams, tau, n_periods: int, steps: int = 10, q0=Q0, qd0=(0.0, 0.0),
+              method: str = 'rk4'):
+    q, qd = simulate(p, np.array(q0), np.array(qd0), np.array(tau, dtype=float), 0.001,
+                     n_periods * steps, method=method)
+    return q[::steps], qd[::steps]
+
+
+def assert_matches(states, t0_ns: int, q_ref, qd_ref, period_ns: int = 10_000_000) -> None:
+    """Every recorded state at t0 + k period equals reference row k to 1e-9."""
+    checked = 0
+    for stamp, pos, vel, _ in states:
+        k, rest = divmod(stamp - t0_ns, period_ns)
+        if k < 0:
+            continue
+        assert rest == 0, f'stamp {stamp} is not on the publish grid'
+        np.testing.assert_allclose(pos, q_ref[k], rtol=0, atol=1e-9, err_msg=f'q at k={k}')
+        np.testing.assert_allclose(vel, qd_ref[k], rtol=0, atol=1e-9, err_msg=f'qd at k={k}')
+        checked += 1
+    assert checked >= len(q_ref) - 1
+
+
+def stamps_of(states):
+    return [s[0] for s in states]
+
+
+def test_free_fall_in_lockstep_equals_simulate(executor, ros_context):
+    # No controller: the lockstep timeout advances each period with zero torque.
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.001,
+                        b1=0.1, fc2=0.05)
+    n = 40
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= n * 10_000_000)
+    stamps = stamps_of(probe.states)
+    assert stamps == list(range(stamps[0], stamps[-1] + 1, 10_000_000)), 'a period was skipped'
+    assert stamps[0] <= 10_000_000  # t = 0 published at start (seen unless before matching)
+    q_ref, qd_ref = reference(ArmParams(b1=0.1, fc2=0.05), (0.0, 0.0), n)
+    assert_matches(probe.states, 0, q_ref, qd_ref)
+    assert all(s[3] == (0.0, 0.0) for s in probe.states)
+    assert probe.names[0] == ['joint1', 'joint2']
+    # the arm really fell (the comparison is not between two constant states)
+    assert abs(probe.states[-1][1][0] - Q0[0]) > 0.05
+
+
+def test_constant_torque_is_saturated_and_equals_simulate(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    command = (80.0, -3.0)  # tau1_max = 50 N m by default
+    # Nothing advances before the reset (no answers, long timeout): the only earlier state is
+    # t = 0, the reset state is at t0 = one period, and the probe answers from there on.
+    t0 = 10**7
+    probe.answer = lambda stamp: [command] if stamp >= t0 else []
+    reset = call(executor, probe.srv['reset'], Trigger.Request())
+    assert reset.success and 't = 0.01 s' in reset.message
+    n = 30
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t0 + n * 10**7)
+    after = [s for s in probe.states if s[0] >= t0]
+    assert after[0][0] == t0 and after[0][1] == Q0 and after[0][3] == (0.0, 0.0)
+    assert all(s[3] == (50.0, -3.0) for s in after[1:]), 'effort shows the saturated torque'
+    q_ref, qd_ref = reference(ArmParams(), command, n)  # simulate saturates as the node must
+    assert_matches(after, t0, q_ref, qd_ref)
+    q_unsat, _ = simulate(ArmParams(tau1_max=1e3), np.array(Q0), np.zeros(2),
+                          np.array(command), 0.001, 300)
+    assert abs(q_unsat[-1][0] - q_ref[-1][0]) > 1e-3  # saturation made a difference
+
+
+def test_clock_equals_stamps_and_time_is_monotonic_across_reset(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.001)
+    assert spin_until(executor, lambda: len(probe.states) >= 15)
+    reset = call(executor, probe.srv['reset'], Trigger.Request())
+    assert reset.success and 'reset' in reset.message
+    assert spin_until(executor, lambda: len(probe.states) >= 30)
+    stamps = stamps_of(probe.states)
+    assert all(b > a for a, b in itertools.pairwise(stamps)), 'stamps strictly increase'
+    # the reset state (the only exact initial state after t = 0) is published one period after
+    # the last state before it: time jumped forward by one period, never back
+    i = next(i for i, s in enumerate(probe.states) if s[0] > 0 and s[1] == Q0)
+    assert probe.states[i][2] == (0.0, 0.0) and probe.states[i][3] == (0.0, 0.0)
+    assert i >= 14 and stamps[i] == stamps[i - 1] + 10**7
+    assert probe.states[i - 1][1] != Q0
+    assert stamps == list(range(stamps[0], stamps[-1] + 1, 10**7))
+    # after the reset the arm falls again from the initial state, as from t = 0
+    after = probe.states[i:]
+    q_ref, qd_ref = reference(ArmParams(), (0.0, 0.0), len(after) - 1)
+    assert_matches(after, stamps[i], q_ref, qd_ref)
+    assert spin_until(executor, lambda: probe.clock and probe.clock[-1] >= stamps[-1])
+    assert set(stamps) <= set(probe.clock)
+    assert all(b > a for a, b in itertools.pairwise(probe.clock))
+
+
+def test_pause_step_and_resume_free_running(executor, ros_context):
+    node, probe = setup(executor, ros_context, real_time_factor=5.0)
+    refused = call(executor, probe.srv['step'], Trigger.Request())
+    assert not refused.success and 'not paused' in refused.message
+    assert spin_until(executor, lambda: len(probe.states) >= 5)
+    paused = call(executor, probe.srv['pause'], SetBool.Request(data=True))
+    assert paused.success and node.paused
+    # drain what was in flight, then nothing more arrives while paused
+    spin_until(executor, lambda: False, timeout=0.1)
+    count, t_pause = len(probe.states), node.sim_time_ns
+    spin_until(executor, lambda: False, timeout=0.3)
+    assert len(probe.states) == count and node.sim_time_ns == t_pause
+    stepped = call(executor, probe.srv['step'], Trigger.Request())
+    assert stepped.success
+    assert spin_until(executor, lambda: len(probe.states) == count + 1)
+    assert probe.states[-1][0] == t_pause + 10**7
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert len(probe.states) == count + 1
+    resumed = call(executor, probe.srv['pause'], SetBool.Request(data=False))
+    assert resumed.success and not node.paused
+    assert spin_until(executor, lambda: len(probe.states) >= count + 5)
+
+
+def test_watchdog_zeroes_torque_after_command_timeout_and_logs_once(executor, ros_context):
+    # lockstep_timeout >> the probe's answer delay, so each answer pairs with its state
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.02,
+                        command_timeout=0.05)
+    logs: list[str] = []
+    logger_name = node.get_logger().name
+    probe.create_subscription(
+        Log, '/rosout', lambda m: logs.append(m.msg) if m.name == logger_name else None,
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    answered: list[int] = []
+    stop_ns = 20 * 10**7  # the probe answers states before 0.2 s sim, then goes silent
+
+    def answer(stamp):
+        if stamp < stop_ns:
+            answered.append(stamp)
+            return [(1.0, 0.5)]
+        return []
+    probe.answer = answer
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= 40 * 10**7)
+    assert spin_until(executor, lambda: any('commands resumed' not in m and 'watchdog' in m
+                                            for m in logs))
+    last_command = max(answered)
+    efforts = {s[0]: s[3] for s in probe.states}
+    # the held command acts for command_timeout (5 periods) after it arrived, then zero torque
+    for k in range(1, 6):
+        assert efforts[last_command + k * 10**7] == (1.0, 0.5)
+    for k in range(6, 15):
+        assert efforts[last_command + k * 10**7] == (0.0, 0.0)
+    assert node.watchdog_timed_out
+    spin_until(executor, lambda: False, timeout=0.2)
+    timeouts = [m for m in logs if 'watchdog: no valid command' in m]
+    assert len(timeouts) == 1, logs
+    # commands resume: logged, torque back; a second silence is a second episode, logged again
+    t_resume = probe.states[-1][0]
+    probe.answer = lambda stamp: [(1.0, 0.5)] if stamp < t_resume + 5 * 10**7 else []
+    probe.send((1.0, 0.5))
+    assert spin_until(executor, lambda: any('commands resumed' in m for m in logs))
+    assert spin_until(executor, lambda: len(
+        [m for m in logs if 'watchdog: no valid command' in m]) == 2)
+
+
+def test_bad_commands_are_rejected_counted_and_change_nothing(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    command = (4.0, 2.0)
+    bad = [[math.nan, 1.0], [1.0, math.inf], [-math.inf, 0.0], [1.0, 2.0, 3.0], [], [5.0]]
+    t0 = 10**7  # the reset state (see test_constant_torque_is_saturated_and_equals_simulate)
+    probe.answer = lambda stamp: bad + [command] if stamp >= t0 else []
+    assert call(executor, probe.srv['reset'], Trigger.Request()).success
+    n = 20
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t0 + n * 10**7)
+    after = [s for s in probe.states if s[0] >= t0]
+    # one advance per valid command only: every state on the grid, none skipped
+    assert stamps_of(after) == list(range(t0, after[-1][0] + 1, 10**7))
+    q_ref, qd_ref = reference(ArmParams(), command, n)
+    assert_matches(after, t0, q_ref, qd_ref)
+    assert all(s[3] == command for s in after[1:])
+    rejections = node.diagnostics.rejections
+    answered = len([s for s in probe.states if s[0] >= t0])
+    topic = 'effort_controller/commands'
+    assert rejections[f'{topic}: non-finite effort'] >= 3 * (answered - 1)
+    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 3'] >= answered - 1
+    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 0'] >= answered - 1
+    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 1'] >= answered - 1
+    # /diagnostics reports them
+    diags = []
+    from diagnostic_msgs.msg import DiagnosticArray
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    assert spin_until(executor, lambda: any(
+        st.name == node.get_fully_qualified_name() for d in diags for st in d.status))
+    status = next(st for d in diags for st in d.status
+                  if st.name == node.get_fully_qualified_name())
+    values = {kv.key: kv.value for kv in status.values}
+    assert int(values['rejected_inputs']) >= 6 * (answered - 1)
+    assert values['mode'] == 'lockstep' and values['watchdog'] == 'ok'
+    assert int(values['physics_steps']) >= 10 * n
+    assert float(values['sim_time']) >= n * 0.01 and 'real_time_factor' in values
+
+
+def test_hard_stop_at_q2_limit(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0,
+                        q2_max=1.2, tau2_max=100.0)
+    command = (0.0, 100.0)
+    t0 = 10**7  # the reset state (see test_constant_torque_is_saturated_and_equals_simulate)
+    probe.answer = lambda stamp: [command] if stamp >= t0 else []
+    assert call(executor, probe.srv['reset'], Trigger.Request()).success
+    n = 40
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t0 + n * 10**7)
+    after = [s for s in probe.states if s[0] >= t0]
+    assert all(math.isfinite(v) for s in after for v in s[1] + s[2] + s[3])
+    assert all(s[1][1] <= 1.2 for s in after)
+    at_stop = [s for s in after if s[1][1] == 1.2]
+    assert len(at_stop) > 10, 'q2 reached the stop and stayed'
+    assert all(s[2][1] == 0.0 for s in at_stop), 'the outward velocity is zeroed'
+    q_ref, qd_ref = reference(ArmParams(q2_max=1.2, tau2_max=100.0), command, n)
+    assert_matches(after, t0, q_ref, qd_ref)
+
+
+def test_runtime_parameters_rejected_or_applied_from_the_next_step(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
+    before = node.config
+    for name, value, reason in [
+            ('dt', -1.0, ''), ('dt', 0.0, ''),
+            ('publish_rate', 1e7, ''), ('publish_rate', 300.0, 'whole number'),
+            ('l1', -0.5, ''), ('r1', 5.0, "'r1'"),
+            ('initial_positions', [0.3, 4.0], 'outside its limits'),
+            ('integrator', 'euler', 'not one of'), ('command_timeout', math.nan, ''),
+            ('joint_names', ['a', 'b'], ''), ('publish_clock', False, '')]:
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, (name, value)
+        assert result.reason and reason in result.reason, (name, value, result.reason)
+    assert node.config == before
+    assert node.get_parameter('dt').value == 0.001
+    assert node.get_parameter('l1').value == 1.0
+
+    # accepted: the model change acts from the next step
+    probe.states.clear()
+    for _ in range(5):
+        assert call(executor, probe.srv['step'], Trigger.Request()).success
+    assert node.set_parameters([Parameter('m2', value=2.0), Parameter('b1', value=0.3)])[0] \
+        .successful
+    assert node.config.arm.m2 == 2.0 and node.config.arm.I2 == pytest.approx(2.0 * 0.8**2 / 12)
+    for _ in range(5):
+        assert call(executor, probe.srv['step'], Trigger.Request()).success
+    assert spin_until(executor, lambda: len(probe.states) == 10)
+    q_a, qd_a = reference(ArmParams(), (0.0, 0.0), 5)
+    q_b, qd_b = reference(ArmParams(m2=2.0, b1=0.3), (0.0, 0.0), 5, q0=q_a[5], qd0=qd_a[5])
+    t0 = probe.states[0][0] - 10**7
+    np.testing.assert_allclose([s[1] for s in probe.states],
+                               np.vstack([q_a[1:], q_b[1:]]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose([s[2] for s in probe.states],
+                               np.vstack([qd_a[1:], qd_b[1:]]), rtol=0, atol=1e-9)
+    assert stamps_of(probe.states) == [t0 + k * 10**7 for k in range(1, 11)]
+
+
+def test_symplectic_euler_integrator_equals_simulate(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.001,
+                        integrator='symplectic_euler', dt=0.002, publish_rate=50.0)
+    n = 10
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= n * 2 * 10**7)
+    q, qd = simulate(ArmParams(), np.array(Q0), np.zeros(2), np.zeros(2), 0.002, n * 10,
+                     method='symplectic_euler')
+    assert_matches(probe.states, 0, q[::10], qd[::10], period_ns=2 * 10**7)
+
+
+def _run(args, timeout=30.0):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+
+
+@pytest.mark.parametrize('param, message', [
+    ('dt:=-1.0', 'dt'), ('publish_rate:=300.0', 'whole number'),
+    ('initial_positions:=[0.0,5.0]', 'outside its limits')])
+def test_invalid_start_up_parameter_exits_1_with_one_line(param, message):
+    code = ('import sys; from arm2r.dynamics_node import main; '
+            f'sys.exit(main(["dynamics_node", "--ros-args", "-p", "{param}"]))')
+    result = _run(['-c', code])
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0] and 'Traceback' not in result.stderr
+
+
+def test_help_exits_0_and_lists_parameters():
+    result = _run(['-m', 'arm2r.dynamics_node', '--help'])
+    assert result.returncode == 0, result.stderr
+    assert 'usage' in result.stdout
+    for name in ('publish_rate', 'lockstep_timeout', 'command_timeout', 'integrator', 'l1'):
+        assert name in result.stdout
+
+
+def test_second_process_over_dds(executor, ros_context):
+    namespace = f'/dyn_xproc_{os.getpid()}'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'arm2r.dynamics_node', '--ros-args', '-r', f'__ns:={namespace}',
+         '-p', 'real_time_factor:=2.0'],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = Probe(ros_context, namespace)
+        executor.add_node(probe)
+        reset = call(executor, probe.srv['reset'], Trigger.Request(), timeout=20.0)
+        assert reset.success
+        assert spin_until(executor, lambda: any(s[1] == Q0 for s in probe.states), 5.0)
+        assert spin_until(executor, lambda: len(probe.states) >= 5 and len(probe.clock) >= 5)
+        assert spin_until(executor, lambda: probe.clock[-1] >= probe.states[-1][0])
+        assert set(stamps_of(probe.states)) <= set(probe.clock)
+        params = AsyncParameterClient(probe, f'{namespace}/dynamics')
+        assert params.wait_for_services(timeout_sec=10.0)
+        future = params.set_parameters([Parameter('b1', value=0.2),
+                                        Parameter('dt', value=-1.0)])
+        assert spin_until(executor, future.done)
+        ok, bad = future.result().results
+        assert ok.successful and not bad.successful and bad.reason
+        future = params.get_parameters(['b1', 'dt'])
+        assert spin_until(executor, future.done)
+        assert [v.double_value for v in future.result().values] == [0.2, 0.001]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, stderr = proc.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise
+    assert proc.returncode == 0, stderr
+    assert 'Traceback' not in stderr

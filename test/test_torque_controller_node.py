@@ -1,0 +1,501 @@
+"""TorqueControllerNode in-process: joint states in from a test publisher, commands captured.
+
+Expected torques are written out by hand here (the notes' absolute-angle statics and the
+gravity torque dV/dq), not computed with arm2r.control.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from arm2r.model import ArmParams
+from arm2r.ros_common import ns_to_stamp
+from arm2r.torque_controller_node import ControllerConfig, TorqueControllerNode
+
+S = 1_000_000_000
+ARM = ArmParams()  # the node's default arm model: l1 = 1, l2 = 0.8, m1 = 1, m2 = 0.8, rods
+KP, KD = (100.0, 50.0), (25.0, 6.0)  # the node's default gains
+_namespaces = itertools.count()
+
+
+# --------------------------------------------------------------------------- hand formulas
+
+def statics(q, force, p: ArmParams = ARM) -> np.ndarray:
+    th1, th2 = q[0], q[0] + q[1]
+    fx, fy = force
+    t1 = -p.l1 * fx * math.sin(th1) + p.l1 * fy * math.cos(th1)
+    t2 = -p.l2 * fx * math.sin(th2) + p.l2 * fy * math.cos(th2)
+    return np.array([t1 + t2, t2])
+
+
+def gravity(q, p: ArmParams = ARM) -> np.ndarray:
+    gx, gy = p.gravity
+    th1, th2 = q[0], q[0] + q[1]
+    a = -gx * math.sin(th1) + gy * math.cos(th1)
+    b = -gx * math.sin(th2) + gy * math.cos(th2)
+    return np.array([-p.m1 * p.r1 * a - p.m2 * (p.l1 * a + p.r2 * b), -p.m2 * p.r2 * b])
+
+
+def end_effector(q, p: ArmParams = ARM) -> tuple[float, float]:
+    th1, th2 = q[0], q[0] + q[1]
+    return (p.l1 * math.cos(th1) + p.l2 * math.cos(th2),
+            p.l1 * math.sin(th1) + p.l2 * math.sin(th2))
+
+
+def hold_torque(q, qd, q_hold) -> np.ndarray:
+    return np.array([KP[i] * (q_hold[i] - q[i]) - KD[i] * qd[i] for i in (0, 1)]) + gravity(q)
+
+
+# --------------------------------------------------------------------------- rig
+
+class Rig:
+    """A controller (in its own namespace) and a peer node: state/target publishers, capture."""
+
+    def __init__(self, executor, context, **params) -> None:
+        params.setdefault('use_sim_time', True)
+        ns = f'/tc_test_{next(_namespaces)}'
+        self.executor = executor
+        self.controller = TorqueControllerNode(
+            context=context, namespace=ns,
+            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.peer = Node('tc_test_peer', namespace=ns, context=context)
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.state_pub = self.peer.create_publisher(JointState, 'joint_states', reliable)
+        self.wrench_pub = self.peer.create_publisher(
+            WrenchStamped, 'torque_controller/target_wrench', reliable)
+        self.joints_pub = self.peer.create_publisher(
+            JointState, 'torque_controller/target_joints', reliable)
+        self.pose_pub = self.peer.create_publisher(
+            PoseStamped, 'torque_controller/target_pose', reliable)
+        self.commands: list[list[float]] = []
+        self.peer.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                      lambda m: self.commands.append(list(m.data)), reliable)
+        self.diagnostics: list[DiagnosticStatus] = []
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        executor.add_node(self.controller)
+        executor.add_node(self.peer)
+        pubs = (self.state_pub, self.wrench_pub, self.joints_pub, self.pose_pub)
+        assert spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs)
+                          and self.controller._command_pub.get_subscription_count() >= 1)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.diagnostics += [s for s in msg.status
+                             if s.name == self.controller.get_fully_qualified_name()]
+
+    def state(self, q, qd=(0.0, 0.0), t_ns: int = 0, names=('joint1', 'joint2')) -> np.ndarray:
+        """Publish a joint state; return the one command that answers it."""
+        n = len(self.commands)
+        self.state_pub.publish(joint_state(q, qd, t_ns, names))
+        assert spin_until(self.executor, lambda: len(self.commands) > n), 'no command'
+        assert len(self.commands) == n + 1
+        return np.array(self.commands[-1])
+
+    def rejected(self, publish, topic: str, reason_part: str) -> None:
+        """Publish a bad input; it must be rejected once under ``topic`` naming the problem."""
+        before = self.controller.diagnostics.rejected_total
+        n = len(self.commands)
+        publish()
+        assert spin_until(self.executor,
+                          lambda: self.controller.diagnostics.rejected_total > before)
+        assert self.controller.diagnostics.rejected_total == before + 1
+        keys = [k for k in self.controller.diagnostics.rejections if k.startswith(topic)]
+        assert any(reason_part in k for k in keys), keys
+        assert len(self.commands) == n
+
+    def target(self, publish) -> None:
+        """Publish a target and spin until the controller holds it (pending)."""
+        before = self.controller.pending_targets
+        publish()
+        assert spin_until(self.executor, lambda: self.controller.pending_targets > before)
+
+    def wrench(self, fx: float, fy: float, t_ns: int = 0, **fields) -> WrenchStamped:
+        msg = WrenchStamped()
+        msg.header.stamp = ns_to_stamp(t_ns)
+        msg.header.frame_id = fields.pop('frame_id', 'base_link')
+        msg.wrench.force.x, msg.wrench.force.y = fx, fy
+        for name, value in fields.items():
+            part, axis = name.split('_')
+            setattr(getattr(msg.wrench, part), axis, value)
+        return msg
+
+    def param(self, **values):
+        results = self.controller.set_parameters([Parameter(k, value=v)
+                                                  for k, v in values.items()])
+        return results[0]
+
+
+def joint_state(q, qd=(0.0, 0.0), t_ns: int = 0, names=('joint1', 'joint2')) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(t_ns)
+    msg.name = list(names)
+    msg.position = [float(v) for v in q]
+    msg.velocity = [float(v) for v in qd]
+    return msg
+
+
+def pose(x: float, y: float, t_ns: int = 0, frame_id: str = 'base_link') -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_stamp(t_ns)
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y = x, y
+    return msg
+
+
+@pytest.fixture
+def rig_factory(executor, ros_context):
+    return lambda **params: Rig(executor, ros_context, **params)
+
+
+# --------------------------------------------------------------------------- modes
+
+def test_wrench_mode_publishes_jt_f_plus_gravity(rig_factory):
+    rig = rig_factory(mode='wrench')
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(3.0, -7.5)))
+    for k, q in enumerate([(0.3, 0.9), (-1.2, 2.0), (2.5, -0.4), (0.0, 0.0)]):
+        tau = rig.state(q, (0.4, -0.2), t_ns=k * 10_000_000)
+        np.testing.assert_allclose(tau, statics(q, (3.0, -7.5)) + gravity(q), rtol=0, atol=1e-12)
+    assert rig.param(gravity_compensation=False).successful
+    tau = rig.state((0.7, 0.1), t_ns=50_000_000)
+    np.testing.assert_allclose(tau, statics((0.7, 0.1), (3.0, -7.5)), rtol=0, atol=1e-12)
+
+
+def test_one_command_per_joint_state(rig_factory):
+    rig = rig_factory()
+    for k in range(40):
+        rig.state((0.3 + 0.001 * k, 0.9), t_ns=k * 10_000_000)
+    spin_until(rig.executor, lambda: False, timeout=0.2)  # nothing else may arrive
+    assert len(rig.commands) == 40
+    assert rig.controller.commands_published == rig.controller.states_processed == 40
+
+
+def test_joint_mode_holds_the_first_position(rig_factory):
+    rig = rig_factory()
+    first = (0.3, 0.9)
+    np.testing.assert_allclose(rig.state(first), gravity(first), atol=1e-12)
+    q, qd = (0.35, 0.8), (0.1, -0.3)
+    np.testing.assert_allclose(rig.state(q, qd, t_ns=10_000_000), hold_torque(q, qd, first),
+                               atol=1e-12)
+
+
+def test_mode_switch_at_runtime_holds_then_follows_the_new_mode(rig_factory):
+    rig = rig_factory()
+    q0 = (0.3, 0.9)
+    rig.state(q0, t_ns=0)
+    # A wrench target while in joint mode is scheduled but ignored when it takes effect.
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(5.0, 5.0)))
+    np.testing.assert_allclose(rig.state(q0, t_ns=10_000_000), gravity(q0), atol=1e-12)
+    assert rig.param(mode='wrench').successful
+    assert rig.controller.mode == 'wrench'
+    # Hold the pose measured at the switch, until a wrench takes effect after it.
+    q1 = (0.31, 0.88)
+    np.testing.assert_allclose(rig.state(q1, t_ns=20_000_000), gravity(q1), atol=1e-12)
+    q2, qd2 = (0.33, 0.86), (0.2, 0.1)
+    np.testing.assert_allclose(rig.state(q2, qd2, t_ns=30_000_000), hold_torque(q2, qd2, q1),
+                               atol=1e-12)
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(-2.0, 4.0)))
+    np.testing.assert_allclose(rig.state(q2, qd2, t_ns=40_000_000),
+                               statics(q2, (-2.0, 4.0)) + gravity(q2), atol=1e-12)
+    # To cartesian: hold again, then impedance at the target pose.
+    assert rig.param(mode='cartesian').successful
+    np.testing.assert_allclose(rig.state(q2, t_ns=50_000_000), gravity(q2), atol=1e-12)
+    x = end_effector(q2)
+    rig.target(lambda: rig.pose_pub.publish(pose(x[0] + 0.1, x[1], frame_id='')))
+    tau = rig.state(q2, t_ns=60_000_000)
+    np.testing.assert_allclose(tau, statics(q2, (200.0 * 0.1, 0.0)) + gravity(q2), atol=1e-9)
+
+
+def test_wrench_stream_timeout_falls_back_to_holding(rig_factory):
+    rig = rig_factory(mode='wrench', target_timeout=0.1)
+    q = (0.3, 0.9)
+    rig.state(q, t_ns=1 * S)
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 10.0)))
+    np.testing.assert_allclose(rig.state(q, t_ns=1 * S + 10_000_000),
+                               statics(q, (0.0, 10.0)) + gravity(q), atol=1e-12)
+    # 0.1 s after the wrench took effect it still applies; beyond that the pose is held.
+    np.testing.assert_allclose(rig.state(q, t_ns=1 * S + 110_000_000),
+                               statics(q, (0.0, 10.0)) + gravity(q), atol=1e-12)
+    q_late = (0.32, 0.9)
+    np.testing.assert_allclose(rig.state(q_late, t_ns=1 * S + 120_000_000), gravity(q_late),
+                               atol=1e-12)
+    assert rig.controller.wrench_timeouts == 1
+    rig.state(q, t_ns=1 * S + 130_000_000)
+    assert rig.controller.wrench_timeouts == 1  # logged once per episode
+
+
+def test_cartesian_mode_at_the_target_returns_gravity(rig_factory):
+    rig = rig_factory(mode='cartesian')
+    q = (0.7, -1.1)
+    rig.state(q, t_ns=0)
+    x = end_effector(q)
+    rig.target(lambda: rig.pose_pub.publish(pose(*x)))
+    np.testing.assert_allclose(rig.state(q, t_ns=10_000_000), gravity(q), atol=1e-12)
+
+
+def test_future_stamped_target_takes_effect_at_its_stamp(rig_factory):
+    rig = rig_factory(mode='wrench')
+    q = (0.3, 0.9)
+    rig.state(q, t_ns=1 * S)
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(4.0, 0.0, t_ns=2 * S)))
+    np.testing.assert_allclose(rig.state(q, t_ns=2 * S - 1), gravity(q), atol=1e-12)
+    np.testing.assert_allclose(rig.state(q, t_ns=2 * S), statics(q, (4.0, 0.0)) + gravity(q),
+                               atol=1e-12)
+
+
+# --------------------------------------------------------------------------- joint moves
+
+def test_far_joint_target_moves_smoothly_without_a_torque_spike(rig_factory):
+    """Closed loop with a plant in the test (the core's RK4 step), 100 Hz control."""
+    from arm2r.dynamics import step
+
+    rig = rig_factory(max_joint_velocity=1.0)
+    q, qd = np.array([0.3, 0.9]), np.zeros(2)
+    goal = (2.8, -1.6)  # 2.5 rad away on both joints: a naive PD step would ask 250 N m
+    period_ns = 10_000_000
+    taus = [rig.state(q, qd, t_ns=0)]
+    rig.target(lambda: rig.joints_pub.publish(joint_state(goal[::-1], names=('joint2',
+                                                                             'joint1'))))
+    t_ns = 0
+    for _ in range(600):  # 6 s: the move takes 15/8 * 2.5 / 1 = 4.69 s
+        for _ in range(10):
+            q, qd = step(ARM, q, qd, taus[-1], 0.001)
+        t_ns += period_ns
+        taus.append(rig.state(q, qd, t_ns=t_ns))
+    taus = np.array(taus)
+    np.testing.assert_allclose(q, goal, atol=2e-3)
+    # Bound: weight (|g_i| <= (m1 r1 + m2 (l1 + r2)) |gvec| for joint 1, m2 r2 |gvec| for 2)
+    # plus inertia times the path's peak acceleration 10/sqrt(3) h/T^2 (M11 <= 2.0 kg m^2,
+    # row sums <= 2.6, 0.7), plus 1 N m for tracking error. Far below max_effort (50, 25).
+    h, duration = 2.5, 15.0 / 8.0 * 2.5
+    peak_acc = 10.0 / math.sqrt(3.0) * h / duration ** 2
+    bound = np.array([(0.5 + 0.8 * 1.4) * 9.81 + 2.6 * peak_acc + 1.0,
+                      0.8 * 0.4 * 9.81 + 0.7 * peak_acc + 1.0])
+    assert np.all(np.max(np.abs(taus), axis=0) <= bound), (np.max(np.abs(taus), axis=0), bound)
+    # Smooth: no jump between consecutive commands larger than the reference can explain.
+    assert np.max(np.abs(np.diff(taus, axis=0))) < 0.5
+
+
+def test_late_joint_target_gives_the_same_commands(rig_factory):
+    """A target stamped t = 1 s and received one cycle late plans from its stamp."""
+    goal = (1.0, 0.2)
+    runs = []
+    for late in (False, True):
+        rig = rig_factory()
+        q = (0.3, 0.9)
+        rig.state(q, t_ns=990_000_000)
+        if not late:
+            rig.target(lambda r=rig: r.joints_pub.publish(joint_state(goal, t_ns=1 * S)))
+        rig.state(q, t_ns=1 * S)
+        if late:
+            rig.target(lambda r=rig: r.joints_pub.publish(joint_state(goal, t_ns=1 * S)))
+        runs.append([rig.state(q, t_ns=1 * S + k * 10_000_000) for k in range(1, 30)])
+        rig.executor.remove_node(rig.controller)
+        rig.executor.remove_node(rig.peer)
+        rig.controller.destroy_node()
+        rig.peer.destroy_node()
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0][-1], gravity((0.3, 0.9)))  # the move is under way
+
+
+def test_empty_joint_target_is_ignored(rig_factory):
+    rig = rig_factory()
+    q = (0.3, 0.9)
+    rig.state(q)
+    empty = joint_state((), ())
+    rig.joints_pub.publish(empty)
+    assert spin_until(rig.executor, lambda: rig.controller.empty_joint_targets == 1)
+    assert rig.controller.diagnostics.rejected_total == 0
+    np.testing.assert_allclose(rig.state(q, t_ns=10_000_000), gravity(q), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- bad inputs
+
+BAD_STATES = [
+    ('nan position', lambda: joint_state((math.nan, 0.9)), 'non-finite'),
+    ('inf velocity', lambda: joint_state((0.3, 0.9), (0.0, math.inf)), 'non-finite'),
+    ('wrong names', lambda: joint_state((0.3, 0.9), names=('joint1', 'elbow')), 'do not match'),
+    ('three names', lambda: joint_state((0.3, 0.9, 0.0), (0, 0, 0), names=('joint1', 'joint2',
+                                                                          'joint3')),
+     'do not match'),
+    ('duplicate', lambda: joint_state((0.3, 0.9), names=('joint1', 'joint1')), 'duplicate'),
+    ('short position', lambda: joint_state((0.3,), (0.0, 0.0)), 'positions'),
+    ('no velocity', lambda: joint_state((0.3, 0.9), ()), 'velocities'),
+]
+
+
+@pytest.mark.parametrize('label, make, reason', BAD_STATES, ids=[b[0] for b in BAD_STATES])
+def test_bad_joint_state_is_rejected_and_the_next_valid_one_works(rig_factory, label, make,
+                                                                  reason):
+    rig = rig_factory()
+    rig.rejected(lambda: rig.state_pub.publish(make()), 'joint_states', reason)
+    assert rig.controller.states_processed == 0
+    q = (0.4, -0.6)
+    np.testing.assert_allclose(rig.state(q, t_ns=5 * S), gravity(q), atol=1e-12)  # fresh hold
+
+
+BAD_TARGETS = [
+    ('wrench nan', 'wrench', lambda r: r.wrench(math.nan, 0.0), 'non-finite'),
+    ('wrench force.z', 'wrench', lambda r: r.wrench(1.0, 0.0, force_z=2.0), 'force.z'),
+    ('wrench torque.z', 'wrench', lambda r: r.wrench(1.0, 0.0, torque_z=0.1), 'torque.z'),
+    ('wrench frame', 'wrench', lambda r: r.wrench(1.0, 0.0, frame_id='world'), 'frame_id'),
+    ('wrench stale', 'wrench', lambda r: r.wrench(1.0, 0.0, t_ns=9 * S), 'stale stamp'),
+    ('wrench future', 'wrench', lambda r: r.wrench(1.0, 0.0, t_ns=3700 * S), 'future stamp'),
+    ('joints nan', 'joint', lambda r: joint_state((math.nan, 0.0)), 'non-finite'),
+    ('joints names', 'joint', lambda r: joint_state((0.1, 0.0), names=('a', 'b')),
+     'do not match'),
+    ('joints duplicate', 'joint', lambda r: joint_state((0.1, 0.0), names=('joint2', 'joint2')),
+     'duplicate'),
+    ('joints length', 'joint', lambda r: joint_state((0.1,), names=('joint1', 'joint2')),
+     'positions'),
+    ('joints limit', 'joint', lambda r: joint_state((0.1, 4.0)), 'joint limits'),
+    ('joints stale', 'joint', lambda r: joint_state((0.1, 0.0), t_ns=9 * S), 'stale stamp'),
+    ('pose nan', 'cartesian', lambda r: pose(math.inf, 0.0), 'non-finite'),
+    ('pose frame', 'cartesian', lambda r: pose(1.0, 0.0, frame_id='map'), 'frame_id'),
+    ('pose future', 'cartesian', lambda r: pose(1.0, 0.0, t_ns=4000 * S), 'future stamp'),
+]
+TOPICS = {'wrench': '~/target_wrench', 'joint': '~/target_joints',
+          'cartesian': '~/target_pose'}
+
+
+@pytest.mark.parametrize('label, mode, make, reason', BAD_TARGETS,
+                         ids=[b[0] for b in BAD_TARGETS])
+def test_bad_target_is_rejected_and_the_next_valid_one_works(rig_factory, label, mode, make,
+                                                             reason):
+    rig = rig_factory(mode=mode)
+    q = (0.3, 0.9)
+    rig.state(q, t_ns=10 * S)
+    pub = {'wrench': rig.wrench_pub, 'joint': rig.joints_pub, 'cartesian': rig.pose_pub}[mode]
+    rig.rejected(lambda: pub.publish(make(rig)), TOPICS[mode], reason)
+    assert rig.controller.pending_targets == 0
+    # Still holding; then a valid target works as on a fresh node.
+    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 10_000_000), gravity(q), atol=1e-12)
+    if mode == 'wrench':
+        rig.target(lambda: pub.publish(rig.wrench(1.0, 2.0)))
+        expected = statics(q, (1.0, 2.0)) + gravity(q)
+    elif mode == 'cartesian':
+        x = end_effector(q)
+        rig.target(lambda: pub.publish(pose(x[0], x[1] - 0.05)))
+        expected = statics(q, (0.0, -200.0 * 0.05)) + gravity(q)
+    else:
+        rig.target(lambda: pub.publish(joint_state((1.3, 0.9))))
+        expected = gravity(q)  # the move starts at rest: zero error at its first instant
+    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 20_000_000), expected, atol=1e-9)
+    if mode == 'joint':
+        path = rig.controller.reference_path
+        assert path is not None and path.qf.tolist() == [1.3, 0.9]
+
+
+def test_burst_beyond_the_pending_queue_is_rejected(rig_factory):
+    rig = rig_factory()
+    rig.state((0.3, 0.9), t_ns=1 * S)
+    for chunk in range(10):
+        for k in range(100):
+            rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=(100 + chunk * 100 + k) * S))
+        assert spin_until(rig.executor,
+                          lambda c=chunk: rig.controller.pending_targets == 100 * (c + 1))
+    rig.rejected(lambda: rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=2000 * S)),
+                 '~/target_joints', 'queue full')
+    assert rig.controller.pending_targets == 1000
+
+
+# --------------------------------------------------------------------------- parameters
+
+@pytest.mark.parametrize('values, reason', [
+    ({'kp': [-1.0, 10.0]}, "'kp'"),
+    ({'mode': 'position'}, 'not one of'),
+    ({'max_effort': [60.0, 25.0]}, 'tau1_max'),
+    ({'max_joint_velocity': 0.0}, 'max_joint_velocity'),
+    ({'cartesian_damping': [1.0]}, '2 elements'),
+    ({'tau2_max': 10.0}, 'max_effort'),  # the arm limit may not drop below the clamp
+])
+def test_invalid_runtime_parameters_are_rejected_and_change_nothing(rig_factory, values,
+                                                                    reason):
+    rig = rig_factory()
+    before = rig.controller.config
+    name = next(iter(values))
+    value_before = rig.controller.get_parameter(name).value
+    result = rig.param(**values)
+    assert not result.successful
+    assert reason in result.reason
+    assert rig.controller.config == before
+    assert rig.controller.get_parameter(name).value == value_before
+    q = (0.3, 0.9)
+    np.testing.assert_allclose(rig.state(q), gravity(q), atol=1e-12)
+
+
+def test_valid_runtime_gain_change_applies_and_joint_names_are_read_only(rig_factory):
+    rig = rig_factory()
+    rig.state((0.3, 0.9))
+    assert rig.param(kp=[10.0, 5.0]).successful
+    assert rig.controller.config.kp == (10.0, 5.0)
+    tau = rig.state((0.4, 0.9), t_ns=10_000_000)
+    np.testing.assert_allclose(tau, [10.0 * -0.1, 0.0] + gravity((0.4, 0.9)), atol=1e-12)
+    assert not rig.param(joint_names=['a', 'b']).successful
+
+
+def test_config_rejects_bad_combinations_by_name():
+    with pytest.raises(ValueError, match="'kd'"):
+        ControllerConfig.from_values({'kd': [1.0, -2.0]})
+    with pytest.raises(ValueError, match="'max_effort'"):
+        ControllerConfig.from_values({'max_effort': [10.0, 10.0], 'tau2_max': 5.0})
+    assert ControllerConfig.from_values({'mode': 'cartesian'}).mode == 'cartesian'
+
+
+# --------------------------------------------------------------------------- staleness, diag
+
+def test_stale_joint_states_warn_once_and_resume(rig_factory):
+    rig = rig_factory(state_timeout=0.1)
+    rig.state((0.3, 0.9), t_ns=0)
+    assert spin_until(rig.executor, lambda: rig.controller.stale, timeout=2.0)
+    rig.controller.diagnostics.publish()
+    assert spin_until(rig.executor, lambda: rig.diagnostics)
+    status = rig.diagnostics[-1]
+    assert status.level == DiagnosticStatus.WARN and 'no joint states' in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['stale_joint_states'] == 'True' and values['mode'] == 'joint'
+    rig.state((0.3, 0.9), t_ns=10_000_000)
+    assert not rig.controller.stale
+
+
+def test_time_going_back_drops_pending_targets_and_holds(rig_factory):
+    rig = rig_factory(mode='wrench')
+    rig.state((0.3, 0.9), t_ns=5 * S)
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(1.0, 0.0, t_ns=6 * S)))
+    q = (0.2, 0.8)
+    np.testing.assert_allclose(rig.state(q, t_ns=1 * S), gravity(q), atol=1e-12)
+    assert rig.controller.pending_targets == 0 and rig.controller.time_jumps_back == 1
+
+
+# --------------------------------------------------------------------------- executable
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'arm2r.torque_controller_node', *args],
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_help_exits_zero_and_lists_parameters():
+    result = _run('--help')
+    assert result.returncode == 0, result.stderr
+    for word in ('mode', 'kp', 'max_effort', 'joint_names', 'target_timeout'):
+        assert word in result.stdout
+
+
+def test_invalid_startup_parameter_exits_one_with_one_line():
+    result = _run('--ros-args', '-p', 'kp:=[-1.0, 2.0]')
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error:') and "'kp'" in lines[0], lines
+    assert 'Traceback' not in result.stderr
