@@ -253,7 +253,11 @@ def _yaml_scalar(value: object) -> str:
     text = str(value)
     if _PLAIN_SCALAR_RE.match(text) and text.lower() not in _YAML_KEYWORDS:
         return text
-    return "'" + text.replace("'", "''") + "'"
+    return json.dumps(text)  # a JSON string is a valid YAML double-quoted scalar
+
+
+class RawYaml(str):
+    """A YAML document (e.g. a channel's QoS list) to embed as a node, not as a string."""
 
 
 def _yaml_lines(value: object, indent: int) -> list[str]:
@@ -263,7 +267,14 @@ def _yaml_lines(value: object, indent: int) -> list[str]:
             return [pad + '{}']
         lines = []
         for key, item in value.items():
-            if isinstance(item, (dict, list)) and item:
+            if isinstance(item, RawYaml):
+                body = item.strip('\n').splitlines()
+                if len(body) <= 1:
+                    lines.append(f'{pad}{_yaml_scalar(key)}: {body[0] if body else "[]"}')
+                else:
+                    lines.append(f'{pad}{_yaml_scalar(key)}:')
+                    lines.extend(f'{pad}  {line}' for line in body)
+            elif isinstance(item, (dict, list)) and item:
                 lines.append(f'{pad}{_yaml_scalar(key)}:')
                 lines.extend(_yaml_lines(item, indent + (2 if isinstance(item, dict) else 0)))
             else:
@@ -574,7 +585,8 @@ class BagWriter:
                 'name': c.topic,
                 'type': c.type_name,
                 'serialization_format': MESSAGE_ENCODING,
-                'offered_qos_profiles': c.qos_yaml,
+                # Metadata version 9 (Jazzy) stores the profiles as a list, not a string.
+                'offered_qos_profiles': RawYaml(c.qos_yaml),
                 'type_description_hash': c.type_hash,
             },
             'message_count': c.count,

@@ -92,9 +92,11 @@ def build_nodes(context=None, overrides: Mapping[str, Mapping[str, Any]] | None 
         ros_args: extra ROS arguments for every node (``--params-file``, ``-p``, remaps), after
             the package YAML so they take precedence over it.
 
-    Raises ``ValueError`` (or a ROS parameter exception) naming the invalid parameter; the nodes
-    already built are destroyed first.
+    Raises ``ValueError`` naming the node and the invalid parameter; the nodes already built are
+    destroyed first.
     """
+    from rclpy.exceptions import ParameterException
+
     from arm2r.dynamics_node import DynamicsNode
     from arm2r.kinematics_node import KinematicsNode
     from arm2r.torque_controller_node import TorqueControllerNode
@@ -105,7 +107,8 @@ def build_nodes(context=None, overrides: Mapping[str, Mapping[str, Any]] | None 
         raise ValueError(f'overrides for unknown node(s) {sorted(unknown)}; use one of '
                          f'{", ".join(NODE_NAMES)} or /**')
     common_args = ['--ros-args', '--params-file', str(config_file()), *ros_args]
-    # The fixed wiring; use_sim_time last so nothing can turn the simulator onto its own clock.
+    # The fixed wiring. use_sim_time goes last: nothing may put the simulator (the clock source)
+    # on sim time, nor the other two off it.
     wiring: dict[str, dict[str, Any]] = {
         'dynamics': {} if lockstep is None else {'lockstep': bool(lockstep)},
         'kinematics': {},
@@ -126,7 +129,10 @@ def build_nodes(context=None, overrides: Mapping[str, Mapping[str, Any]] | None 
                                       'parameter_overrides': _parameters(values)}
             if namespace is not None:
                 kwargs['namespace'] = namespace
-            built.append(classes[name](**kwargs))
+            try:
+                built.append(classes[name](**kwargs))
+            except (ValueError, TypeError, ParameterException) as err:
+                raise ValueError(f'{name}: {err}') from None
     except BaseException:
         for node in built:
             node.destroy_node()

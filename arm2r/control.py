@@ -32,17 +32,46 @@ ArrayLike = Sequence[float] | np.ndarray | float
 REST_TO_REST_PEAK_FACTOR = 15.0 / 8.0
 
 
-def _is_single(*values: object) -> bool:
-    return all(np.ndim(v) <= 1 for v in values)
+def _as_pair(value: object) -> tuple[float, float] | None:
+    """Two plain floats for one pair (or a scalar, broadcast), None for anything batch-shaped.
+
+    Cheap type checks first: the controller calls the laws once per joint state, and
+    ``np.ndim`` on a tuple costs more than the law itself.
+    """
+    kind = type(value)
+    if kind is tuple or kind is list:
+        if len(value) != 2:  # type: ignore[arg-type]
+            return None
+        a, b = value  # type: ignore[misc]
+        if type(a) is float and type(b) is float:
+            return a, b
+        try:
+            return float(a), float(b)
+        except TypeError:  # nested sequences: a batch
+            return None
+    if kind is float or kind is int:
+        return float(value), float(value)  # type: ignore[arg-type]
+    if kind is np.ndarray:
+        if value.shape == (2,):  # type: ignore[union-attr]
+            a, b = value.tolist()  # type: ignore[union-attr]
+            return float(a), float(b)
+        if value.ndim == 0:  # type: ignore[union-attr]
+            return float(value), float(value)  # type: ignore[arg-type]
+        return None
+    if isinstance(value, (int, float, np.number)) and not isinstance(value, bool):
+        return float(value), float(value)  # type: ignore[arg-type]
+    return None
 
 
-def _pair(value: ArrayLike, name: str) -> tuple[float, float]:
-    """A scalar or a length-2 sequence -> two floats (per joint or per axis)."""
-    if np.ndim(value) == 0:
-        v = float(value)  # type: ignore[arg-type]
-        return v, v
-    a, b = value  # type: ignore[misc]
-    return float(a), float(b)
+def _pairs(*values: object) -> list[tuple[float, float]] | None:
+    """Every value as a float pair (one configuration), or None if any is a batch."""
+    out = []
+    for value in values:
+        pair = _as_pair(value)
+        if pair is None:
+            return None
+        out.append(pair)
+    return out
 
 
 # --------------------------------------------------------------------------- torque laws
@@ -92,18 +121,15 @@ def pd_gravity_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, q_ref: ArrayLik
         array([1., 0.])
 
     """
-    if _is_single(q, qd, q_ref, qd_ref, kp, kd) and (qdd_ref is None or np.ndim(qdd_ref) <= 1):
-        q1, q2 = _pair(q, 'q')
-        qd1, qd2 = _pair(qd, 'qd')
-        r1, r2 = _pair(q_ref, 'q_ref')
-        rd1, rd2 = _pair(qd_ref, 'qd_ref')
-        kp1, kp2 = _pair(kp, 'kp')
-        kd1, kd2 = _pair(kd, 'kd')
+    single = _pairs(q, qd, q_ref, qd_ref, kp, kd)
+    ff = None if qdd_ref is None or single is None else _as_pair(qdd_ref)
+    if single is not None and (qdd_ref is None or ff is not None):
+        (q1, q2), (qd1, qd2), (r1, r2), (rd1, rd2), (kp1, kp2), (kd1, kd2) = single
         g1, g2 = gravity_vector(p, (q1, q2)).tolist()
         tau1 = kp1 * (r1 - q1) + kd1 * (rd1 - qd1) + g1
         tau2 = kp2 * (r2 - q2) + kd2 * (rd2 - qd2) + g2
-        if qdd_ref is not None:
-            a1, a2 = _pair(qdd_ref, 'qdd_ref')
+        if ff is not None:
+            a1, a2 = ff
             (m11, m12), (m21, m22) = mass_matrix(p, (q1, q2)).tolist()
             tau1 += m11 * a1 + m12 * a2
             tau2 += m21 * a1 + m22 * a2
@@ -138,15 +164,11 @@ def impedance_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, x_des: ArrayLike
         array([-8., -8.])
 
     """
-    J = jacobian(p, q)
-    x = forward_kinematics(p, q)
-    if _is_single(q, qd, x_des, stiffness, damping):
-        (j11, j12), (j21, j22) = J.tolist()
-        x1, x2 = x.tolist()
-        qd1, qd2 = _pair(qd, 'qd')
-        xd1, xd2 = _pair(x_des, 'x_des')
-        k1, k2 = _pair(stiffness, 'stiffness')
-        d1, d2 = _pair(damping, 'damping')
+    single = _pairs(q, qd, x_des, stiffness, damping)
+    if single is not None:
+        (q1, q2), (qd1, qd2), (xd1, xd2), (k1, k2), (d1, d2) = single
+        (j11, j12), (j21, j22) = jacobian(p, (q1, q2)).tolist()
+        x1, x2 = forward_kinematics(p, (q1, q2)).tolist()
         v1 = j11 * qd1 + j12 * qd2
         v2 = j21 * qd1 + j22 * qd2
         f1 = k1 * (xd1 - x1) - d1 * v1
@@ -154,10 +176,12 @@ def impedance_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, x_des: ArrayLike
         tau1 = j11 * f1 + j21 * f2
         tau2 = j12 * f1 + j22 * f2
         if gravity_compensation:
-            g1, g2 = gravity_vector(p, q).tolist()
+            g1, g2 = gravity_vector(p, (q1, q2)).tolist()
             tau1 += g1
             tau2 += g2
         return np.array((tau1, tau2))
+    J = jacobian(p, q)
+    x = forward_kinematics(p, q)
     xdot = np.einsum('...ij,...j->...i', J, np.asarray(qd, dtype=float))
     force = (np.asarray(stiffness, dtype=float) * (np.asarray(x_des, dtype=float) - x)
              - np.asarray(damping, dtype=float) * xdot)
@@ -178,9 +202,9 @@ def clamp_effort(tau: ArrayLike, max_effort: ArrayLike) -> np.ndarray:
         array([ 50., -25.])
 
     """
-    if _is_single(tau, max_effort):
-        t1, t2 = _pair(tau, 'tau')
-        m1, m2 = _pair(max_effort, 'max_effort')
+    single = _pairs(tau, max_effort)
+    if single is not None:
+        (t1, t2), (m1, m2) = single
         return np.array((_clip(t1, m1), _clip(t2, m2)))
     limit = np.asarray(max_effort, dtype=float)
     return np.clip(np.asarray(tau, dtype=float), -limit, limit)

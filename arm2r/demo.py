@@ -55,8 +55,14 @@ import numpy as np
 NS_PER_S = 1_000_000_000
 #: A reached target is within this distance of the requested end-effector position (m).
 TOLERANCE_M = 1e-3
-#: Lead (sim time) between the driver's now and the stamp of a reactive step's first input, so
-#: the input reaches its node before the node processes the joint state it is stamped for.
+#: A reactive step starts this long (sim time) after the previous step ended, so its inputs,
+#: sent ``DEFAULT_LEAD_S`` ahead, reach the nodes before they process the joint state they are
+#: stamped for, and the sim time at which a step starts does not depend on wall-clock timing.
+STEP_GAP_S = 0.1
+#: Wall seconds the lockstep simulator waits for the controller's answer before integrating
+#: anyway: long, so a loaded machine cannot change what is simulated (every period is answered).
+LOCKSTEP_TIMEOUT_S = 2.0
+#: Lead (sim time) between the driver's now and the stamp of an input it sends.
 DEFAULT_LEAD_S = 0.02
 #: A reactive target counts as settled after its error stayed below tolerance this long (sim s).
 SETTLE_WINDOW_S = 0.3
@@ -299,12 +305,13 @@ class SettleTracker:
 class EnergyBalance:
     """Energy balance of a run from its joint states (J).
 
-    ``work``: work of the applied joint torques, sum over publish periods of tau . (q_k -
-    q_{k-1}) (exact: the simulator holds the torque over each period and reports it in the
-    effort of the joint state that ends the period). ``delta_energy``: change of kinetic +
-    potential energy (core ``total_energy``). ``dissipated``: friction power qd . friction(qd)
-    integrated with the trapezoid rule over the samples. ``residual = work - delta_energy -
-    dissipated`` (integration and quadrature error, plus anything lost at the hard stops).
+    ``work``: work of the applied joint torques, the sum over publish periods of
+    tau . (q_k - q_{k-1}) (exact: the simulator holds the torque over each period and reports
+    it in the effort of the joint state that ends the period). ``delta_energy``: change of
+    kinetic + potential energy (core ``total_energy``). ``dissipated``: the friction power
+    qd . friction(qd) integrated over each period (see :func:`energy_balance`).
+    ``residual = work - delta_energy - dissipated``: what the simulator's integration error
+    (plus the quadrature error, plus anything lost at a hard stop) leaves over.
     """
 
     work: float
@@ -323,26 +330,54 @@ class EnergyBalance:
         return abs(self.residual) / scale if scale > 0 else 0.0
 
 
+# Gauss-Legendre nodes and weights on [0, 1] (4 points: exact for polynomials of degree 7).
+_GAUSS_NODES = 0.5 + 0.5 * np.array([-0.8611363115940526, -0.3399810435848563,
+                                     0.3399810435848563, 0.8611363115940526])
+_GAUSS_WEIGHTS = 0.5 * np.array([0.3478548451374538, 0.6521451548625461,
+                                 0.6521451548625461, 0.3478548451374538])
+
+
 def energy_balance(p, t_ns: np.ndarray, q: np.ndarray, qd: np.ndarray,
                    effort: np.ndarray, period_ns: int | None = None) -> EnergyBalance:
-    """Energy balance (see :class:`EnergyBalance`) of samples (t (n,), q, qd, effort (n, 2)).
+    """Energy balance (see :class:`EnergyBalance`) of samples t (n,) ns, q, qd, effort (n, 2).
 
-    ``effort[k]`` is the torque applied over (t[k-1], t[k]]. A gap (a missing sample, detected
-    with ``period_ns``) is counted; the sums then skip that period.
+    ``effort[k]`` is the torque applied over (t[k-1], t[k]]. Dissipation per period of length
+    h: the joint velocity inside the period is the cubic Hermite interpolant of qd and qdd at
+    both ends (qdd from the core ``forward_dynamics`` with that period's torque), and the
+    friction power qd . friction(qd) is integrated over it with 4-point Gauss-Legendre, so the
+    quadrature error is O(h^5) per period instead of the trapezoid's O(h^3) (at 100 Hz the
+    trapezoid rule alone would dominate the residual during fast moves). A gap (a missing
+    sample, detected with ``period_ns``) is counted; the sums then skip that period.
+
+    Example (no torque, no friction, at rest: nothing happens):
+        >>> from arm2r.model import ArmParams
+        >>> z = np.zeros((3, 2))
+        >>> b = energy_balance(ArmParams(), np.array([0, 10, 20]), z + [0.0, 0.0], z, z)
+        >>> b.samples, b.gaps, round(b.residual, 12)
+        (3, 0, 0.0)
+
     """
-    from arm2r.dynamics import friction_torque, total_energy
+    from arm2r.dynamics import forward_dynamics, friction_torque, total_energy
 
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    q, qd, effort = (np.asarray(a, dtype=float).reshape(-1, 2) for a in (q, qd, effort))
     if len(t_ns) < 2:
         return EnergyBalance(0.0, 0.0, 0.0, len(t_ns), 0)
-    dt = np.diff(t_ns) / NS_PER_S
-    contiguous = np.ones(len(dt), dtype=bool)
-    if period_ns is not None:
-        contiguous = np.diff(t_ns) == period_ns
-    work_terms = np.einsum('ij,ij->i', effort[1:], np.diff(q, axis=0))
-    power = np.einsum('ij,ij->i', qd, np.asarray(friction_torque(p, qd)))
-    dissipation_terms = 0.5 * (power[1:] + power[:-1]) * dt
-    energy = np.asarray(total_energy(p, q, qd))
-    delta_terms = np.diff(energy)
+    steps = np.diff(t_ns)
+    contiguous = np.ones(len(steps), dtype=bool) if period_ns is None else steps == period_ns
+    h = (steps / NS_PER_S)[:, None]
+    tau = effort[1:]
+    work_terms = np.einsum('ij,ij->i', tau, np.diff(q, axis=0))
+    a0 = np.asarray(forward_dynamics(p, q[:-1], qd[:-1], tau))
+    a1 = np.asarray(forward_dynamics(p, q[1:], qd[1:], tau))
+    s = _GAUSS_NODES[None, :, None]
+    v0, v1 = qd[:-1, None, :], qd[1:, None, :]
+    ha0, ha1 = (h * a0)[:, None, :], (h * a1)[:, None, :]
+    velocity = ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * ha0
+                + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * ha1)
+    power = np.einsum('pgj,pgj->pg', velocity, np.asarray(friction_torque(p, velocity)))
+    dissipation_terms = h[:, 0] * (power @ _GAUSS_WEIGHTS)
+    delta_terms = np.diff(np.asarray(total_energy(p, q, qd)))
     return EnergyBalance(
         work=float(np.sum(work_terms[contiguous])),
         delta_energy=float(np.sum(delta_terms[contiguous])),
@@ -416,6 +451,7 @@ class ScenarioDriver:
         self._queue: list[tuple[int, str, Any]] = []  # inputs waiting to be sent (reactive)
         self.goal: tuple[float, float] | None = None
         self.results: list[StepResult] = []
+        self._last_end_ns: int | None = None
 
     # ----------------------------------------------------------------- callbacks
 
@@ -509,6 +545,23 @@ class ScenarioDriver:
                         'the joint state of the stepped period')
         return response.message
 
+    def start_lockstep(self, preload: Sequence[Step] = ()) -> None:
+        """Start a lockstep closed loop deterministically, optionally preloading steps.
+
+        The simulator publishes its initial state while it is being built, before the
+        controller exists, so nobody answers it and it would integrate the first period after
+        its wall-clock lockstep timeout. Instead: pause it, preload the scheduled inputs, step
+        that first period (zero torque, as the timeout would), un-pause: from then on every
+        period is answered by the controller, and no wall-clock timing changes the simulation
+        as long as ``lockstep_timeout`` is longer than any hiccup of the machine.
+        """
+        self.wait_for_first_state()
+        self.pause_simulation(True)
+        if preload:
+            self.preload(preload)
+        self.step_simulation()
+        self.pause_simulation(False)
+
     # ----------------------------------------------------------------- node parameters
 
     def get_dynamics_parameters(self, names: Sequence[str]) -> dict[str, Any]:
@@ -597,12 +650,17 @@ class ScenarioDriver:
                 else None
             result = self._run_step(step, preloaded, until_ns)
             self.results.append(result)
+            if result.kind != 'mode':
+                self._last_end_ns = result.end_ns
         return self.results
 
     def _start_ns(self, step: Step) -> int:
         if step.at is not None:
             return seconds_to_ns(step.at)
-        return self.now_ns + seconds_to_ns(DEFAULT_LEAD_S)
+        earliest = self.now_ns + seconds_to_ns(DEFAULT_LEAD_S)
+        if self._last_end_ns is None:
+            return earliest
+        return max(self._last_end_ns + seconds_to_ns(STEP_GAP_S), earliest)
 
     def _run_step(self, step: Step, preloaded: bool, until_ns: int | None) -> StepResult:
         start_ns = self._start_ns(step)
@@ -789,17 +847,17 @@ class DemoReport:
 
 
 def format_table(results: Sequence[StepResult]) -> str:
-    """The per-step table (steps that only switch modes are folded into the next row)."""
-    header = ('step', 'result', 'error [mm]', 'settling [s]')
+    """The per-step table (mode switches are left out: the next row's step shows the mode)."""
+    header = ('step', 'error [mm]', 'settling [s]', 'result')
     rows = [r.row() for r in results if r.kind != 'mode']
-    widths = [max(len(header[i]), *(len(row[i]) for row in rows)) for i in range(4)]
-    widths[1] = min(widths[1], 100)
+    rows = [(name, error, settling, result) for name, result, error, settling in rows]
+    widths = [max(len(header[i]), *(len(row[i]) for row in rows)) for i in range(3)]
 
     def line(cells) -> str:
-        return '  '.join((cells[0].ljust(widths[0]), cells[1].ljust(widths[1]),
-                          cells[2].rjust(widths[2]), cells[3].rjust(widths[3]))).rstrip()
+        return '  '.join((cells[0].ljust(widths[0]), cells[1].rjust(widths[1]),
+                          cells[2].rjust(widths[2]), cells[3]))
 
-    out = [line(header), '  '.join('-' * w for w in widths)]
+    out = [line(header), '  '.join('-' * w for w in widths) + '  ' + '-' * 6]
     out += [line(row) for row in rows]
     return '\n'.join(out)
 
@@ -849,7 +907,10 @@ def run_demo(output: Path, real_time: bool = False, context=None,
     # The driver before the nodes: it then receives the simulator's initial state (t = 0).
     driver = ScenarioDriver(executor, context,
                             wall_timeout_factor=3.0 if not real_time else 1.5)
-    overrides = {'dynamics': {'real_time_factor': 1.0}} if real_time else None
+    if real_time:
+        overrides = {'dynamics': {'real_time_factor': 1.0}}
+    else:  # deterministic lockstep (see ScenarioDriver.start_lockstep)
+        overrides = {'dynamics': {'lockstep_timeout': LOCKSTEP_TIMEOUT_S}}
     nodes = build_nodes(context=context, overrides=overrides, lockstep=not real_time,
                         ros_args=list(ros_args))
     for node in nodes:
@@ -866,6 +927,8 @@ def run_demo(output: Path, real_time: bool = False, context=None,
             steps = demo_steps(home)
         sim_start = driver.wait_for_first_state()
         scenario_wall = time.monotonic()
+        if not real_time:
+            driver.start_lockstep()
         results = driver.run(steps)
         scenario_wall = time.monotonic() - scenario_wall
         sim_seconds = (driver.now_ns - sim_start) / NS_PER_S

@@ -577,23 +577,38 @@ def _diverged(state, dt) -> None:
 
 
 def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
-    f = _qdd_scalar
+    """Plain-float RK4; the forward dynamics of :func:`_qdd_scalar` inlined in the stage loop."""
+    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
     h2 = 0.5 * dt
-    a1, b1 = f(k, q1, q2, v1, v2, t1, t2)
-    x1 = v1 + h2 * a1
-    x2 = v2 + h2 * b1
-    a2, b2 = f(k, q1 + h2 * v1, q2 + h2 * v2, x1, x2, t1, t2)
-    y1 = v1 + h2 * a2
-    y2 = v2 + h2 * b2
-    a3, b3 = f(k, q1 + h2 * x1, q2 + h2 * x2, y1, y2, t1, t2)
-    z1 = v1 + dt * a3
-    z2 = v2 + dt * b3
-    a4, b4 = f(k, q1 + dt * y1, q2 + dt * y2, z1, z2, t1, t2)
+    sq1, sq2, sv1, sv2 = q1, q2, v1, v2  # the stage state
+    kq1 = kq2 = kv1 = kv2 = 0.0  # weighted sums k1 + 2 k2 + 2 k3 + k4
+    # (weight of this stage, offset of the next stage's state along this stage's slope)
+    for w, c in ((1.0, h2), (2.0, h2), (2.0, dt), (1.0, 0.0)):
+        s2 = _sin(sq2)
+        c2 = _cos(sq2)
+        h = a2 * s2
+        a2c = a2 * c2
+        m12 = a3 + a2c
+        g2 = G2 * _sin(sq1 + sq2 - phi)
+        r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - G1 * _sin(sq1 - phi) - g2 - b1 * sv1
+        r2 = t2 - h * sv1 * sv1 - g2 - b2 * sv2
+        if fc1 != 0.0:
+            r1 -= fc1 * _tanh(sv1 * inv_eps)
+        if fc2 != 0.0:
+            r2 -= fc2 * _tanh(sv2 * inv_eps)
+        det = d0 - a2sq * c2 * c2
+        u1 = (a3 * r1 - m12 * r2) / det
+        u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+        kq1 += w * sv1
+        kq2 += w * sv2
+        kv1 += w * u1
+        kv2 += w * u2
+        sq1 = q1 + c * sv1
+        sq2 = q2 + c * sv2
+        sv1 = v1 + c * u1
+        sv2 = v2 + c * u2
     s = dt / 6.0
-    return (q1 + s * (v1 + 2.0 * (x1 + y1) + z1),
-            q2 + s * (v2 + 2.0 * (x2 + y2) + z2),
-            v1 + s * (a1 + 2.0 * (a2 + a3) + a4),
-            v2 + s * (b1 + 2.0 * (b2 + b3) + b4))
+    return q1 + s * kq1, q2 + s * kq2, v1 + s * kv1, v2 + s * kv2
 
 
 def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,

@@ -99,6 +99,7 @@ from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.ros_common import NodeDiagnostics, ParameterBinding, parse_cli, run_node
 
+_monotonic = time.monotonic
 NS_PER_S = 1_000_000_000
 COMMAND_TOPIC = 'effort_controller/commands'
 #: Longest stretch of wall time the free-running pacer catches up in one timer tick.
@@ -271,6 +272,7 @@ class DynamicsNode(Node):
         self.create_service(Trigger, '~/step', self._on_step)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
         self._rtf_mark = (time.monotonic(), 0)
+        self._published_wall = time.monotonic()
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pace_timer = self.create_timer(1.0, self._on_pace_timer, clock=steady)
@@ -296,6 +298,8 @@ class DynamicsNode(Node):
         self._timeout_ns = round(cfg.command_timeout * NS_PER_S)
         self._method = cfg.integrator
         self._lockstep = cfg.lockstep
+        # 1 % slack: the timer's own rounding must not make a real timeout look early
+        self._lockstep_timeout_s = cfg.lockstep_timeout * 0.99
 
     def _on_config(self, cfg: DynamicsConfig) -> None:
         old = self._cfg_timing
@@ -400,6 +404,7 @@ class DynamicsNode(Node):
         self._answered = False
         if self._lockstep and not self._paused:
             self._lockstep_timer.reset()
+            self._published_wall = _monotonic()
 
     # ----------------------------------------------------------------- callbacks
 
@@ -430,7 +435,10 @@ class DynamicsNode(Node):
                 self._advance()
 
     def _on_lockstep_timeout(self) -> None:
-        if self._lockstep and not self._paused:
+        # A timer event queued before the last reset() (the EventsExecutor's timer thread does
+        # that when the loop runs close to the timeout) is not a timeout: check the wall time.
+        if (self._lockstep and not self._paused
+                and _monotonic() - self._published_wall >= self._lockstep_timeout_s):
             self._advance()
 
     def _on_pace_timer(self) -> None:

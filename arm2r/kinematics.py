@@ -116,18 +116,19 @@ def _solution(up, down, reachable, reason, message):
 class _Constants:
     """Numbers derived from one ArmParams, computed once and cached by identity."""
 
-    __slots__ = ('params', 'l1', 'l2', 'l1_over_l2', 'sum_sq', 'inv_2l1l2', 'reach_max',
-                 'reach_min', 'r2_max', 'r2_min', 'r2_lo', 'boundary_abs')
+    __slots__ = ('params', 'l1', 'l2', 'd_over_l2', 'outer_sq', 'inner_sq', 'inv_2l1l2',
+                 'reach_max', 'reach_min', 'r2_max', 'r2_min', 'r2_lo', 'boundary_abs')
 
     def __init__(self, p: ArmParams) -> None:
         self.params = p
         l1, l2 = p.l1, p.l2
         self.l1, self.l2 = l1, l2
-        self.l1_over_l2 = l1 / l2
-        self.sum_sq = l1 * l1 + l2 * l2
-        self.inv_2l1l2 = 1.0 / (2.0 * l1 * l2)
+        self.d_over_l2 = (l1 - l2) / l2
         self.reach_max = l1 + l2
         self.reach_min = abs(l1 - l2)
+        self.outer_sq = self.reach_max * self.reach_max
+        self.inner_sq = self.reach_min * self.reach_min
+        self.inv_2l1l2 = 1.0 / (2.0 * l1 * l2)
         tol = BOUNDARY_TOLERANCE * self.reach_max
         self.boundary_abs = tol
         self.r2_max = (self.reach_max + tol) ** 2
@@ -552,9 +553,9 @@ def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
     sigma_min2 = 2.0 * det2 / (trace + disc)
     le2 = xp.maximum(lam2 - sigma_min2, 0.0)
     denom = det2 + le2 * trace + le2 * le2
-    qd1 = (det * (j22 * x1 - j12 * x2) + le2 * (j11 * x1 + j21 * x2)) / denom
-    qd2 = (det * (-j21 * x1 + j11 * x2) + le2 * (j12 * x1 + j22 * x2)) / denom
-    return qd1, qd2, denom
+    num1 = det * (j22 * x1 - j12 * x2) + le2 * (j11 * x1 + j21 * x2)
+    num2 = det * (j11 * x2 - j21 * x1) + le2 * (j12 * x1 + j22 * x2)
+    return num1, num2, denom
 
 
 class _MathNs:
@@ -590,20 +591,19 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
         q12 = q1 + q2
         ys = k.l2 * _sin(q12)
         xs = k.l2 * _cos(q12)
-        qd1, qd2, denom = _dls(-k.l1 * _sin(q1) - ys, -ys, k.l1 * _cos(q1) + xs, xs,
-                               x1, x2, lam2, _MathNs)
-        # denom == 0 only with damping == 0 at an exact singularity (0/0 above).
+        num1, num2, denom = _dls(-k.l1 * _sin(q1) - ys, -ys, k.l1 * _cos(q1) + xs, xs,
+                                 x1, x2, lam2, _MathNs)
+        # denom == 0 only with damping == 0 at an exact singularity.
         if denom == 0.0:
             raise ValueError(f'J is singular at q = ({q1!r}, {q2!r}) and damping = 0')
-        return np.array((qd1, qd2))
+        return _array((num1 / denom, num2 / denom))
     qa, xa = v
     jac = jacobian(p, qa)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        qd1, qd2, denom = _dls(jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0], jac[..., 1, 1],
-                               xa[..., 0], xa[..., 1], lam2, np)
-    if lam2 == 0.0 and not np.all(denom > 0.0):
+    num1, num2, denom = _dls(jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0], jac[..., 1, 1],
+                             xa[..., 0], xa[..., 1], lam2, np)
+    if not np.all(denom > 0.0):
         raise ValueError('J is singular at some q of the batch and damping = 0')
-    return _stack2(qd1, qd2, qa.shape[:-1])
+    return _stack2(num1 / denom, num2 / denom, qa.shape[:-1])
 
 
 def joint_torque_from_force(p: ArmParams, q, force):
@@ -671,46 +671,53 @@ def _message(k: _Constants, x: float, y: float, reason: int) -> str:
 
 
 def _ik_special(k: _Constants, x: float, y: float, r2: float):
-    """(x, y, c2, reason) for a target off the common path: outside, inside, base, non-finite."""
+    """(x, y, r2, reason) to solve for a target off the common path of :func:`_ik_floats`.
+
+    Unreachable targets are solved as if on the nearest boundary (r2 replaced by its square),
+    which gives the stretched/folded placeholder pointing at the target.
+    """
     if r2 - r2 != 0.0:  # NaN/inf coordinate, or finite ones whose square overflows
         if (x - x) + (y - y) != 0.0:
-            return x, y, 1.0, 4
+            return 1.0, 0.0, k.outer_sq, 4
         scale = max(abs(x), abs(y))
-        return x / scale, y / scale, 1.0, 1
-    c2 = (r2 - k.sum_sq) * k.inv_2l1l2
+        return x / scale, y / scale, k.outer_sq, 1
     if r2 > k.r2_max:
-        return x, y, 1.0, 1
+        return x, y, k.outer_sq, 1
     if x == 0.0 and y == 0.0:
         # Direction undefined: use +x, matching clamp_to_workspace's (reach_min, 0).
-        return 1.0, y, -1.0, 3
+        return 1.0, 0.0, k.inner_sq, 3
     if r2 < k.r2_min:
-        return x, y, -1.0, 2
-    return x, y, max(c2, -1.0), 0  # a tiny target of an l1 = l2 arm whose r2 underflows
+        return x, y, k.inner_sq, 2
+    return x, y, r2, 0  # a tiny target of an l1 = l2 arm whose r2 underflows
 
 
 def _ik_floats(k: _Constants, x: float, y: float):
-    """(q1_up, q2_up, q1_down, q2_down, reason) for one finite-or-not target, plain floats.
+    """(q1_up, q2_up, q1_down, q2_down, reason) for one target, plain floats.
 
-    Law of cosines: c2 = (x^2 + y^2 - l1^2 - l2^2) / (2 l1 l2), clipped to [-1, 1] so boundary
-    targets solve exactly and unreachable ones give the nearest configuration. With
-    k1 = l1 + l2 c2 and k2 = l2 s2 (s2 = +-sqrt(1 - c2^2)), q1 = atan2(y, x) - atan2(k2, k1) is
-    folded into one atan2 of the target rotated by -atan2(k2, k1); everything is divided by l2.
+    Law of cosines, c2 = (x^2 + y^2 - l1^2 - l2^2) / (2 l1 l2), with 1 + c2 and 1 - c2 formed
+    directly from the squared radii, (r^2 - (l1 - l2)^2) / (2 l1 l2) and ((l1 + l2)^2 - r^2) /
+    (2 l1 l2), so s2 = sqrt((1 - c2)(1 + c2)) keeps full precision near both boundaries (the
+    naive 1 - c2^2 loses half the digits there: 1e-8 m position errors). Clamping r^2 onto the
+    annulus clips c2 to [-1, 1]: boundary targets solve exactly. q2 = +-atan2(s2, c2); with
+    k1 = l1 + l2 c2 = l2 ((l1 - l2) / l2 + (1 + c2)) and k2 = +-l2 s2, q1 = atan2(y, x) -
+    atan2(k2, k1) is one atan2 of the target rotated by -atan2(k2, k1) (scaled by 1 / l2).
     """
     r2 = x * x + y * y
-    if k.r2_lo <= r2 <= k.r2_max:  # the common case; False for NaN
-        reason = 0
-        c2 = (r2 - k.sum_sq) * k.inv_2l1l2
-        if c2 > 1.0:
-            c2 = 1.0
-        elif c2 < -1.0:
-            c2 = -1.0
-    else:
-        x, y, c2, reason = _ik_special(k, x, y, r2)
+    if not k.r2_lo <= r2 <= k.r2_max:  # the uncommon cases; also taken for NaN
+        x, y, r2, reason = _ik_special(k, x, y, r2)
         if reason == 4:
             return 0.0, 0.0, 0.0, 0.0, 4
-    s2 = _sqrt((1.0 - c2) * (1.0 + c2))
-    q2 = _acos(c2)
-    kk = k.l1_over_l2 + c2
+    else:
+        reason = 0
+    if r2 > k.outer_sq:  # within the tolerance outside: on the boundary (c2 clipped to 1)
+        r2 = k.outer_sq
+    elif r2 < k.inner_sq:
+        r2 = k.inner_sq
+    inv = k.inv_2l1l2
+    one_plus = (r2 - k.inner_sq) * inv
+    s2 = _sqrt(one_plus * (k.outer_sq - r2) * inv)
+    q2 = _atan2(s2, one_plus - 1.0)
+    kk = k.d_over_l2 + one_plus
     a = kk * y
     b = s2 * x
     c = kk * x
@@ -813,10 +820,12 @@ def _ik_batch(k: _Constants, x, y) -> IKSolution:
     down = np.empty((n, 2))
     reason = np.zeros(n, dtype=np.int8)
     work = np.empty((8, min(n, _IK_BLOCK)))
-    for start in range(0, n, _IK_BLOCK):
-        stop = min(start + _IK_BLOCK, n)
-        _ik_block(k, xf[start:stop], yf[start:stop], up[start:stop], down[start:stop],
-                  reason[start:stop], work[:, :stop - start])
+    # NaN/inf targets and squares overflowing to inf are expected and classified: no warnings.
+    with np.errstate(over='ignore', invalid='ignore'):
+        for start in range(0, n, _IK_BLOCK):
+            stop = min(start + _IK_BLOCK, n)
+            _ik_block(k, xf[start:stop], yf[start:stop], up[start:stop], down[start:stop],
+                      reason[start:stop], work[:, :stop - start])
     up = up.reshape(shape + (2,))
     down = down.reshape(shape + (2,))
     reason = reason.reshape(shape)
@@ -834,7 +843,7 @@ def _ik_batch(k: _Constants, x, y) -> IKSolution:
 
 def _ik_block(k: _Constants, x, y, up, down, reason, work) -> None:
     """Vectorised :func:`_ik_floats` on 1-D ``x, y``, writing into ``up, down, reason``."""
-    r2, tmp, c2, s2, a, b, c, d = work
+    r2, tmp, one_plus, s2, a, b, c, d = work
     np.multiply(x, x, out=r2)
     np.multiply(y, y, out=tmp)
     r2 += tmp
@@ -842,21 +851,25 @@ def _ik_block(k: _Constants, x, y, up, down, reason, work) -> None:
     # propagates through max, so a non-finite entry also takes the slow path.
     hi = r2.max()
     lo = r2.min()
-    if not (hi <= k.r2_max and lo >= k.r2_min and lo > 0.0):
+    if not (hi <= k.r2_max and lo >= k.r2_lo):
         x, y = _ik_classify(k, x, y, r2, reason, hi, lo)
-    np.subtract(r2, k.sum_sq, out=c2)
-    c2 *= k.inv_2l1l2
-    np.clip(c2, -1.0, 1.0, out=c2)
-    np.multiply(c2, c2, out=s2)
-    np.subtract(1.0, s2, out=s2)
+    # Clamping r2 onto the annulus clips c2 to [-1, 1]: boundary targets (and those within the
+    # tolerance outside) solve exactly, unreachable ones give the nearest pose (placeholders).
+    np.clip(r2, k.inner_sq, k.outer_sq, out=r2)
+    np.subtract(r2, k.inner_sq, out=one_plus)
+    one_plus *= k.inv_2l1l2
+    np.subtract(k.outer_sq, r2, out=s2)
+    s2 *= k.inv_2l1l2  # 1 - c2
+    s2 *= one_plus
     np.sqrt(s2, out=s2)
+    np.subtract(one_plus, 1.0, out=tmp)  # c2
     q2d = down[:, 1]
-    np.arccos(c2, out=q2d)
+    np.arctan2(s2, tmp, out=q2d)
     np.negative(q2d, out=up[:, 1])
-    c2 += k.l1_over_l2  # now kk = l1/l2 + c2
-    np.multiply(c2, y, out=a)
+    one_plus += k.d_over_l2  # now kk = k1 / l2
+    np.multiply(one_plus, y, out=a)
     np.multiply(s2, x, out=b)
-    np.multiply(c2, x, out=c)
+    np.multiply(one_plus, x, out=c)
     np.multiply(s2, y, out=d)
     np.add(a, b, out=r2)
     np.subtract(c, d, out=tmp)
@@ -873,9 +886,10 @@ def _ik_block(k: _Constants, x, y, up, down, reason, work) -> None:
 def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
     """Reasons for a block with some unreachable, zero or non-finite targets (in place).
 
-    Returns the target coordinates to solve for: placeholders (1, 0) for non-finite targets
-    (angles (0, 0)) and for the base (direction +x); finite targets whose squared norm
-    overflows are rescaled (only their direction matters, they are beyond reach).
+    Returns the (x, y) to solve for: the placeholder target (1, 0) for non-finite entries
+    (angles (0, 0)) and the direction +x for the base, as :func:`_ik_special`; finite targets
+    whose square overflows are rescaled (only their direction matters). Unreachable entries
+    need nothing here: clamping r2 onto the annulus afterwards makes their placeholders.
     """
     nonfinite = None
     if not hi < math.inf:  # NaN or inf somewhere: rare, take the slow exact route
@@ -890,7 +904,7 @@ def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
             y[huge] /= scale
         x[nonfinite] = 1.0
         y[nonfinite] = 0.0
-        r2[~finite] = np.inf  # c2 -> 1: stretched towards the target
+        r2[~finite] = np.inf  # clamped to the outer circle: stretched towards (x, y)
         lo = r2.min()  # was NaN
     # 1 beyond, 2 inside (mutually exclusive), summed on int8 views of the boolean masks.
     np.copyto(reason, np.greater(r2, k.r2_max).view(np.int8))
@@ -902,7 +916,7 @@ def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
         origin = (x == 0.0) & (y == 0.0)
         if origin.any():
             x = x.copy()
-            x[origin] = 1.0
+            x[origin] = 1.0  # r2 = 0 is clamped to the inner circle: folded along +x
             reason[origin] = IKReason.AT_ORIGIN
     if nonfinite is not None:
         reason[nonfinite] = IKReason.NON_FINITE

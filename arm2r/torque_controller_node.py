@@ -42,9 +42,11 @@ Design decisions:
   0 = effective at the next joint state; a future stamp waits in a bounded queue (1000) until a
   joint state with stamp >= it; stale (older than now - ``target_timeout``) and far-future (more
   than ``max_target_lead`` ahead) stamps are rejected with the reason. A joint target's path
-  starts at its *effective time* = its stamp (or the joint state's stamp for stamp 0), but not
-  before the current path's start, so a target that arrives one cycle late gives the same
-  commands as one on time (from the next cycle on).
+  starts at its *effective time* = its stamp (or the joint state's stamp for stamp 0), so a
+  target that arrives one cycle late gives the same commands as one on time (from the next
+  cycle on). A target that becomes effective with a stamp older than the target (or hold) in
+  force arrived out of order: on time it would already have been replaced, so it is ignored
+  (info log, ``superseded_targets`` in /diagnostics).
 * **Goals vs stream**: joint and pose targets are goals: they persist until replaced.
   ``target_timeout`` also applies to the wrench *stream*: when the wrench in force is older than
   ``target_timeout`` (sim time) with no newer one, the controller falls back to holding the
@@ -235,6 +237,7 @@ class TorqueControllerNode(Node):
         self._path: MinimumJerkPath | None = None
         self._wrench: tuple[float, float] | None = None
         self._wrench_ns = 0                   # effective time of the wrench in force
+        self._in_force_ns = 0                 # effective time of the target (or hold) in force
         self._pose: tuple[float, float] | None = None
         self._active = 'hold'
 
@@ -245,6 +248,7 @@ class TorqueControllerNode(Node):
         self.empty_joint_targets = 0
         self.time_jumps_back = 0
         self.wrench_timeouts = 0
+        self.superseded_targets = 0
         self._cost_s = 0.0
         self._cost_n = 0
         self._diag_errors = 0
@@ -337,17 +341,21 @@ class TorqueControllerNode(Node):
         if self._stale:
             self._stale = False
             self.get_logger().info(f'joint states resumed at t = {_format_s(now_ns)}')
-        if self._now_ns is None:
+        restarted = self._now_ns is None
+        if restarted:
             self._epoch_ns = now_ns
         elif now_ns < self._now_ns:
             self._time_went_back(now_ns)
+            restarted = True
         self._now_ns = now_ns
         self.states_processed += 1
         q = (q1, q2)
         qd = (qd1, qd2)
         t = (now_ns - self._epoch_ns) * 1e-9
         if self._switch_pending:
-            self._start_hold(q, t)
+            # The hold at start-up (or after a clock restart) is no target: targets stamped
+            # before it still take effect. A hold after a mode switch supersedes older ones.
+            self._start_hold(q, t, -1 if restarted else now_ns)
         self._take_due_targets(now_ns)
 
         tau = self._control_law(q, qd, now_ns, t)
@@ -379,9 +387,13 @@ class TorqueControllerNode(Node):
         self._epoch_ns = now_ns
         self._switch_pending = True
 
-    def _start_hold(self, q: tuple[float, float], t: float) -> None:
-        """Hold the measured pose ``q`` from time ``t`` in the current mode; forget targets."""
+    def _start_hold(self, q: tuple[float, float], t: float, in_force_ns: int) -> None:
+        """Hold the measured pose ``q`` from time ``t`` (s); forget the targets.
+
+        Targets effective before ``in_force_ns`` are superseded by the hold.
+        """
         self._switch_pending = False
+        self._in_force_ns = in_force_ns
         self._hold_q = q
         self._path = MinimumJerkPath.hold(q, t0=t)
         self._wrench = None
@@ -403,6 +415,16 @@ class TorqueControllerNode(Node):
                 continue
             for stamp_ns, values in ready:
                 effective_ns = stamp_ns if stamp_ns else now_ns
+                if effective_ns < self._in_force_ns:
+                    # Arrived late with a stamp older than the target (or hold) in force: on
+                    # time it would have been replaced by it already.
+                    self.superseded_targets += 1
+                    self.get_logger().info(
+                        f'{mode} target stamped {_format_s(stamp_ns)} is older than the one '
+                        f'in force (since {_format_s(self._in_force_ns)}): superseded, ignored',
+                        throttle_duration_sec=1.0)
+                    continue
+                self._in_force_ns = effective_ns
                 if mode == 'joint':
                     self._plan(values, (effective_ns - self._epoch_ns) * 1e-9)
                 elif mode == 'wrench':
@@ -447,7 +469,7 @@ class TorqueControllerNode(Node):
                 f'no wrench on {WRENCH_TOPIC} for {_format_s(now_ns - self._wrench_ns)} '
                 f'(target_timeout {_format_s(self._target_timeout_ns)}): holding the current '
                 'pose until the next one')
-            self._start_hold(q, t)
+            self._start_hold(q, t, now_ns)
         elif mode == 'cartesian' and self._pose is not None:
             return impedance_torque(p, q, qd, self._pose, self._stiffness, self._damping,
                                     self._gravity_compensation)
@@ -551,6 +573,7 @@ class TorqueControllerNode(Node):
             'pending_targets': self.pending_targets,
             'stale_joint_states': self._stale,
             'wrench_timeouts': self.wrench_timeouts,
+            'superseded_targets': self.superseded_targets,
             'empty_joint_targets': self.empty_joint_targets,
             'time_jumps_back': self.time_jumps_back,
             'internal_errors': self.internal_errors,

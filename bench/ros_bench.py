@@ -228,6 +228,10 @@ def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]]) -> 
             nodes.append(BareController(context))
         elif name == 'bare-ik':
             nodes.append(BareIK(context))
+        elif name.startswith('flood-'):
+            nodes.append(Flood(context, int(name.split('-', 1)[1])))
+        elif name == 'raw-counter':
+            nodes.append(RawCounter(context))
         else:
             nodes.append(arm2r_node(name, context, overrides.get(name, {})))
     spinner = Spinner(kind, nodes, context)
@@ -483,6 +487,170 @@ def case_ik(kind: str, duration: float, bare: bool) -> dict[str, Any]:
             'round_trips': len(rtts)}
 
 
+# --------------------------------------------------------------------------- bags (fallback)
+
+FLOOD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Flood(Node):
+    """Publishes ``n`` JointStates back to back once a subscriber matched (+0.5 s)."""
+
+    def __init__(self, context: Context, n: int) -> None:
+        from sensor_msgs.msg import JointState
+
+        super().__init__('bench_flood', context=context)
+        self._n = n
+        self._js = JointState()
+        self._js.name = list(JOINTS)
+        self._js.position = [0.3, 0.9]
+        self._js.velocity = [0.1, -0.2]
+        self._js.effort = [1.0, 2.0]
+        self._pub = self.create_publisher(JointState, 'joint_states', FLOOD_QOS)
+        self._matched_at: float | None = None
+        self._done = False
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        if self._done:
+            return
+        if self._pub.get_subscription_count() == 0:
+            return
+        now = time.perf_counter()
+        if self._matched_at is None:
+            self._matched_at = now
+        if now - self._matched_at < 0.5:
+            return
+        self._done = True
+        stamp = self._js.header.stamp
+        for i in range(self._n):
+            stamp.sec, stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+            self._pub.publish(self._js)
+
+
+class RawCounter(Node):
+    def __init__(self, context: Context) -> None:
+        from sensor_msgs.msg import JointState
+
+        super().__init__('bench_raw_counter', context=context)
+        self.count = 0
+        self.create_subscription(JointState, 'joint_states', self._on_raw, FLOOD_QOS, raw=True)
+
+    def _on_raw(self, data: bytes) -> None:
+        self.count += 1
+
+
+def _receive_rate(spinner: Spinner, counter, n: int) -> dict[str, float]:
+    """Spin until ``n`` messages (or 2 s without one); rate between first and last."""
+    first = last = None
+    seen = 0
+    deadline = time.perf_counter() + 20.0
+    spin_once = spinner.executor.spin_once
+    while seen < n and time.perf_counter() < deadline:
+        spin_once(timeout_sec=0.05)
+        now = time.perf_counter()
+        c = counter()
+        if c > seen:
+            seen = c
+            last = now
+            if first is None:
+                first = now
+        elif last is not None and now - last > 2.0:
+            break
+    if first is None or last is None or seen < 2:
+        raise RuntimeError(f'only {seen} of {n} messages received')
+    return {'rate': (seen - 1) / (last - first), 'received': seen, 'sent': n}
+
+
+def case_bag_record(kind: str, n: int) -> dict[str, Any]:
+    import tempfile
+
+    from arm2r.bag_tool import BagRecorder
+
+    context = Context()
+    rclpy.init(context=context)
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label in ('bare', 'ours'):
+            if label == 'ours':
+                node = BagRecorder(os.path.join(tmp, 'bench.mcap'), ['/joint_states'],
+                                   context=context, status_stream=open(os.devnull, 'w'))
+                counter = lambda node=node: node.message_count  # noqa: E731
+            else:
+                node = RawCounter(context)
+                counter = lambda node=node: node.count  # noqa: E731
+            spinner = Spinner(kind, [node], context)
+            with Children() as children:
+                children.start(kind, [f'flood-{n}'])
+                try:
+                    out[label] = _receive_rate(spinner, counter, n)
+                except RuntimeError as err:
+                    out[label] = {'error': str(err)}
+            if label == 'ours':
+                node.close()
+            spinner.stop()
+    rclpy.try_shutdown(context=context)
+    ours, bare = out['ours'], out['bare']
+    if 'error' in ours:
+        raise RuntimeError(f'recorder: {ours["error"]}')
+    return {'rate': ours['rate'], 'anchor_rate': bare.get('rate'),
+            'anchor_name': 'bare raw subscriber, same flood', 'detail': out,
+            'note': (f'recorded {ours["received"]} of {n} flooded messages '
+                     f'(bare subscriber got {bare.get("received", "?")})')}
+
+
+def case_bag_play(kind: str, n: int) -> dict[str, Any]:
+    import tempfile
+
+    from rclpy.duration import Duration
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from arm2r.bag import BagWriter
+    from arm2r.bag_tool import BagPlayer
+
+    context = Context()
+    rclpy.init(context=context)
+    js = JointState()
+    js.name = list(JOINTS)
+    js.position = [0.3, 0.9]
+    js.velocity = [0.1, -0.2]
+    js.effort = [1.0, 2.0]
+    data = serialize_message(js)
+    result: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp, Children() as children:
+        path = os.path.join(tmp, 'bench.mcap')
+        with BagWriter(path) as bag:
+            bag.add_channel('/joint_states', 'sensor_msgs/msg/JointState')
+            for i in range(n):
+                bag.write('/joint_states', data, 1_000_000_000 + i * 1_000_000)
+        children.start(kind, ['raw-counter'])
+        # Bag time compressed a billion-fold: no waits, publishing as fast as it goes.
+        player = BagPlayer(path, context=context, rate=1e9,
+                           message_stream=open(os.devnull, 'w'))
+        player.wait_for_subscribers(5.0, lambda: False)
+        t0 = time.perf_counter()
+        played = player.play()
+        ours_s = time.perf_counter() - t0
+        player.destroy_node()
+        bare = Node('bench_bare_player', context=context)
+        pub = bare.create_publisher(JointState, '/joint_states', 10)
+        deadline = time.perf_counter() + 5.0
+        while pub.get_subscription_count() == 0 and time.perf_counter() < deadline:
+            time.sleep(0.01)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            pub.publish(data)
+        pub.wait_for_all_acked(Duration(seconds=1.0))
+        bare_s = time.perf_counter() - t0
+        bare.destroy_node()
+        result = {'rate': played.published / ours_s, 'anchor_rate': n / bare_s,
+                  'anchor_name': 'bare publish(bytes) loop',
+                  'note': f'{played.published} messages played in {ours_s:.3f} s '
+                          '(rate 1e9: no waits), incl. waiting for acks'}
+    rclpy.try_shutdown(context=context)
+    return result
+
+
 CASES = {
     'pingpong-1proc': lambda k, d: case_pingpong(k, d, two_processes=False),
     'pingpong-2proc': lambda k, d: case_pingpong(k, d, two_processes=True),
@@ -491,6 +659,8 @@ CASES = {
     'realtime-1khz': case_realtime,
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
     'ik-bare': lambda k, d: case_ik(k, d, bare=True),
+    'bag-record': lambda k, d: case_bag_record(k, int(d)),
+    'bag-play': lambda k, d: case_bag_play(k, int(d)),
 }
 
 
@@ -498,7 +668,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description='one ROS benchmark case (see module docstring)')
     parser.add_argument('case', choices=[*CASES, 'serve'])
     parser.add_argument('--executor', choices=('single', 'events'), default='single')
-    parser.add_argument('--duration', type=float, default=3.0)
+    parser.add_argument('--duration', type=float, default=3.0,
+                        help='seconds measured (bag cases: number of messages)')
     parser.add_argument('--nodes', default='', help='serve: comma-separated node names')
     parser.add_argument('--overrides', default='{}', help='serve: JSON {node: {param: value}}')
     args = parser.parse_args(argv)

@@ -22,8 +22,20 @@
     tau1_max: 50.0     # N m
     tau2_max: 25.0     # N m
 
-dynamics:
-  ros__parameters: {}
+# "/**/dynamics" so the section also applies under a namespace (see kinematics).
+/**/dynamics:
+  ros__parameters:
+    dt: 0.001                   # s, physics step (a whole number of ns)
+    publish_rate: 100.0         # Hz of sim time; 1/publish_rate must be a whole multiple of dt
+    real_time_factor: 1.0       # free-running pace (sim s per wall s)
+    lockstep: false             # true: one publish period per valid command (closed loop)
+    lockstep_timeout: 0.05      # wall s: lockstep advances anyway without a command
+    command_timeout: 0.5        # sim s without a valid command -> zero torque (watchdog)
+    publish_clock: true         # read-only
+    joint_names: [joint1, joint2]     # read-only
+    initial_positions: [0.3, 0.9]     # rad, start and ~/reset state
+    initial_velocities: [0.0, 0.0]    # rad/s
+    integrator: rk4             # rk4 | symplectic_euler
 
 # "/**/kinematics" (not "kinematics") so the section also applies under a namespace
 # (e.g. /left_arm/kinematics); a plain key only matches the node at the root namespace.
@@ -38,6 +50,20 @@ dynamics:
     max_target_lead: 3600.0  # s (sim): ik_request stamps further ahead are rejected
     force_arrow_scale: 0.02  # m/N, force target arrow in ~/markers
 
-torque_controller:
+# "/**/torque_controller" so the section also applies under a namespace (see kinematics).
+/**/torque_controller:
   ros__parameters:
     use_sim_time: true
+    joint_names: [joint1, joint2]   # read-only
+    mode: joint                     # wrench | joint | cartesian (switchable at runtime)
+    gravity_compensation: true      # add g(q) in wrench and cartesian modes
+    kp: [100.0, 50.0]               # N m/rad, joint PD (joint mode and pose hold)
+    kd: [25.0, 6.0]                 # N m s/rad
+    max_joint_velocity: 1.0         # rad/s, peak joint speed of a joint-mode move
+    min_move_duration: 0.2          # s, shortest joint-mode move
+    cartesian_stiffness: [200.0, 200.0]   # N/m, impedance [Kx, Ky]
+    cartesian_damping: [20.0, 20.0]       # N s/m, impedance [Dx, Dy]
+    max_effort: [50.0, 25.0]        # N m, command clamp (<= tau1_max, tau2_max)
+    target_timeout: 0.5             # s (sim): stale target stamps; wrench stream timeout
+    max_target_lead: 3600.0         # s (sim): target stamps further ahead are rejected
+    state_timeout: 0.5              # s (wall): warn when joint states stop

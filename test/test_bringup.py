@@ -123,11 +123,12 @@ def test_lockstep_ik_request_moves_the_arm_there(executor, ros_context):
     assert controller.get_parameter('mode').value == 'joint'
     operator = Operator(ros_context)
     executor.add_node(operator)
+    # with no request the controller holds the initial pose against gravity
+    _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
+    held = dict(zip(operator.states[-1].name, operator.states[-1].position, strict=True))
+    assert (held['joint1'], held['joint2']) == pytest.approx(Q0, abs=5e-3)
     reached = _move_and_measure(executor, operator, TARGET)
     assert 0 < reached <= SETTLE_SIM_S * NS
-    # the controller held the initial pose until the request: the first states are at Q0
-    first = dict(zip(operator.states[0].name, operator.states[0].position, strict=True))
-    assert (first['joint1'], first['joint2']) == pytest.approx(Q0, abs=1e-2)
     # /clock is the joint_states time base
     assert operator.clock and max(operator.clock) >= stamp_to_ns(operator.states[0].header.stamp)
 
@@ -152,9 +153,14 @@ def test_namespaced_bringup_uses_the_same_relative_wiring(executor, ros_context)
     executor.add_node(operator)
     target = (-0.4, 1.3)
     _move_and_measure(executor, operator, target)
-    # nothing leaked to the root namespace
-    assert [n for n in nodes[2].get_publisher_names_and_types_by_node(
-        'torque_controller', '/left_arm') if n[0].startswith('/effort_controller')] == []
+    # the remapped joint target stayed inside the namespace, and so did the commands
+    subscribed = {t for t, _ in nodes[2].get_subscriber_names_and_types_by_node(
+        'torque_controller', '/left_arm')}
+    published = {t for t, _ in nodes[2].get_publisher_names_and_types_by_node(
+        'torque_controller', '/left_arm')}
+    assert '/left_arm/kinematics/ik_solution' in subscribed
+    assert '/left_arm/torque_controller/target_joints' not in subscribed
+    assert '/left_arm/effort_controller/commands' in published
 
 
 def test_user_parameters_win_over_the_package_yaml(ros_context, tmp_path):

@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -207,42 +208,47 @@ def test_pause_step_and_resume_free_running(executor, ros_context):
 
 
 def test_watchdog_zeroes_torque_after_command_timeout_and_logs_once(executor, ros_context):
-    # lockstep_timeout >> the probe's answer delay, so each answer pairs with its state
-    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.02,
+    # The silence is stepped with ~/step while paused, so sim time is independent of wall time.
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0,
                         command_timeout=0.05)
     logs: list[str] = []
     logger_name = node.get_logger().name
-    probe.create_subscription(
+    rosout = probe.create_subscription(
         Log, '/rosout', lambda m: logs.append(m.msg) if m.name == logger_name else None,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-    answered: list[int] = []
-    stop_ns = 20 * 10**7  # the probe answers states before 0.2 s sim, then goes silent
+    assert spin_until(executor, lambda: rosout.get_publisher_count() > 0)
+    t0, stop_ns = 10**7, 20 * 10**7  # answers from the reset state until 0.2 s, then silence
+    probe.answer = lambda stamp: [(1.0, 0.5)] if t0 <= stamp < stop_ns else []
+    assert call(executor, probe.srv['reset'], Trigger.Request()).success
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] == stop_ns)
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
 
-    def answer(stamp):
-        if stamp < stop_ns:
-            answered.append(stamp)
-            return [(1.0, 0.5)]
-        return []
-    probe.answer = answer
-    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= 40 * 10**7)
-    assert spin_until(executor, lambda: any('commands resumed' not in m and 'watchdog' in m
-                                            for m in logs))
-    last_command = max(answered)
+    def step_to(t_ns):
+        while node.sim_time_ns < t_ns:
+            assert call(executor, probe.srv['step'], Trigger.Request()).success
+        assert spin_until(executor, lambda: probe.states[-1][0] == t_ns)
+
+    step_to(stop_ns + 15 * 10**7)
     efforts = {s[0]: s[3] for s in probe.states}
-    # the held command acts for command_timeout (5 periods) after it arrived, then zero torque
+    # the last command answered the state at stop - 1 period; it is held for command_timeout
+    # (5 periods), then the torque is zero
+    last_command = stop_ns - 10**7
     for k in range(1, 6):
-        assert efforts[last_command + k * 10**7] == (1.0, 0.5)
-    for k in range(6, 15):
-        assert efforts[last_command + k * 10**7] == (0.0, 0.0)
+        assert efforts[last_command + k * 10**7] == (1.0, 0.5), k
+    for k in range(6, 16):
+        assert efforts[last_command + k * 10**7] == (0.0, 0.0), k
     assert node.watchdog_timed_out
-    spin_until(executor, lambda: False, timeout=0.2)
-    timeouts = [m for m in logs if 'watchdog: no valid command' in m]
-    assert len(timeouts) == 1, logs
+    assert spin_until(executor, lambda: any('watchdog: no valid command' in m for m in logs))
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert len([m for m in logs if 'watchdog: no valid command' in m]) == 1, logs
     # commands resume: logged, torque back; a second silence is a second episode, logged again
-    t_resume = probe.states[-1][0]
-    probe.answer = lambda stamp: [(1.0, 0.5)] if stamp < t_resume + 5 * 10**7 else []
-    probe.send((1.0, 0.5))
+    t_resume = node.sim_time_ns
+    probe.send((2.0, 1.0))
     assert spin_until(executor, lambda: any('commands resumed' in m for m in logs))
+    assert not node.watchdog_timed_out
+    step_to(t_resume + 10 * 10**7)
+    efforts = {s[0]: s[3] for s in probe.states}
+    assert [efforts[t_resume + k * 10**7] for k in range(1, 7)] == [(2.0, 1.0)] * 5 + [(0, 0)]
     assert spin_until(executor, lambda: len(
         [m for m in logs if 'watchdog: no valid command' in m]) == 2)
 
@@ -270,14 +276,7 @@ def test_bad_commands_are_rejected_counted_and_change_nothing(executor, ros_cont
     assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 0'] >= answered - 1
     assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 1'] >= answered - 1
     # /diagnostics reports them
-    diags = []
-    from diagnostic_msgs.msg import DiagnosticArray
-    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
-    assert spin_until(executor, lambda: any(
-        st.name == node.get_fully_qualified_name() for d in diags for st in d.status))
-    status = next(st for d in diags for st in d.status
-                  if st.name == node.get_fully_qualified_name())
-    values = {kv.key: kv.value for kv in status.values}
+    _, values = latest_status(executor, probe, node)
     assert int(values['rejected_inputs']) >= 6 * (answered - 1)
     assert values['mode'] == 'lockstep' and values['watchdog'] == 'ok'
     assert int(values['physics_steps']) >= 10 * n
@@ -341,6 +340,65 @@ def test_runtime_parameters_rejected_or_applied_from_the_next_step(executor, ros
     assert stamps_of(probe.states) == [t0 + k * 10**7 for k in range(1, 11)]
 
 
+def latest_status(executor, probe, node):
+    """The node's /diagnostics status (published on demand, received by the probe)."""
+    got = []
+    sub = probe.create_subscription(DiagnosticArray, '/diagnostics', got.append, 10)
+    assert spin_until(executor, lambda: sub.get_publisher_count() > 0)
+    node.diagnostics.publish()
+    name = node.get_fully_qualified_name()
+    assert spin_until(executor, lambda: any(st.name == name for d in got for st in d.status))
+    probe.destroy_subscription(sub)
+    status = [st for d in got for st in d.status if st.name == name][-1]
+    return status, {kv.key: kv.value for kv in status.values}
+
+
+def test_mode_and_rate_changes_at_runtime(executor, ros_context):
+    node, probe = setup(executor, ros_context, real_time_factor=5.0)
+    assert spin_until(executor, lambda: len(probe.states) >= 3)
+    # free-running -> lockstep (long timeout): nothing advances without a command
+    assert node.set_parameters([Parameter('lockstep', value=True),
+                                Parameter('lockstep_timeout', value=10.0)])[0].successful
+    spin_until(executor, lambda: False, timeout=0.1)
+    count, t = len(probe.states), node.sim_time_ns
+    spin_until(executor, lambda: False, timeout=0.3)
+    assert len(probe.states) == count
+    # a new publish period (50 Hz = 20 physics steps) from the next period on
+    assert node.set_parameters([Parameter('publish_rate', value=50.0)])[0].successful
+    probe.send((0.0, 0.0))
+    assert spin_until(executor, lambda: len(probe.states) == count + 1)
+    assert probe.states[-1][0] == t + 2 * 10**7
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert len(probe.states) == count + 1, 'one command, one period'
+    # back to free-running: the pacer runs again
+    assert node.set_parameters([Parameter('lockstep', value=False)])[0].successful
+    assert spin_until(executor, lambda: len(probe.states) >= count + 4)
+    stamps = stamps_of(probe.states[count:])
+    assert all(b - a == 2 * 10**7 for a, b in itertools.pairwise(stamps))
+
+
+def test_diverging_physics_publishes_nothing_and_pauses(executor, ros_context):
+    # Absurd parameters on purpose: mm-sized links, MN m torques, dt = 0.1 s.
+    tiny = {'l1': 1e-3, 'l2': 1e-3, 'm1': 1e-3, 'm2': 1e-3, 'tau1_max': 1e6, 'tau2_max': 1e6,
+            'q1_min': -100.0, 'q1_max': 100.0, 'q2_min': -100.0, 'q2_max': 100.0}
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0, dt=0.1,
+                        publish_rate=10.0, **tiny)
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
+    probe.send((1e6, -1e6))
+    spin_until(executor, lambda: False, timeout=0.1)
+    results = [call(executor, probe.srv['step'], Trigger.Request()) for _ in range(3)]
+    assert not all(r.success for r in results)
+    failed = next(r for r in results if not r.success)
+    assert 'failed' in failed.message
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert all(math.isfinite(v) for s in probe.states for v in s[1] + s[2] + s[3])
+    good = sum(r.success for r in results)
+    assert max(stamps_of(probe.states)) == good * 10**8  # nothing after the failed period
+    assert node.paused and node.sim_time_ns == good * 10**8
+    status, values = latest_status(executor, probe, node)
+    assert status.level == DiagnosticStatus.ERROR and int(values['internal_errors']) >= 1
+
+
 def test_symplectic_euler_integrator_equals_simulate(executor, ros_context):
     node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=0.001,
                         integrator='symplectic_euler', dt=0.002, publish_rate=50.0)
@@ -381,7 +439,7 @@ def test_second_process_over_dds(executor, ros_context):
     namespace = f'/dyn_xproc_{os.getpid()}'
     proc = subprocess.Popen(
         [sys.executable, '-m', 'arm2r.dynamics_node', '--ros-args', '-r', f'__ns:={namespace}',
-         '-p', 'real_time_factor:=2.0'],
+         '--params-file', os.path.join(REPO, 'config', 'arm2r.yaml')],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe = Probe(ros_context, namespace)
@@ -391,9 +449,16 @@ def test_second_process_over_dds(executor, ros_context):
         assert spin_until(executor, lambda: any(s[1] == Q0 for s in probe.states), 5.0)
         assert spin_until(executor, lambda: len(probe.states) >= 5 and len(probe.clock) >= 5)
         assert spin_until(executor, lambda: probe.clock[-1] >= probe.states[-1][0])
-        assert set(stamps_of(probe.states)) <= set(probe.clock)
+        # /clock and joint_states match independently: compare from the first clock seen
+        assert {t for t in stamps_of(probe.states) if t >= probe.clock[0]} <= set(probe.clock)
         params = AsyncParameterClient(probe, f'{namespace}/dynamics')
         assert params.wait_for_services(timeout_sec=10.0)
+        future = params.get_parameters(['b1', 'publish_rate', 'integrator'])
+        assert spin_until(executor, future.done)
+        # b1 from the YAML's /** section (default 0.0), the others from its dynamics section
+        b1, rate, integrator = future.result().values
+        assert (b1.double_value, rate.double_value, integrator.string_value) == \
+            (0.05, 100.0, 'rk4')
         future = params.set_parameters([Parameter('b1', value=0.2),
                                         Parameter('dt', value=-1.0)])
         assert spin_until(executor, future.done)

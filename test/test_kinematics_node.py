@@ -437,6 +437,16 @@ def _flat(*points) -> list[float]:
     return [v for p in points for v in p]
 
 
+def next_markers(executor, probe, q, stamp_ns) -> MarkerArray:
+    """Publish the joint state (again, same stamp) until a new marker array comes (throttle)."""
+    count = len(probe.markers)
+    for _ in range(100):
+        send_state(executor, probe, q, stamp_ns)
+        if spin_until(executor, lambda: len(probe.markers) > count, 0.05):
+            return probe.markers[-1]
+    raise AssertionError('no marker array published')
+
+
 def test_markers_draw_the_arm_and_the_force_target(rig, executor):
     node, probe = rig(marker_rate=1000.0, force_arrow_scale=0.02, target_timeout=0.5)
     q = (0.4, -1.1)
@@ -464,18 +474,13 @@ def test_markers_draw_the_arm_and_the_force_target(rig, executor):
     bad.header.frame_id = 'tool'
     probe.wrench_pub.publish(bad)
     _spin_for(executor, lambda: node.diagnostics.rejected_total == 1)
-    count = len(probe.markers)
-    send_state(executor, probe, q, NS + 100_000_000)
-    _spin_for(executor, lambda: len(probe.markers) > count)
-    arrow = {m.type: m for m in probe.markers[-1].markers}[Marker.ARROW]
+    array = next_markers(executor, probe, q, NS + 100_000_000)
+    arrow = {m.type: m for m in array.markers}[Marker.ARROW]
     assert arrow.action == Marker.ADD
     assert _points(arrow) == pytest.approx(
         _flat(tip, (tip[0] + 0.2, tip[1] - 0.1, 0.0)), abs=1e-12)
     # older than target_timeout: no longer drawn
-    count = len(probe.markers)
-    send_state(executor, probe, q, 2 * NS)
-    _spin_for(executor, lambda: len(probe.markers) > count)
-    arrow = {m.type: m for m in probe.markers[-1].markers}[Marker.ARROW]
+    arrow = {m.type: m for m in next_markers(executor, probe, q, 2 * NS).markers}[Marker.ARROW]
     assert arrow.action == Marker.DELETE
 
 

@@ -255,6 +255,32 @@ def test_future_stamped_target_takes_effect_at_its_stamp(rig_factory):
                                atol=1e-12)
 
 
+def test_targets_sent_before_the_first_joint_state(rig_factory):
+    rig = rig_factory(mode='wrench')
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 3.0, t_ns=800_000_000)))
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(5.0, 0.0, t_ns=200_000_000)))
+    q = (0.3, 0.9)
+    # At 1 s the 0.2 s stamp is 0.8 s old (> target_timeout 0.5 s): stale, rejected then; the
+    # 0.8 s one applies from the first joint state on.
+    tau = rig.state(q, t_ns=1 * S)
+    np.testing.assert_allclose(tau, statics(q, (0.0, 3.0)) + gravity(q), atol=1e-12)
+    assert [k for k in rig.controller.diagnostics.rejections
+            if k.startswith('~/target_wrench: stale stamp 0.2 s')]
+
+
+def test_out_of_order_target_older_than_the_one_in_force_is_superseded(rig_factory):
+    rig = rig_factory(mode='wrench')
+    q = (0.3, 0.9)
+    rig.state(q, t_ns=10 * S)
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(1.0, 0.0)))  # in force from 10.01 s
+    expected = statics(q, (1.0, 0.0)) + gravity(q)
+    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 10_000_000), expected, atol=1e-12)
+    # Stamped 9.8 s: not stale (0.21 s old), but older than the wrench in force.
+    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 9.0, t_ns=9_800_000_000)))
+    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 20_000_000), expected, atol=1e-12)
+    assert rig.controller.superseded_targets == 1
+
+
 # --------------------------------------------------------------------------- joint moves
 
 def test_far_joint_target_moves_smoothly_without_a_torque_spike(rig_factory):
@@ -398,6 +424,22 @@ def test_bad_target_is_rejected_and_the_next_valid_one_works(rig_factory, label,
         assert path is not None and path.qf.tolist() == [1.3, 0.9]
 
 
+def test_non_finite_command_is_never_published(rig_factory):
+    rig = rig_factory()
+    rig.state((0.3, 0.9), t_ns=0)
+    # Finite but absurd: kp (0.3 - 1e308) = -inf and kd (0 + 1e308) = +inf sum to NaN.
+    n = len(rig.commands)
+    rig.state_pub.publish(joint_state((1e308, 0.9), (-1e308, 0.0), t_ns=10_000_000))
+    assert spin_until(rig.executor, lambda: rig.controller.internal_errors == 1)
+    spin_until(rig.executor, lambda: False, timeout=0.1)
+    assert len(rig.commands) == n
+    rig.controller.diagnostics.publish()
+    assert spin_until(rig.executor, lambda: rig.diagnostics)
+    assert rig.diagnostics[-1].level == DiagnosticStatus.ERROR
+    q = (0.3, 0.9)
+    np.testing.assert_allclose(rig.state(q, t_ns=20_000_000), gravity(q), atol=1e-12)
+
+
 def test_burst_beyond_the_pending_queue_is_rejected(rig_factory):
     rig = rig_factory()
     rig.state((0.3, 0.9), t_ns=1 * S)
@@ -499,3 +541,95 @@ def test_invalid_startup_parameter_exits_one_with_one_line():
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('error:') and "'kp'" in lines[0], lines
     assert 'Traceback' not in result.stderr
+
+
+# --------------------------------------------------------------------------- closed loop
+
+class Loop:
+    """DynamicsNode in lockstep + the controller in one executor, and a joint-state recorder.
+
+    The simulator's t = 0 state may be published before discovery matched the controller; a
+    long lockstep timeout keeps it from advancing unanswered, and ~/reset republishes the exact
+    initial state (one period later) once everything is connected, so the controller's first
+    state is the initial pose at rest.
+    """
+
+    def __init__(self, executor, context, dynamics_params: dict, controller_params: dict):
+        from std_srvs.srv import Trigger
+
+        from arm2r.dynamics_node import DynamicsNode
+
+        ns = f'/tc_loop_{next(_namespaces)}'
+        self.executor = executor
+        self.dynamics = DynamicsNode(
+            context=context, namespace=ns, parameter_overrides=[
+                Parameter(k, value=v) for k, v in
+                {'lockstep': True, 'lockstep_timeout': 5.0, **dynamics_params}.items()])
+        self.controller = TorqueControllerNode(
+            context=context, namespace=ns, parameter_overrides=[
+                Parameter(k, value=v) for k, v in
+                {'use_sim_time': True, **controller_params}.items()])
+        self.peer = Node('tc_loop_peer', namespace=ns, context=context)
+        #: (stamp ns, position, velocity, effort applied over the period ending at the stamp)
+        self.states: list[tuple[int, tuple, tuple, tuple]] = []
+        self.peer.create_subscription(
+            JointState, 'joint_states', lambda m: self.states.append(
+                (m.header.stamp.sec * S + m.header.stamp.nanosec, tuple(m.position),
+                 tuple(m.velocity), tuple(m.effort))),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self.joints_pub = self.peer.create_publisher(
+            JointState, 'torque_controller/target_joints',
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        reset = self.peer.create_client(Trigger, 'dynamics/reset')
+        for node in (self.dynamics, self.controller, self.peer):
+            executor.add_node(node)
+        assert spin_until(executor, lambda: reset.service_is_ready()
+                          and self.dynamics._js_pub.get_subscription_count() >= 2
+                          and self.controller._command_pub.get_subscription_count() >= 1
+                          and self.joints_pub.get_subscription_count() >= 1)
+        future = reset.call_async(Trigger.Request())
+        assert spin_until(executor, future.done)
+        assert future.result().success
+        self.start_ns = self.dynamics.sim_time_ns
+
+    def run_until(self, t_ns: int, timeout: float = 30.0) -> None:
+        assert spin_until(self.executor, lambda: self.dynamics.sim_time_ns >= t_ns
+                          and self.states and self.states[-1][0] >= t_ns,
+                          timeout=timeout), f'sim time stuck at {self.dynamics.sim_time_ns}'
+
+
+def test_closed_loop_gravity_compensation_holds_the_initial_pose(executor, ros_context):
+    q0 = [0.3, 0.9]
+    loop = Loop(executor, ros_context, {'initial_positions': q0, 'b1': 0.0, 'b2': 0.0},
+                {'mode': 'joint', 'b1': 0.0, 'b2': 0.0})
+    loop.run_until(loop.start_ns + 5 * S)
+    after_reset = [(t, q) for t, q, _, _ in loop.states if t >= loop.start_ns]
+    assert after_reset[0] == (loop.start_ns, tuple(q0))
+    assert after_reset[-1][0] >= loop.start_ns + 5 * S
+    drift = max(max(abs(q[0] - q0[0]), abs(q[1] - q0[1])) for _, q in after_reset)
+    assert drift < 1e-6
+    # Lockstep: one command per state, no watchdog trips.
+    assert not loop.dynamics.watchdog_timed_out
+    assert loop.controller.commands_published >= len(after_reset) - 1
+
+
+def test_closed_loop_joint_target_is_reached_smoothly(executor, ros_context):
+    loop = Loop(executor, ros_context, {'initial_positions': [0.3, 0.9]},
+                {'mode': 'joint', 'max_joint_velocity': 1.5, 'min_move_duration': 0.5})
+    loop.run_until(loop.start_ns + 10_000_000)
+    goal = (-0.5, 1.6)
+    loop.joints_pub.publish(joint_state(goal))
+    assert spin_until(executor, lambda: loop.controller.reference_path.qf.tolist() == list(goal))
+    move_end = loop.controller.reference_path.t_end
+    loop.run_until(loop.start_ns + 3 * S)
+    _, q_final, qd_final, _ = loop.states[-1]
+    np.testing.assert_allclose(q_final, goal, atol=1e-3)
+    np.testing.assert_allclose(qd_final, (0.0, 0.0), atol=1e-2)
+    # 15/8 * 0.8 rad / 1.5 rad/s = 1 s long, starting 10 ms after the reset state.
+    assert move_end == pytest.approx(0.01 + 1.0, abs=0.02)
+    # The simulator reports the torque it applied: never saturated, no jumps. Per 10 ms period
+    # the feed-forward changes by at most M11 * peak jerk (60 h / T^3) * dt = 1.95 * 48 * 0.01
+    # = 0.94 N m, plus the PD's share; a step to the goal would jump by kp * 0.8 = 80 N m.
+    efforts = np.array([s[3] for s in loop.states if s[0] > loop.start_ns])
+    assert np.max(np.abs(efforts[:, 0])) < 50.0 and np.max(np.abs(efforts[:, 1])) < 25.0
+    assert np.max(np.abs(np.diff(efforts, axis=0))) < 2.0

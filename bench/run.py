@@ -1,0 +1,297 @@
+"""arm2r benchmark (`make bench`): every figure next to its anchor, measured in the same run.
+
+Prints one table (figure | ours | anchor | ours/anchor | target | met) and writes the same rows,
+with the raw measurements, machine and versions, to out/bench.json. Targets are reported, never
+asserted: the exit code is 0 unless the bench itself failed (a physics disagreement with the
+peers is such a failure: a benchmark of different physics is meaningless).
+
+Sections (see bench/README.md for what each figure means):
+  agreement  arm2r vs Pinocchio/MuJoCo on random states (bench/check_peers.py, fewer states)
+  scalar     per-call FK, Jacobian, IK, forward dynamics (vs pin aba), RK4 step (vs mj_step)
+  batch      batch RK4 rollout per arm-step (vs MuJoCo one arm), batch IK solutions/s
+  ros        lockstep loop (1 and 2 processes), 1 kHz real time, IK round trip, each vs the
+             bare rclpy ping-pong, for both executors; every case in its own process and
+             ROS_DOMAIN_ID
+  bags       record and play throughput of JointState
+
+Usage: .venv/bin/python bench/run.py [--sections scalar,batch,...] [--quick] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from typing import Any
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+sys.path.insert(1, ROOT)
+
+import check_peers  # noqa: E402
+import core_bench  # noqa: E402
+from domain import private_domain  # noqa: E402
+from report import Row, Target, format_table  # noqa: E402
+
+from arm2r.model import ArmParams  # noqa: E402
+
+SECTIONS = ('agreement', 'scalar', 'batch', 'ros', 'bags')
+EXECUTORS = ('single', 'events')
+EXECUTOR_LABEL = {'single': 'SingleThreadedExecutor', 'events': 'EventsExecutor'}
+ROS_CASE_TIMEOUT_S = 60.0
+
+
+# --------------------------------------------------------------------------- agreement
+
+def agreement_rows(n_states: int) -> tuple[list[Row], bool]:
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    params = [ArmParams()] + [check_peers.random_params(rng) for _ in range(2)]
+    worst = check_peers.agreement(params, n_states)
+    rows = []
+    ok = True
+    for name, value in worst.items():
+        tol = check_peers.TOLERANCES[name]
+        rows.append(Row('agreement with the peers (max scaled difference)', name, '',
+                        ours=value, target=Target('value', '<=', tol, f'<= {tol:.0e}'),
+                        note='' if value is not None else 'MISSING: arm2r function absent'))
+        if value is not None and value > tol:
+            ok = False
+    return rows, ok
+
+
+# --------------------------------------------------------------------------- ROS
+
+def run_case(case: str, executor: str, duration: float) -> dict[str, Any]:
+    """One ROS case in a fresh process with its own ROS_DOMAIN_ID; its JSON result."""
+    with private_domain() as env:
+        env['PYTHONPATH'] = os.pathsep.join(
+            [ROOT] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+        cmd = [sys.executable, os.path.join(HERE, 'ros_bench.py'), case, '--executor', executor,
+               '--duration', str(duration)]
+        try:
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                                  timeout=ROS_CASE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            return {'error': f'timed out after {ROS_CASE_TIMEOUT_S:.0f} s'}
+        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith('{')]
+        if not lines:
+            tail = (proc.stderr.strip().splitlines() or ['no output'])[-1]
+            return {'error': f'exit code {proc.returncode}: {tail}'}
+        result = json.loads(lines[-1])
+        result['domain_id'] = int(env['ROS_DOMAIN_ID'])
+        return result
+
+
+def ros_rows(duration: float, raw: dict[str, Any]) -> list[Row]:
+    rows: list[Row] = []
+    for ex in EXECUTORS:
+        label = EXECUTOR_LABEL[ex]
+        sec = f'ROS, {label}'
+        r = {case: run_case(case, ex, duration) for case in (
+            'pingpong-1proc', 'lockstep-1proc', 'pingpong-2proc', 'lockstep-2proc',
+            'realtime-1khz', 'ik-bare', 'ik-roundtrip')}
+        raw[ex] = r
+
+        def value(case: str, key: str, r=r) -> float | None:
+            return r[case].get(key)
+
+        def err(*cases: str, r=r) -> str:
+            return '; '.join(f'{c}: {r[c]["error"]}' for c in cases if 'error' in r[c])
+
+        rows.append(Row(
+            sec, 'lockstep loop, one process: cycles/s', '1/s',
+            ours=value('lockstep-1proc', 'rate'), anchor=value('pingpong-1proc', 'rate'),
+            anchor_name='bare ping-pong, 1 process', better='higher',
+            target=Target('value', '>=', 2000.0, 'ours >= 2000/s'),
+            note=err('lockstep-1proc', 'pingpong-1proc')))
+        rows.append(Row(
+            sec, 'lockstep loop, one process: cycle time', 's',
+            ours=value('lockstep-1proc', 'cycle_s'), anchor=value('pingpong-1proc', 'cycle_s'),
+            anchor_name='bare ping-pong, 1 process',
+            target=Target('ratio', '<=', 1.3, 'ratio <= 1.3')))
+        rows.append(Row(
+            sec, 'lockstep loop, two processes: cycles/s', '1/s',
+            ours=value('lockstep-2proc', 'rate'), anchor=value('pingpong-2proc', 'rate'),
+            anchor_name='bare ping-pong, 2 processes', better='higher',
+            note=err('lockstep-2proc', 'pingpong-2proc')))
+        rt = r['realtime-1khz']
+        rows.append(Row(
+            sec, '1 kHz real time: achieved joint_states rate', '1/s', ours=rt.get('rate'),
+            anchor=1000.0 if 'rate' in rt else None, anchor_name='nominal', better='higher',
+            note=err('realtime-1khz') or (
+                f'p50 period {rt["p50_s"] * 1e3:.3f} ms, max {rt["max_s"] * 1e3:.2f} ms, '
+                f'sim/wall {rt["sim_rate"]:.4f}, {rt["messages"]} messages')))
+        rows.append(Row(
+            sec, '1 kHz real time: p99 joint_states period', 's', ours=rt.get('p99_s'),
+            anchor=1e-3 if 'p99_s' in rt else None, anchor_name='nominal period',
+            target=Target('value', '<=', 1.2e-3, 'ours <= 1.2 ms')))
+        for q, key in (('p50', 'p50_s'), ('p99', 'p99_s')):
+            rows.append(Row(
+                sec, f'IK request -> solution round trip, {q}', 's',
+                ours=value('ik-roundtrip', key), anchor=value('ik-bare', key),
+                anchor_name='bare echo, same messages',
+                note=err('ik-roundtrip', 'ik-bare') if q == 'p50' else ''))
+    return rows
+
+
+# --------------------------------------------------------------------------- bags
+
+def bag_rows(n_messages: int, raw: dict[str, Any]) -> list[Row]:
+    sec = 'bags (JointState)'
+    try:
+        bench_bag = importlib.import_module('bench_bag')
+    except ModuleNotFoundError:
+        bench_bag = None
+    if bench_bag is not None and hasattr(bench_bag, 'measure'):
+        with private_domain() as env:
+            previous = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID',
+                                                       'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+            os.environ.update({k: env[k] for k in previous})
+            try:
+                result = bench_bag.measure(n_messages)
+            except Exception as err:  # noqa: BLE001 - reported as a row
+                result = {'error': f'{type(err).__name__}: {err}'}
+            finally:
+                for k, v in previous.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+        raw['bench_bag'] = result
+        return _bag_rows_from(sec, result, 'bench/bench_bag.py measure()')
+    result = {}
+    for case in ('bag-record', 'bag-play'):
+        result[case] = run_case(case, 'single', float(n_messages))
+    raw['ros_bench'] = result
+    rows = []
+    for case, name in (('bag-record', 'record throughput'), ('bag-play', 'play throughput')):
+        res = result[case]
+        rows.append(Row(sec, f'{name}: messages/s', '1/s', ours=res.get('rate'),
+                        anchor=res.get('anchor_rate'), anchor_name=res.get('anchor_name', ''),
+                        better='higher',
+                        note=res.get('error', '') or res.get('note', '')))
+    return rows
+
+
+def _bag_rows_from(sec: str, result: dict[str, Any], source: str) -> list[Row]:
+    if 'error' in result:
+        return [Row(sec, 'record/play throughput', '1/s', note=f'{source}: {result["error"]}')]
+    rows = []
+    for key, value in result.items():
+        if isinstance(value, (int, float)) and ('per_s' in key or key.endswith('_rate')):
+            rows.append(Row(sec, key, '1/s', ours=float(value), better='higher',
+                            note=f'from {source}'))
+    if not rows:
+        rows.append(Row(sec, 'record/play throughput', '1/s',
+                        note=f'{source} returned no */s figure: {result!r}'))
+    return rows
+
+
+# --------------------------------------------------------------------------- main
+
+def environment() -> dict[str, Any]:
+    info: dict[str, Any] = {
+        'date': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
+        'python': platform.python_version(), 'machine': platform.machine(),
+        'cpus': os.cpu_count(), 'load_average': list(os.getloadavg()),
+    }
+    try:
+        info['cpu'] = next(ln.split(':', 1)[1].strip() for ln in open('/proc/cpuinfo')
+                           if ln.startswith('model name'))
+    except (OSError, StopIteration):
+        pass
+    for module in ('numpy', 'pinocchio', 'mujoco', 'rclpy'):
+        try:
+            mod = importlib.import_module(module)
+            info[module] = getattr(mod, '__version__', 'installed')
+        except Exception:  # noqa: BLE001
+            info[module] = None
+    if info.get('rclpy') == 'installed':
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            info['rclpy'] = version('ros-jazzy-rclpy')
+        except PackageNotFoundError:
+            pass
+    try:
+        info['git_commit'] = subprocess.run(
+            ['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True, text=True,
+            timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return info
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description='arm2r benchmark (see bench/README.md)')
+    parser.add_argument('--sections', default=','.join(SECTIONS),
+                        help=f'comma-separated subset of {",".join(SECTIONS)}')
+    parser.add_argument('--quick', action='store_true',
+                        help='shorter runs (N = 1e5 instead of 1e6, 1 s ROS cases)')
+    parser.add_argument('--out', default=os.path.join(ROOT, 'out', 'bench.json'))
+    args = parser.parse_args(argv)
+    sections = [s.strip() for s in args.sections.split(',') if s.strip()]
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        parser.error(f'unknown section(s) {", ".join(unknown)} '
+                     f'(choose from {", ".join(SECTIONS)})')
+
+    started = time.perf_counter()
+    p = ArmParams()
+    rows: list[Row] = []
+    raw: dict[str, Any] = {}
+    physics_ok = True
+    timings: dict[str, float] = {}
+    for section in sections:
+        t0 = time.perf_counter()
+        print(f'[bench] {section} ...', file=sys.stderr, flush=True)
+        if section == 'agreement':
+            new, physics_ok = agreement_rows(100 if args.quick else 300)
+        elif section == 'scalar':
+            new = core_bench.scalar_rows(p, repeats=3 if args.quick else 5)
+        elif section == 'batch':
+            sizes = (10 ** 4, 10 ** 5) if args.quick else (10 ** 4, 10 ** 6)
+            new = core_bench.batch_rows(p, sizes=sizes, ik_size=10 ** 5 if args.quick else 10 ** 6)
+        elif section == 'ros':
+            raw['ros'] = {}
+            new = ros_rows(1.0 if args.quick else 3.0, raw['ros'])
+        else:
+            raw['bags'] = {}
+            new = bag_rows(2000 if args.quick else 20000, raw['bags'])
+        rows.extend(new)
+        timings[section] = time.perf_counter() - t0
+
+    table = format_table(rows)
+    env = environment()
+    total = time.perf_counter() - started
+    print()
+    print(f'arm2r bench, {env["date"]}, commit {env.get("git_commit", "?")}, '
+          f'{env.get("cpu", "?")} x{env["cpus"]}, load {env["load_average"][0]:.2f}; '
+          f'numpy {env["numpy"]}, pinocchio {env["pinocchio"]}, mujoco {env["mujoco"]}, '
+          f'rclpy {env["rclpy"]}; {total:.0f} s')
+    print(table)
+    met = [r for r in rows if r.target is not None and r.met is not None]
+    print(f'\ntargets met: {sum(bool(r.met) for r in met)} of {len(met)} measured '
+          f'({sum(r.target is not None for r in rows)} with a target)')
+    if not physics_ok:
+        print('\nERROR: arm2r and the peer engines disagree (see the agreement rows): the '
+              'speed comparison is of different physics', file=sys.stderr)
+
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, 'w') as f:
+        json.dump({'environment': env, 'seconds': timings, 'rows': [r.as_json() for r in rows],
+                   'raw': raw, 'table': table}, f, indent=2, default=str)
+    print(f'\nwrote {args.out}')
+    return 0 if physics_ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
