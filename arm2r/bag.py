@@ -546,6 +546,17 @@ class BagWriter:
                 or time.monotonic() - self._chunk_started >= self.flush_interval):
             self.flush()
 
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Add an MCAP Metadata record ``name`` with string keys and values (e.g. run info)."""
+        self._require_open()
+        if not isinstance(name, str) or not name:
+            raise BagError(f'metadata name must be a non-empty string (got {name!r})')
+        bad = [k for k, v in values.items() if not isinstance(k, str) or not isinstance(v, str)]
+        if bad:
+            raise BagError(f'metadata {name!r}: keys and values must be strings (not {bad[0]!r})')
+        self._writer.add_metadata(name, dict(values))
+        self._stream.flush()
+
     def tick(self) -> None:
         """Close the open chunk if it is older than ``flush_interval`` (call it periodically)."""
         if (self.is_open and self._pending_bytes

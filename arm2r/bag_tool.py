@@ -43,7 +43,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
 from arm2r.bag import (
     DEFAULT_CHUNK_SIZE,
@@ -649,6 +648,8 @@ class BagPlayer(Node):
             if self.delay > 0:
                 self.wait_for_subscribers(self.delay, should_stop)
             while True:
+                if should_stop():
+                    raise _Stopped
                 result.loops += 1
                 result.published += self._play_once(should_stop)
                 if not self.loop:
@@ -1080,6 +1081,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split ``argv`` into the tool's own arguments and a ``--ros-args ... [--]`` block.
+
+    Only an explicit ``--ros-args`` block goes to rclpy: rclpy's own filter would also take
+    ``OLD:=NEW`` words (the deprecated remap syntax), which are ``bag play --remap`` values.
+    """
+    if '--ros-args' not in argv:
+        return list(argv), []
+    start = argv.index('--ros-args')
+    rest = argv[start:]
+    if '--' in rest[1:]:
+        end = rest.index('--', 1)
+        return argv[:start] + rest[end + 1:], rest[:end + 1]
+    return argv[:start], rest
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``bag`` command with ``argv`` (default ``sys.argv[1:]``); return the exit code.
 
@@ -1087,8 +1104,9 @@ def main(argv: list[str] | None = None) -> int:
     command-line mistake); set ARM2R_BAG_DEBUG=1 to get the traceback of an unexpected error.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    ros_argv = ['bag', *argv]
-    args = build_parser().parse_args(remove_ros_args(ros_argv)[1:])
+    own_argv, ros_part = split_ros_args(argv)
+    ros_argv = ['bag', *ros_part]
+    args = build_parser().parse_args(own_argv)
     try:
         return args.func(args, ros_argv)
     except BagError as exc:

@@ -17,21 +17,27 @@ interfaces only:
 * it reads ``joint_states``, ``kinematics/end_effector_pose`` and ``kinematics/ik_solution``
   (and ``/rosout`` for the kinematics node's reason when it refuses a target).
 
-By default the simulator runs in lockstep (as fast as the closed loop goes); ``--real-time``
-runs it free at real-time speed so the arm can be watched in RViz or Foxglove (the kinematics
-node's ``kinematics/markers``). At the end the demo plots the bag to ``<output>/demo.png``
-(:func:`arm2r.bag_tool.plot_bag`) and prints a table: per step reached / refused (with the
-reason) / held / pushed, the final end-effector error in mm and the settling time (from the
-moment the target takes effect until the error stays below 1 mm), the energy balance of the
-run and the wall time and real-time factor. Exit code 0 only when every reachable target was
-reached within 1 mm, the pose was held within 1 mm, the push moved the arm along the force and
-the unreachable target was refused.
+By default the simulator runs in lockstep (as fast as the closed loop goes, with a long
+``lockstep_timeout`` and a deterministic start, see :meth:`ScenarioDriver.start_lockstep`, so
+the printed numbers are the same on every run), isolated from other processes
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` unless that variable is set). ``--real-time`` runs it
+free at real-time speed, visible to other processes, so the arm can be watched in RViz or
+Foxglove (the kinematics node's ``kinematics/markers``).
+
+At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag_tool.plot_bag`)
+and prints a table: per step reached / refused (with the reason) / held / pushed, the final
+end-effector error in mm and the settling time (from the moment the target takes effect until
+the error stays below 1 mm), the energy balance of the run (:func:`energy_balance`), the wall
+time and the real-time factor. Exit code 0 only when every reachable target was reached within
+1 mm, the pose was held within 1 mm, the push moved the arm along the force and the unreachable
+target was refused.
 
 Time: every input the driver sends is stamped with the sim time at which it takes effect (the
 stamp rule of docs/NODES.md: a node holds a target until it processes the joint state with that
 stamp). The driver's *now* is the stamp of the latest joint state it received; a reactive step
-(``at=None``) starts ``DEFAULT_LEAD`` after that. A step with an explicit ``at`` (sim seconds)
-is scheduled in advance; :mod:`arm2r.scenarios` uses that to preload a whole scenario while the
+(``at=None``) starts ``STEP_GAP_S`` after the previous step ended, and its inputs are sent
+``DEFAULT_LEAD_S`` before they take effect. A step with an explicit ``at`` (sim seconds) is
+scheduled in advance; :mod:`arm2r.scenarios` uses that to preload a whole scenario while the
 simulator is paused, which makes its bags replayable exactly.
 
 The scenario is data: a list of step dataclasses (:class:`ReachTarget`, :class:`HoldPose`,
@@ -42,6 +48,7 @@ The scenario is data: a list of step dataclasses (:class:`ReachTarget`, :class:`
 from __future__ import annotations
 
 import math
+import os
 import re
 import sys
 import time
@@ -182,8 +189,8 @@ def demo_steps(home: tuple[float, float]) -> list[Step]:
         SetMode('wrench'),
         PushWrench('push +x', ((2.0, 0.0, 0.3), (-2.0, 0.0, 0.3))),
         SetMode('cartesian'),
-        ImpedanceTarget('impedance E', -0.3, 1.1),
-        ImpedanceTarget('impedance F', 0.0, 1.25),
+        ImpedanceTarget('impedance E', -0.35, 1.0),
+        ImpedanceTarget('impedance F', -0.2, 1.1),
         SetMode('joint'),
         ReachTarget('home', home[0], home[1]),
     ]
@@ -572,7 +579,7 @@ class ScenarioDriver:
         response = self.call(self._get_parameters, GetParameters.Request(names=list(names)))
         values = [parameter_value_to_python(v) for v in response.values]
         return {n: list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == 'array'
-                else v for n, v in zip(names, values)}
+                else v for n, v in zip(names, values, strict=True)}
 
     def arm_params(self):
         """The simulated arm's model (ArmParams) and initial joint positions, from the node."""
@@ -875,7 +882,7 @@ def format_report(report: DemoReport, real_time: bool) -> str:
         f'  change of mechanical energy       dE = {e.delta_energy:+.6f} J',
         f'  dissipated by friction/damping    D  = {e.dissipated:+.6f} J',
         f'  residual W - dE - D                  = {e.residual:+.3e} J '
-        f'({100 * e.relative_residual:.4f} % of |W| + |dE| + |D|)'
+        f'({e.relative_residual:.1e} of |W| + |dE| + |D|)'
         + (f'; {e.gaps} missing samples skipped' if e.gaps else ''),
         '',
         f'wall time {report.wall_seconds:.2f} s (scenario {report.scenario_wall_seconds:.2f} s '
@@ -944,7 +951,7 @@ def run_demo(output: Path, real_time: bool = False, context=None,
         recorder.destroy_node()
         executor.shutdown()
     try:
-        plot_bag(str(bag_path), str(plot_path))
+        plot_bag(str(bag_path), str(plot_path), joint_topic='/' + JOINT_STATES, l1=p.l1, l2=p.l2)
     except Exception as err:  # the plot is a by-product: report, do not lose the table
         notes.append(f'note: plotting {bag_path} failed: {err}')
         plot_path = None
@@ -975,18 +982,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Executable ``demo``."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
 
     from arm2r.bringup import ros_arguments
     from arm2r.ros_common import parse_cli
 
     wall_start = time.monotonic()
     options, ros_argv = parse_cli('demo', DESCRIPTION, argv, add_arguments=_add_arguments)
+    if not options.real_time:
+        # Everything runs in this process: unless told otherwise, keep other ROS processes on
+        # this domain (another demo, say) from mixing their joint states into this run.
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'OFF')
     context = Context()
     rclpy.init(args=list(ros_argv), context=context)
     try:
         report = run_demo(Path(options.output), real_time=options.real_time, context=context,
                           ros_args=ros_arguments(ros_argv))
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         print('demo: interrupted', file=sys.stderr)
         return 130
     except (DriverError, ValueError) as err:

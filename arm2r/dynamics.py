@@ -46,7 +46,7 @@ __all__ = [
 #: Integration methods of :func:`step`.
 METHODS = ('rk4', 'symplectic_euler')
 
-#: Fixed-point tolerance of the implicit momentum update of symplectic Euler (relative to |p|).
+#: Newton tolerance of the implicit momentum update of symplectic Euler (relative to |p|).
 SYMPLECTIC_TOLERANCE = 1e-14
 SYMPLECTIC_MAX_ITERATIONS = 50
 
@@ -555,11 +555,7 @@ def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
-    out = _rk4(k, q1, q2, qd1, qd2, tau1, tau2, dt)
-    x = out[0] + out[1] + out[2] + out[3]
-    if x - x != 0.0:
-        _diverged(out, dt)
-    return out
+    return _guarded(_rk4, k, q1, q2, qd1, qd2, tau1, tau2, dt)
 
 
 def _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt) -> None:
@@ -570,10 +566,24 @@ def _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt) -> None:
     _check_dt(dt)
 
 
-def _diverged(state, dt) -> None:
-    if not all(math.isfinite(v) for v in state):
-        raise ValueError(f'the integration step diverged to {tuple(state)!r}; dt = {dt!r} s is '
-                         'too large for this state and torque')
+class _StepError(ValueError):
+    """Raised by the integrators themselves (as opposed to math on an overflowed state)."""
+
+
+def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
+    """``kernel(k, ...)`` with a diverging step reported as ValueError, never returned."""
+    try:
+        out = kernel(k, q1, q2, v1, v2, t1, t2, dt)
+    except _StepError:
+        raise
+    except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
+        out = (math.inf,) * 4
+    x = out[0] + out[1] + out[2] + out[3]
+    if x - x != 0.0:
+        raise _StepError(f'the integration step diverged to non-finite values from q = '
+                         f'({q1!r}, {q2!r}), qd = ({v1!r}, {v2!r}), tau = ({t1!r}, {t2!r}); '
+                         f'dt = {dt!r} s is too large for this state and torque')
+    return out
 
 
 def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
@@ -619,12 +629,15 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     ``H(q, p) = 1/2 p^T M(q)^-1 p + V(q)``. Momentum first, implicit in p:
     ``p' = p + dt (Q - dH/dq(q, p'))``, then ``q' = q + dt M(q)^-1 p'``; returned
     ``qd' = M(q')^-1 p'``. ``dH/dq1 = g1`` and ``dH/dq2 = g2 + h w1 (w1 + w2)`` with
-    ``w = M(q)^-1 p'`` and ``h = m2 l1 r2 sin q2``, so only ``p2'`` needs the fixed-point
-    iteration (to ``SYMPLECTIC_TOLERANCE`` relative to ``|p'|``). The non-conservative force
-    ``Q = tau - f(qd)`` (torque and friction) is taken at the start of the step (explicit), which
-    keeps the stiff smooth-Coulomb term out of the iteration. Without Q the energy error stays
-    bounded (no drift) at first order in dt. ValueError if the iteration does not converge or
-    the inputs are not finite.
+    ``w = M(q)^-1 p'`` and ``h = m2 l1 r2 sin q2``, so ``p1'`` is explicit and only ``p2'`` is
+    implicit: one scalar equation, quadratic in ``p2'``, solved by Newton's fixed-point iteration
+    from the explicit guess to ``SYMPLECTIC_TOLERANCE`` relative to ``|p'|`` (2-4 iterations; the
+    plain iteration ``p2' <- p2 + dt (...)`` stops converging already at dt = 10 ms, 30 rad/s).
+    The root taken is the one continuous with dt -> 0 (positive slope). The non-conservative
+    force ``Q = tau - f(qd)`` (torque and friction) is taken at the start of the step
+    (explicit), which keeps the stiff smooth-Coulomb term out of the iteration. Without Q the
+    energy error stays bounded (no drift) and first order in dt. ValueError if the iteration
+    fails (dt far too large) or the inputs are not finite.
 
     Example:
         >>> p = ArmParams(gravity=(0.0, 0.0))
@@ -635,6 +648,11 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
+    return _guarded(_symplectic, k, q1, q2, qd1, qd2, tau1, tau2, dt)
+
+
+def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
+    """Plain-float kernel of :func:`step_symplectic_euler_scalar`."""
     a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
     s2 = _sin(q2)
     c2 = _cos(q2)
@@ -650,17 +668,25 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     p2 = m12 * qd1 + a3 * qd2
     new_p1 = p1 + dt * (tau1 - f1 - g1)
     base2 = p2 + dt * (tau2 - f2 - g2)
-    new_p2 = base2 - dt * h * qd1 * (qd1 + qd2)
+    # Newton on F(P2) = P2 - base2 + dt h w1 (w1 + w2), w = M^-1 (P1, P2) linear in P2.
+    new_p2 = base2 - dt * h * qd1 * (qd1 + qd2)  # explicit guess (w at the old velocity)
+    c = dt * h
+    dw1 = -m12 * inv_det
+    dws = (m11 - m12) * inv_det  # d(w1 + w2)/dP2
     for _ in range(SYMPLECTIC_MAX_ITERATIONS):
         w1 = (a3 * new_p1 - m12 * new_p2) * inv_det
-        w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
-        guess = base2 - dt * h * w1 * (w1 + w2)
-        done = abs(guess - new_p2) <= SYMPLECTIC_TOLERANCE * (abs(guess) + abs(new_p1))
-        new_p2 = guess
-        if done:
+        ws = w1 + (m11 * new_p2 - m12 * new_p1) * inv_det
+        slope = 1.0 + c * (dw1 * ws + w1 * dws)
+        if not slope > 0.0:  # past the fold of the quadratic: no physical root for this dt
+            break
+        change = (new_p2 - base2 + c * w1 * ws) / slope
+        new_p2 -= change
+        if abs(change) <= SYMPLECTIC_TOLERANCE * (abs(new_p2) + abs(new_p1) + abs(base2)):
             break
     else:
-        raise ValueError(f'symplectic Euler: the implicit momentum update did not converge in '
+        slope = 0.0
+    if not slope > 0.0:
+        raise _StepError(f'symplectic Euler: the implicit momentum update did not converge in '
                          f'{SYMPLECTIC_MAX_ITERATIONS} iterations; dt = {dt!r} s is too large')
     w1 = (a3 * new_p1 - m12 * new_p2) * inv_det
     w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
@@ -669,15 +695,12 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     c2n = _cos(n2)
     m12n = a3 + a2 * c2n
     inv_det_n = 1.0 / (d0 - a2sq * c2n * c2n)
-    out = (n1, n2, (a3 * new_p1 - m12n * new_p2) * inv_det_n,
-           ((a1 + 2.0 * a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
-    x = out[0] + out[1] + out[2] + out[3]
-    if x - x != 0.0:
-        _diverged(out, dt)
-    return out
+    return (n1, n2, (a3 * new_p1 - m12n * new_p2) * inv_det_n,
+            ((a1 + 2.0 * a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
 
 
 _SCALAR_STEPS = {'rk4': step_scalar, 'symplectic_euler': step_symplectic_euler_scalar}
+_KERNELS = {'rk4': _rk4, 'symplectic_euler': _symplectic}
 
 
 def _check_method(method) -> None:
@@ -705,20 +728,16 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
     k = _invertible(p)
     flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
-        if method == 'rk4':
-            out = _rk4(k, *flat, dt)
-            x = out[0] + out[1] + out[2] + out[3]
-            if x - x != 0.0:
-                _diverged(out, dt)
-        else:
-            out = step_symplectic_euler_scalar(p, *flat, dt)
+        out = _guarded(_KERNELS[method], k, *flat, dt)
         return _array((out[0], out[1])), _array((out[2], out[3]))
     qa, va, ta = arrays
     comps = (qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0], ta[..., 1])
-    if method == 'rk4':
-        n1, n2, w1, w2 = _rk4_arrays(k, *comps, dt)
-    else:
-        n1, n2, w1, w2 = _symplectic_arrays(k, *comps, dt)
+    # Overflow in a diverging step is detected below and reported; no RuntimeWarnings.
+    with np.errstate(over='ignore', invalid='ignore'):
+        if method == 'rk4':
+            n1, n2, w1, w2 = _rk4_arrays(k, *comps, dt)
+        else:
+            n1, n2, w1, w2 = _symplectic_arrays(k, *comps, dt)
     q_next = _stack2(n1, n2)
     qd_next = _stack2(w1, w2)
     if not (np.isfinite(q_next).all() and np.isfinite(qd_next).all()):
@@ -767,16 +786,24 @@ def _symplectic_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     new_p1 = p1 + dt * (t1 - f1 - g1)
     base2 = p2 + dt * (t2 - f2 - g2)
     new_p2 = base2 - dt * h * v1 * (v1 + v2)
+    c = dt * h
+    dw1 = -m12 * inv_det
+    dws = (m11 - m12) * inv_det
+    scale = np.abs(new_p1) + np.abs(base2)
     for _ in range(SYMPLECTIC_MAX_ITERATIONS):
         w1 = (k.a3 * new_p1 - m12 * new_p2) * inv_det
-        w2 = (m11 * new_p2 - m12 * new_p1) * inv_det
-        guess = base2 - dt * h * w1 * (w1 + w2)
-        done = np.abs(guess - new_p2) <= SYMPLECTIC_TOLERANCE * (np.abs(guess) + np.abs(new_p1))
-        new_p2 = guess
-        if done.all():
+        ws = w1 + (m11 * new_p2 - m12 * new_p1) * inv_det
+        slope = 1.0 + c * (dw1 * ws + w1 * dws)
+        if not (slope > 0.0).all():
+            break
+        change = (new_p2 - base2 + c * w1 * ws) / slope
+        new_p2 = new_p2 - change
+        if (np.abs(change) <= SYMPLECTIC_TOLERANCE * (np.abs(new_p2) + scale)).all():
             break
     else:
-        raise ValueError(f'symplectic Euler: the implicit momentum update did not converge in '
+        slope = np.zeros(1)
+    if not (slope > 0.0).all():
+        raise _StepError(f'symplectic Euler: the implicit momentum update did not converge in '
                          f'{SYMPLECTIC_MAX_ITERATIONS} iterations; dt = {dt!r} s is too large')
     w1 = (k.a3 * new_p1 - m12 * new_p2) * inv_det
     w2 = (m11 * new_p2 - m12 * new_p1) * inv_det

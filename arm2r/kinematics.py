@@ -749,9 +749,10 @@ def inverse_kinematics(p: ArmParams, x, y) -> IKSolution:
     """Both inverse-kinematics branches for the end-effector target ``(x, y)`` (m).
 
     ``cos q2 = (x^2 + y^2 - l1^2 - l2^2) / (2 l1 l2)``; elbow down ``q2 = +acos(.)``, elbow up
-    ``q2 = -acos(.)``; ``q1 = atan2(y, x) - atan2(l2 sin q2, l1 + l2 cos q2)``, wrapped to
-    ``(-pi, pi]``. Relative angles (rad). This is the notes' derivation with their relative angle
-    ``theta2 - theta1`` as q2 and ``atan2`` in place of ``tan^-1(y/x)``.
+    ``q2 = -acos(.)`` (evaluated as ``atan2(s2, c2)`` for precision near the boundaries);
+    ``q1 = atan2(y, x) - atan2(l2 sin q2, l1 + l2 cos q2)``, wrapped to ``(-pi, pi]``. Relative
+    angles (rad). This is the notes' derivation with their relative angle ``theta2 - theta1``
+    as q2, both signs of the arccosine, and ``atan2`` in place of ``tan^-1(y/x)``.
 
     Targets beyond ``l1 + l2``, inside ``|l1 - l2|``, at the base, or non-finite are reported in
     ``reason`` / ``message`` with finite placeholder angles (see :class:`IKSolution`); never

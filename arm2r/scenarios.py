@@ -147,9 +147,9 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         'impedance',
         'cartesian mode: Cartesian impedance to three pose targets',
         mode='cartesian', end=6.0, steps=(
-            ImpedanceTarget('impedance E', 0.9, 0.7, at=0.1),
-            ImpedanceTarget('impedance F', 1.1, 1.0, at=2.1),
-            ImpedanceTarget('impedance G', 0.3, 1.2, at=4.1),
+            ImpedanceTarget('impedance E', 1.15, 0.95, at=0.1),
+            ImpedanceTarget('impedance F', 1.05, 0.95, at=2.1),
+            ImpedanceTarget('impedance G', 1.15, 1.1, at=4.1),
         )),
 )}
 
@@ -228,8 +228,7 @@ def scenario_metadata(scenario: Scenario, nodes: Sequence) -> dict[str, str]:
     }
 
 
-def record_scenario(scenario: Scenario, path: str | Path, context=None,
-                    verbose: bool = False) -> Recording:
+def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recording:
     """Record ``scenario`` to ``path`` (overwritten); an rclpy context must be initialised."""
     from arm2r.bag import bag_summary
     from arm2r.bag_tool import BagRecorder
@@ -251,13 +250,13 @@ def record_scenario(scenario: Scenario, path: str | Path, context=None,
         recorder = BagRecorder(str(path), topics=['/' + t.lstrip('/')
                                                   for t in scenario.recorded_topics],
                                context=context, overwrite=True, discovery_period=0.1)
+        recorder.writer.add_metadata(METADATA_NAME, metadata)
         executor.add_node(recorder)
         driver.start_lockstep(preload=scenario.steps)
         results = driver.run(scenario.steps, preloaded=True, end_s=scenario.end)
         driver.wait_for_sim_time(round(scenario.end * NS_PER_S))
         driver.pause_simulation(True)
         driver.spin_for(0.1)  # the recorder takes the last messages
-        written = _add_metadata(recorder.writer, METADATA_NAME, metadata)
     finally:
         if recorder is not None:
             recorder.close()
@@ -269,64 +268,9 @@ def record_scenario(scenario: Scenario, path: str | Path, context=None,
             node.destroy_node()
         driver.destroy()
         executor.shutdown()
-    if not written:
-        add_metadata_to_file(path, METADATA_NAME, metadata)
     summary = bag_summary(path)
-    if verbose:
-        for result in results:
-            print(f'  {result.name}: {result.result}')
     return Recording(path, results, metadata, summary.message_count, summary.size_bytes,
                      time.monotonic() - wall_start)
-
-
-def _add_metadata(writer, name: str, values: Mapping[str, str]) -> bool:
-    """Write a metadata record through the bag tool's writer, if it can; True if it did."""
-    add = getattr(writer, 'add_metadata', None)
-    if add is None:
-        return False
-    add(name, dict(values))
-    return True
-
-
-def add_metadata_to_file(path: str | Path, name: str, values: Mapping[str, str]) -> None:
-    """Add an MCAP metadata record to a finished bag, rewriting it with the mcap library.
-
-    For a :class:`arm2r.bag.BagWriter` without ``add_metadata``: schemas, channels (with their
-    metadata), messages (same times, sequence numbers, bytes) and metadata records are copied
-    into a new zstd-chunked file that then replaces ``path``.
-    """
-    import io
-    import os
-
-    from mcap.reader import make_reader
-    from mcap.writer import CompressionType, IndexType, Writer
-
-    from arm2r.bag import DEFAULT_CHUNK_SIZE
-
-    path = Path(path)
-    reader = make_reader(io.BytesIO(path.read_bytes()))
-    header = reader.get_header()
-    summary = reader.get_summary()
-    records = list(reader.iter_metadata())
-    temporary = path.with_name(path.name + '.partial')
-    with open(temporary, 'wb') as stream:
-        writer = Writer(stream, chunk_size=DEFAULT_CHUNK_SIZE, compression=CompressionType.ZSTD,
-                        index_types=IndexType.ALL, enable_crcs=True, enable_data_crcs=True)
-        writer.start(profile=header.profile, library=header.library)
-        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
-                      for sid, s in sorted(summary.schemas.items())}
-        channel_ids = {cid: writer.register_channel(c.topic, c.message_encoding,
-                                                    schema_ids.get(c.schema_id, 0),
-                                                    dict(c.metadata))
-                       for cid, c in sorted(summary.channels.items())}
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            writer.add_message(channel_ids[channel.id], message.log_time, message.data,
-                               message.publish_time, message.sequence)
-        for record in records:
-            writer.add_metadata(record.name, dict(record.metadata))
-        writer.add_metadata(name, dict(values))
-        writer.finish()
-    os.replace(temporary, path)
 
 
 def read_scenario_metadata(path: str | Path) -> dict[str, Any]:

@@ -13,10 +13,19 @@ import os
 from collections.abc import Iterator
 
 
+#: Domains this process used last, avoided by the next claims: a new process in a domain that
+#: other processes left a moment ago was sometimes not matched by discovery with
+#: EventsExecutor (measured: about 1 run in 4), a fresh domain always was.
+_recent: list[int] = []
+RECENT_KEPT = 8
+
+
 @contextlib.contextmanager
 def private_domain() -> Iterator[dict[str, str]]:
     """Yield an environment (a copy of os.environ) with a locked, unused ROS_DOMAIN_ID."""
-    for domain_id in range(101, 0, -1):
+    candidates = [d for d in range(101, 0, -1) if d not in _recent]
+    candidates += [d for d in _recent if d not in candidates]
+    for domain_id in candidates:
         path = f'/tmp/arm2r-domain-{domain_id}.lock'
         handle = open(path, 'w')  # noqa: SIM115 - held for the measurement
         try:
@@ -24,6 +33,8 @@ def private_domain() -> Iterator[dict[str, str]]:
         except OSError:
             handle.close()
             continue
+        _recent.append(domain_id)
+        del _recent[:len(_recent) - RECENT_KEPT]
         try:
             env = dict(os.environ)
             env['ROS_DOMAIN_ID'] = str(domain_id)

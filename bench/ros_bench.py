@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -489,6 +490,9 @@ def case_ik(kind: str, duration: float, bare: bool) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- bags (fallback)
 
+#: After a publisher sees its subscriber, the subscriber may not see the publisher yet (its
+#: acks, needed by wait_for_all_acked, come once both sides matched).
+SETTLE_S = 0.5
 FLOOD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -570,9 +574,10 @@ def case_bag_record(kind: str, n: int) -> dict[str, Any]:
     rclpy.init(context=context)
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label in ('bare', 'ours'):
+        # Best of 2 alternating rounds (shared machine: noise only ever slows).
+        for i, label in enumerate(('bare', 'ours') * 2):
             if label == 'ours':
-                node = BagRecorder(os.path.join(tmp, 'bench.mcap'), ['/joint_states'],
+                node = BagRecorder(os.path.join(tmp, f'bench{i}.mcap'), ['/joint_states'],
                                    context=context, status_stream=open(os.devnull, 'w'))
                 counter = lambda node=node: node.message_count  # noqa: E731
             else:
@@ -582,9 +587,11 @@ def case_bag_record(kind: str, n: int) -> dict[str, Any]:
             with Children() as children:
                 children.start(kind, [f'flood-{n}'])
                 try:
-                    out[label] = _receive_rate(spinner, counter, n)
+                    got = _receive_rate(spinner, counter, n)
                 except RuntimeError as err:
-                    out[label] = {'error': str(err)}
+                    got = {'error': str(err)}
+                if got.get('rate', -1.0) > out.get(label, {}).get('rate', -1.0):
+                    out[label] = got
             if label == 'ours':
                 node.close()
             spinner.stop()
@@ -594,14 +601,14 @@ def case_bag_record(kind: str, n: int) -> dict[str, Any]:
         raise RuntimeError(f'recorder: {ours["error"]}')
     return {'rate': ours['rate'], 'anchor_rate': bare.get('rate'),
             'anchor_name': 'bare raw subscriber, same flood', 'detail': out,
-            'note': (f'recorded {ours["received"]} of {n} flooded messages '
-                     f'(bare subscriber got {bare.get("received", "?")})')}
+            'note': (f'receive rate under a flood of {n} back-to-back publishes (reliable, '
+                     f'depth 1000: the rest is overwritten), best of 2: recorded '
+                     f'{ours["received"]} (bare subscriber got {bare.get("received", "?")})')}
 
 
 def case_bag_play(kind: str, n: int) -> dict[str, Any]:
     import tempfile
 
-    from rclpy.duration import Duration
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
@@ -616,39 +623,64 @@ def case_bag_play(kind: str, n: int) -> dict[str, Any]:
     js.velocity = [0.1, -0.2]
     js.effort = [1.0, 2.0]
     data = serialize_message(js)
-    result: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory() as tmp, Children() as children:
+    seconds: dict[str, float] = {}
+    played = 0
+    with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, 'bench.mcap')
         with BagWriter(path) as bag:
             bag.add_channel('/joint_states', 'sensor_msgs/msg/JointState')
             for i in range(n):
                 bag.write('/joint_states', data, 1_000_000_000 + i * 1_000_000)
-        children.start(kind, ['raw-counter'])
-        # Bag time compressed a billion-fold: no waits, publishing as fast as it goes.
-        player = BagPlayer(path, context=context, rate=1e9,
-                           message_stream=open(os.devnull, 'w'))
-        player.wait_for_subscribers(5.0, lambda: False)
-        t0 = time.perf_counter()
-        played = player.play()
-        ours_s = time.perf_counter() - t0
-        player.destroy_node()
-        bare = Node('bench_bare_player', context=context)
-        pub = bare.create_publisher(JointState, '/joint_states', 10)
-        deadline = time.perf_counter() + 5.0
-        while pub.get_subscription_count() == 0 and time.perf_counter() < deadline:
-            time.sleep(0.01)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            pub.publish(data)
-        pub.wait_for_all_acked(Duration(seconds=1.0))
-        bare_s = time.perf_counter() - t0
-        bare.destroy_node()
-        result = {'rate': played.published / ours_s, 'anchor_rate': n / bare_s,
-                  'anchor_name': 'bare publish(bytes) loop',
-                  'note': f'{played.published} messages played in {ours_s:.3f} s '
-                          '(rate 1e9: no waits), incl. waiting for acks'}
+        # Each side with a fresh subscriber process, so no backlog carries over. The time is
+        # from the first to the last publish: the wait for the last acks afterwards is set by
+        # the DDS heartbeat period, not by the player (measured: 0 or ~1 s, at random).
+        # Best of 3 alternating rounds: the machine is shared, noise only ever slows.
+        for label in ('bare', 'ours') * 3:
+            with Children() as children:
+                children.start(kind, ['raw-counter'])
+                if label == 'ours':
+                    # Bag time compressed a billion-fold: no waits, as fast as it goes.
+                    node = BagPlayer(path, context=context, rate=1e9,
+                                     message_stream=open(os.devnull, 'w'))
+                    (pub,) = node._play_publishers.values()
+                    stamps = _time_publishes(pub)
+                    node.wait_for_subscribers(5.0, lambda: False)
+                    time.sleep(SETTLE_S)
+                    played = node.play().published
+                else:
+                    node = Node('bench_bare_player', context=context)
+                    pub = node.create_publisher(JointState, '/joint_states', 10)
+                    stamps = _time_publishes(pub)
+                    deadline = time.perf_counter() + 5.0
+                    while pub.get_subscription_count() == 0 and time.perf_counter() < deadline:
+                        time.sleep(0.01)
+                    time.sleep(SETTLE_S)
+                    for _ in range(n):
+                        pub.publish(data)
+                seconds[label] = min(seconds.get(label, math.inf), stamps[-1] - stamps[0])
+                node.destroy_node()
     rclpy.try_shutdown(context=context)
-    return result
+    return {'rate': (played - 1) / seconds['ours'], 'anchor_rate': (n - 1) / seconds['bare'],
+            'anchor_name': 'bare publish(bytes) loop',
+            'note': f'{played} messages played in {seconds["ours"]:.3f} s (rate 1e9: no '
+                    'waits), first to last publish, best of 3'}
+
+
+def _time_publishes(publisher) -> list[float]:
+    """Wrap ``publisher.publish`` to record [first, last] call times (perf_counter)."""
+    stamps: list[float] = []
+    publish = publisher.publish
+    clock = time.perf_counter
+
+    def timed(msg) -> None:
+        publish(msg)
+        now = clock()
+        if stamps:
+            stamps[1:] = [now]
+        else:
+            stamps.append(now)
+    publisher.publish = timed
+    return stamps
 
 
 CASES = {

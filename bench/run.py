@@ -71,7 +71,19 @@ def agreement_rows(n_states: int) -> tuple[list[Row], bool]:
 # --------------------------------------------------------------------------- ROS
 
 def run_case(case: str, executor: str, duration: float) -> dict[str, Any]:
-    """One ROS case in a fresh process with its own ROS_DOMAIN_ID; its JSON result."""
+    """One ROS case in a fresh process and domain; retried once (fresh domain) if it failed.
+
+    A failed first try is kept in the result (``first_try``), so a flaky case is visible.
+    """
+    result = _run_case_once(case, executor, duration)
+    if 'error' in result or result.get('rate', 1.0) == 0.0:
+        retry = _run_case_once(case, executor, duration)
+        retry['first_try'] = result
+        return retry
+    return result
+
+
+def _run_case_once(case: str, executor: str, duration: float) -> dict[str, Any]:
     with private_domain() as env:
         env['PYTHONPATH'] = os.pathsep.join(
             [ROOT] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))

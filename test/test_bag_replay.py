@@ -110,7 +110,7 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
         replayed[stamp] = (tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
 
     probe.create_subscription(JointState, JOINT_STATES, on_joint_state, deep)
-    heard = {topic: 0 for topic in metadata['input_topics']}
+    heard = dict.fromkeys(metadata['input_topics'], 0)
     publishers = {}
     for topic in metadata['input_topics']:
         type_name = next(t for top, t, _, _ in inputs if top == topic)
@@ -141,9 +141,10 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
     assert not missing, f'{len(missing)} recorded stamps not replayed, first {missing[:3]}'
     worst = (0.0, None, None)
     for stamp, fields in recorded.items():
-        for name, got, want in zip(('position', 'velocity', 'effort'), replayed[stamp], fields):
+        for name, got, want in zip(('position', 'velocity', 'effort'), replayed[stamp], fields,
+                                   strict=True):
             assert len(got) == len(want) == 2, f'{name} at {stamp}: {got} vs {want}'
-            for g, w in zip(got, want):
+            for g, w in zip(got, want, strict=True):
                 if abs(g - w) > worst[0]:
                     worst = (abs(g - w), stamp, name)
     assert worst[0] <= TOLERANCE, (f'{bag_name}: {worst[2]} differs by {worst[0]:.3g} at '
@@ -170,7 +171,7 @@ def test_bag_play_publishes_the_bag_into_this_process(shipped_bags, ros_context,
         listener.create_subscription(cls, topic, received[topic].append, deep, raw=True)
     process = subprocess.Popen(
         [sys.executable, '-m', 'arm2r.bag_tool', 'play', str(path), '--topics', *topics,
-         '--rate', '4', '--delay', '5', '--quiet'],
+         '--rate', '2', '--delay', '5', '--quiet'],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         done = spin_until(

@@ -18,6 +18,11 @@ import arm2r.kinematics as kin
 from arm2r.kinematics import IKReason
 from arm2r.model import ArmParams
 
+
+def assert_close(actual, desired, rtol=0.0, atol=0.0):
+    """np.testing.assert_allclose without its silent default rtol=1e-7: tolerances explicit."""
+    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol)
+
 angles = st.floats(-math.pi, math.pi)
 pairs = st.tuples(angles, angles)
 rates = st.tuples(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0))
@@ -61,13 +66,13 @@ def wrapped_difference(a, b):
 ])
 def test_forward_kinematics_known_poses(q, expected):
     p = ArmParams(l1=1.0, l2=0.8)
-    np.testing.assert_allclose(kin.forward_kinematics(p, q), expected, atol=1e-15)
+    assert_close(kin.forward_kinematics(p, q), expected, atol=1e-15)
 
 
 @given(arms(), pairs)
 def test_forward_kinematics_matches_notes_absolute_formula(p, q):
-    np.testing.assert_allclose(kin.forward_kinematics(p, q), fk_by_hand(p, q), atol=1e-14)
-    np.testing.assert_allclose(kin.forward_kinematics_scalar(p, *q), fk_by_hand(p, q),
+    assert_close(kin.forward_kinematics(p, q), fk_by_hand(p, q), atol=1e-14)
+    assert_close(kin.forward_kinematics_scalar(p, *q), fk_by_hand(p, q),
                                atol=1e-14)
 
 
@@ -79,7 +84,7 @@ def test_elbow_is_l1_from_base_and_l2_from_end_effector(p, q):
     assert math.isclose(float(np.hypot(*(end - elbow))), p.l2, rel_tol=1e-12)
     # link 2 points along the end-effector yaw q1 + q2
     yaw = kin.end_effector_yaw(q)
-    np.testing.assert_allclose(end - elbow, (p.l2 * math.cos(yaw), p.l2 * math.sin(yaw)),
+    assert_close(end - elbow, (p.l2 * math.cos(yaw), p.l2 * math.sin(yaw)),
                                atol=1e-14)
 
 
@@ -87,10 +92,10 @@ def test_elbow_is_l1_from_base_and_l2_from_end_effector(p, q):
 def test_absolute_relative_conversions_invert_each_other(q):
     theta = kin.absolute_from_relative(q)
     assert theta[0] == q[0] and theta[1] == q[0] + q[1]
-    np.testing.assert_allclose(kin.relative_from_absolute(theta), q, atol=1e-15)
+    assert_close(kin.relative_from_absolute(theta), q, atol=1e-15)
     tau = kin.relative_torque_from_absolute(q)
     assert tuple(tau) == (q[0] + q[1], q[1])
-    np.testing.assert_allclose(kin.absolute_torque_from_relative(tau), q, atol=1e-15)
+    assert_close(kin.absolute_torque_from_relative(tau), q, atol=1e-15)
 
 
 def test_wrap_angle_into_half_open_interval():
@@ -99,7 +104,7 @@ def test_wrap_angle_into_half_open_interval():
     assert math.isclose(kin.wrap_angle(2.5 * math.pi), 0.5 * math.pi)
     w = kin.wrap_angle(np.array([-3 * math.pi, 3 * math.pi, 0.1, -7.0]))
     assert np.all((w > -math.pi) & (w <= math.pi))
-    np.testing.assert_allclose(w, [math.pi, math.pi, 0.1, -7.0 + 2 * math.pi], atol=1e-12)
+    assert_close(w, [math.pi, math.pi, 0.1, -7.0 + 2 * math.pi], atol=1e-12)
 
 
 # --------------------------------------------------------------------------- inverse kinematics
@@ -111,7 +116,7 @@ def test_fk_of_ik_returns_the_target_on_both_branches(case):
     sol = kin.inverse_kinematics(p, x, y)
     assert sol.reachable and sol.reason == IKReason.OK and sol.message == ''
     for q in (sol.elbow_up, sol.elbow_down):
-        np.testing.assert_allclose(fk_by_hand(p, q), (x, y), rtol=0, atol=1e-12)
+        assert_close(fk_by_hand(p, q), (x, y), rtol=0, atol=1e-12)
         assert -math.pi < q[0] <= math.pi
     assert sol.elbow_up[1] <= 0.0 <= sol.elbow_down[1]
 
@@ -141,8 +146,8 @@ def test_elbow_up_is_above_a_target_on_the_x_axis():
     p = ArmParams(l1=1.0, l2=1.0)
     sol = kin.inverse_kinematics(p, 1.0, 0.0)
     # equilateral geometry: link 1 at +60 deg, link 2 turned by -120 deg
-    np.testing.assert_allclose(sol.elbow_up, (math.pi / 3, -2 * math.pi / 3), atol=1e-15)
-    np.testing.assert_allclose(sol.elbow_down, (-math.pi / 3, 2 * math.pi / 3), atol=1e-15)
+    assert_close(sol.elbow_up, (math.pi / 3, -2 * math.pi / 3), atol=1e-15)
+    assert_close(sol.elbow_down, (-math.pi / 3, 2 * math.pi / 3), atol=1e-15)
 
 
 def test_inverse_kinematics_scalar_kernel_matches_solution():
@@ -169,7 +174,7 @@ def test_boundary_targets_solve_exactly(l1, l2, direction):
             # q2 itself is only determined to ~sqrt(eps) there (r is flat in q2 at 0 and pi)
             assert abs(sol.elbow_down[1] - q2) < 1e-5 and sol.elbow_up[1] == -sol.elbow_down[1]
             for q in (sol.elbow_up, sol.elbow_down):
-                np.testing.assert_allclose(fk_by_hand(p, q), (x, y), rtol=0, atol=1e-12)
+                assert_close(fk_by_hand(p, q), (x, y), rtol=0, atol=1e-12)
     # exactly on the boundary along an axis, and just outside within the tolerance: exact poses
     for x, expected in ((l1 + l2, (0.0, 0.0)), ((l1 + l2) * (1 + 5e-13), (0.0, 0.0)),
                         (-(l1 + l2), (math.pi, 0.0))):
@@ -206,9 +211,9 @@ def test_unreachable_placeholders_reach_the_clamped_point(p, r, a):
     # the nearest point of the annulus, by hand
     rc = min(max(r, p.reach_min), p.reach_max)
     nearest = (rc * math.cos(a), rc * math.sin(a)) if r > 0 else (p.reach_min, 0.0)
-    np.testing.assert_allclose(kin.clamp_to_workspace(p, x, y), nearest, atol=1e-12)
+    assert_close(kin.clamp_to_workspace(p, x, y), nearest, atol=1e-12)
     for q in (sol.elbow_up, sol.elbow_down):
-        np.testing.assert_allclose(fk_by_hand(p, q), nearest, atol=1e-12)
+        assert_close(fk_by_hand(p, q), nearest, atol=1e-12)
 
 
 def test_base_target_of_equal_links_is_degenerate_not_nan():
@@ -216,19 +221,19 @@ def test_base_target_of_equal_links_is_degenerate_not_nan():
     sol = kin.inverse_kinematics(p, 0.0, 0.0)
     assert sol.reason is IKReason.AT_ORIGIN and not sol.reachable
     assert 'every q1 reaches it' in sol.message
-    np.testing.assert_allclose(sol.elbow_down, (0.0, math.pi))
-    np.testing.assert_allclose(fk_by_hand(p, sol.elbow_down), (0.0, 0.0), atol=1e-15)
+    assert_close(sol.elbow_down, (0.0, math.pi))
+    assert_close(fk_by_hand(p, sol.elbow_down), (0.0, 0.0), atol=1e-15)
     # a tiny but non-zero target is an ordinary reachable one
     tiny = kin.inverse_kinematics(p, 1e-9, 0.0)
     assert tiny.reachable
-    np.testing.assert_allclose(fk_by_hand(p, tiny.elbow_up), (1e-9, 0.0), atol=1e-15)
+    assert_close(fk_by_hand(p, tiny.elbow_up), (1e-9, 0.0), atol=1e-15)
 
 
 def test_huge_finite_target_is_beyond_reach_pointing_at_it():
     p = ArmParams()
     sol = kin.inverse_kinematics(p, -1e200, 1e200)
     assert sol.reason is IKReason.BEYOND_REACH
-    np.testing.assert_allclose(sol.elbow_down, (3 * math.pi / 4, 0.0), atol=1e-15)
+    assert_close(sol.elbow_down, (3 * math.pi / 4, 0.0), atol=1e-15)
 
 
 def test_non_finite_target_gives_zero_placeholders():
@@ -264,8 +269,8 @@ def test_batch_ik_equals_scalar_ik_entry_by_entry(p, seed):
     for i in range(7):
         for j in range(5):
             one = kin.inverse_kinematics(p, float(x[i, j]), float(y[i, j]))
-            np.testing.assert_allclose(sol.elbow_up[i, j], one.elbow_up, atol=1e-12)
-            np.testing.assert_allclose(sol.elbow_down[i, j], one.elbow_down, atol=1e-12)
+            assert_close(sol.elbow_up[i, j], one.elbow_up, atol=1e-12)
+            assert_close(sol.elbow_down[i, j], one.elbow_down, atol=1e-12)
             assert sol.reason[i, j] == one.reason
             assert sol.reachable[i, j] == one.reachable
     assert np.isfinite(sol.elbow_up).all() and np.isfinite(sol.elbow_down).all()
@@ -288,7 +293,7 @@ def test_batch_ik_spanning_several_blocks_and_broadcasting():
     for q in (sol.elbow_up[ok], sol.elbow_down[ok]):
         e = np.stack([np.cos(q[:, 0]) + 0.8 * np.cos(q.sum(1)),
                       np.sin(q[:, 0]) + 0.8 * np.sin(q.sum(1))], axis=-1)
-        np.testing.assert_allclose(e, np.stack([x[ok], y[ok]], -1), atol=1e-12)
+        assert_close(e, np.stack([x[ok], y[ok]], -1), atol=1e-12)
     # y broadcast against x
     b = kin.inverse_kinematics(p, np.array([1.0, 1.2]), 0.3)
     assert b.elbow_up.shape == (2, 2) and b.reachable.all() and b.message == ''
@@ -298,7 +303,7 @@ def test_all_unreachable_batch_and_empty_batch():
     p = ArmParams(l1=1.0, l2=0.8)
     sol = kin.inverse_kinematics(p, np.full(4, 5.0), np.zeros(4))
     assert (sol.reason == IKReason.BEYOND_REACH).all()
-    np.testing.assert_allclose(sol.elbow_down, np.zeros((4, 2)), atol=0)
+    assert_close(sol.elbow_down, np.zeros((4, 2)), atol=0)
     empty = kin.inverse_kinematics(p, np.zeros(0), np.zeros(0))
     assert empty.elbow_up.shape == (0, 2) and empty.message == ''
 
@@ -347,7 +352,7 @@ def test_batch_nearest_equals_scalar_nearest(seed):
     for i in range(12):
         one = kin.select_branch(kin.inverse_kinematics(p, float(x[i]), float(y[i])), 'nearest',
                                 qc[i])
-        np.testing.assert_allclose(picked[i], one, atol=1e-12)
+        assert_close(picked[i], one, atol=1e-12)
         sol = kin.inverse_kinematics(p, float(x[i]), float(y[i]))
         move = [wrapped_difference(b, qc[i]).max() for b in (sol.elbow_up, sol.elbow_down)]
         assert wrapped_difference(one, qc[i]).max() == pytest.approx(min(move), abs=1e-12)
@@ -368,7 +373,7 @@ def central_difference(f, x, h):
 @given(arms(), pairs)
 def test_jacobian_matches_central_differences_of_fk(p, q):
     numeric = central_difference(lambda v: fk_by_hand(p, v), q, 1e-6)
-    np.testing.assert_allclose(kin.jacobian(p, q), numeric, atol=1e-8)
+    assert_close(kin.jacobian(p, q), numeric, atol=1e-8)
 
 
 @given(arms(), pairs)
@@ -378,8 +383,8 @@ def test_jacobian_is_the_notes_absolute_jacobian_times_s(p, q):
     j_abs = np.array([[-p.l1 * math.sin(th1), -p.l2 * math.sin(th2)],
                       [p.l1 * math.cos(th1), p.l2 * math.cos(th2)]])
     s = np.array([[1.0, 0.0], [1.0, 1.0]])  # d theta / d q
-    np.testing.assert_allclose(kin.jacobian_absolute(p, (th1, th2)), j_abs, atol=1e-15)
-    np.testing.assert_allclose(kin.jacobian(p, q), j_abs @ s, atol=1e-14)
+    assert_close(kin.jacobian_absolute(p, (th1, th2)), j_abs, atol=1e-15)
+    assert_close(kin.jacobian(p, q), j_abs @ s, atol=1e-14)
 
 
 @given(arms(), pairs, rates)
@@ -387,7 +392,7 @@ def test_jacobian_dot_matches_central_differences_along_qd(p, q, qd):
     h = 1e-6
     qa, va = np.array(q), np.array(qd)
     numeric = (kin.jacobian(p, qa + h * va) - kin.jacobian(p, qa - h * va)) / (2 * h)
-    np.testing.assert_allclose(kin.jacobian_dot(p, q, qd), numeric, atol=1e-7)
+    assert_close(kin.jacobian_dot(p, q, qd), numeric, atol=1e-7)
 
 
 @given(arms(), pairs, rates)
@@ -396,7 +401,7 @@ def test_end_effector_velocity_is_the_derivative_of_fk(p, q, qd):
     qa, va = np.array(q), np.array(qd)
     numeric = (np.array(fk_by_hand(p, qa + h * va)) - np.array(fk_by_hand(p, qa - h * va))) / (
         2 * h)
-    np.testing.assert_allclose(kin.end_effector_velocity(p, q, qd), numeric, atol=1e-7)
+    assert_close(kin.end_effector_velocity(p, q, qd), numeric, atol=1e-7)
 
 
 def test_jacobian_determinant_is_l1_l2_sin_q2():
@@ -421,7 +426,7 @@ def test_joint_velocity_is_exact_inverse_away_from_singularities(p, q, xd):
     if np.linalg.svd(j, compute_uv=False)[-1] < kin.DEFAULT_DLS_DAMPING:
         return  # damped region, tested below
     qd = kin.joint_velocity(p, q, xd)
-    np.testing.assert_allclose(j @ qd, xd, atol=1e-9 * (1 + np.linalg.norm(qd)))
+    assert_close(j @ qd, xd, atol=1e-9 * (1 + np.linalg.norm(qd)))
 
 
 @given(arms(), angles, st.floats(-0.05, 0.05), rates, st.floats(0.001, 0.2))
@@ -429,7 +434,7 @@ def test_joint_velocity_near_singularity_is_damped_and_bounded(p, q1, q2, xd, da
     q = (q1, q2)
     qd = kin.joint_velocity(p, q, xd, damping=damping)
     j = kin.jacobian(p, q)
-    np.testing.assert_allclose(qd, dls_by_svd(j, np.array(xd), damping),
+    assert_close(qd, dls_by_svd(j, np.array(xd), damping),
                                atol=1e-9 * (1 + np.linalg.norm(qd)))
     # gain sigma / (sigma^2 + le^2) <= 1 / lambda in every direction
     assert np.linalg.norm(qd) <= np.linalg.norm(xd) / damping * (1 + 1e-9)
@@ -447,7 +452,7 @@ def test_joint_velocity_at_exact_singularity_and_zero_damping():
     with pytest.raises(ValueError, match='damping must be'):
         kin.joint_velocity(p, (0.0, 0.5), (0.0, 1.0), damping=-1.0)
     exact = kin.joint_velocity(p, (0.0, 0.5), (0.3, 1.0), damping=0.0)
-    np.testing.assert_allclose(np.linalg.solve(kin.jacobian(p, (0.0, 0.5)), (0.3, 1.0)), exact,
+    assert_close(np.linalg.solve(kin.jacobian(p, (0.0, 0.5)), (0.3, 1.0)), exact,
                                atol=1e-13)
 
 
@@ -463,10 +468,10 @@ def test_batch_velocity_kinematics_equal_scalar(seed):
     xd = kin.end_effector_velocity(p, q, v)
     jd = kin.jacobian_dot(p, q, v)
     for idx in np.ndindex(4, 3):
-        np.testing.assert_allclose(qd[idx], kin.joint_velocity(p, q[idx], v[idx]), atol=1e-12)
-        np.testing.assert_allclose(xd[idx], kin.end_effector_velocity(p, q[idx], v[idx]),
+        assert_close(qd[idx], kin.joint_velocity(p, q[idx], v[idx]), atol=1e-12)
+        assert_close(xd[idx], kin.end_effector_velocity(p, q[idx], v[idx]),
                                    atol=1e-14)
-        np.testing.assert_allclose(jd[idx], kin.jacobian_dot(p, q[idx], v[idx]), atol=1e-14)
+        assert_close(jd[idx], kin.jacobian_dot(p, q[idx], v[idx]), atol=1e-14)
 
 
 # --------------------------------------------------------------------------- statics
@@ -481,7 +486,7 @@ def test_joint_torque_from_force_is_the_notes_statics_mapped_to_relative_joints(
     T2 = -l2 * Fx * math.sin(th2) + l2 * Fy * math.cos(th2)
     # virtual work with theta = S q: tau = S^T T
     expected = (T1 + T2, T2)
-    np.testing.assert_allclose(kin.joint_torque_from_force(p, q, force), expected, atol=1e-12)
+    assert_close(kin.joint_torque_from_force(p, q, force), expected, atol=1e-12)
 
 
 @given(arms(), pairs, rates, st.tuples(st.floats(-10, 10), st.floats(-10, 10)))
@@ -496,13 +501,13 @@ def test_statics_conserve_power(p, q, qd, force):
 def test_clamp_to_workspace_cases():
     p = ArmParams(l1=1.0, l2=0.8)
     assert kin.clamp_to_workspace(p, 1.0, 0.5) == (1.0, 0.5)
-    np.testing.assert_allclose(kin.clamp_to_workspace(p, 3.0, 4.0), (1.08, 1.44), atol=1e-15)
-    np.testing.assert_allclose(kin.clamp_to_workspace(p, -0.06, 0.08), (-0.12, 0.16),
+    assert_close(kin.clamp_to_workspace(p, 3.0, 4.0), (1.08, 1.44), atol=1e-15)
+    assert_close(kin.clamp_to_workspace(p, -0.06, 0.08), (-0.12, 0.16),
                                atol=1e-15)
     assert kin.clamp_to_workspace(p, 0.0, 0.0) == (pytest.approx(0.2), 0.0)
     xs, ys = kin.clamp_to_workspace(p, np.array([0.0, 3.0, 1.0]), np.array([0.0, 4.0, 0.5]))
-    np.testing.assert_allclose(xs, [0.2, 1.08, 1.0], atol=1e-15)
-    np.testing.assert_allclose(ys, [0.0, 1.44, 0.5], atol=1e-15)
+    assert_close(xs, [0.2, 1.08, 1.0], atol=1e-15)
+    assert_close(ys, [0.0, 1.44, 0.5], atol=1e-15)
     with pytest.raises(ValueError, match='finite'):
         kin.clamp_to_workspace(p, math.nan, 0.0)
     with pytest.raises(ValueError, match='finite'):
@@ -524,24 +529,24 @@ def test_batch_paths_equal_scalar_paths(p, seed):
     yaw = kin.end_effector_yaw(q)
     assert fk.shape == (2, 3, 2) and jac.shape == (2, 3, 2, 2) and yaw.shape == (2, 3)
     for idx in np.ndindex(2, 3):
-        np.testing.assert_allclose(fk[idx], kin.forward_kinematics(p, q[idx]), atol=1e-15)
-        np.testing.assert_allclose(el[idx], kin.elbow_position(p, tuple(q[idx])), atol=1e-15)
-        np.testing.assert_allclose(jac[idx], kin.jacobian(p, list(q[idx])), atol=1e-15)
-        np.testing.assert_allclose(tau[idx], kin.joint_torque_from_force(p, q[idx], f[idx]),
+        assert_close(fk[idx], kin.forward_kinematics(p, q[idx]), atol=1e-15)
+        assert_close(el[idx], kin.elbow_position(p, tuple(q[idx])), atol=1e-15)
+        assert_close(jac[idx], kin.jacobian(p, list(q[idx])), atol=1e-15)
+        assert_close(tau[idx], kin.joint_torque_from_force(p, q[idx], f[idx]),
                                    atol=1e-13)
         assert yaw[idx] == kin.end_effector_yaw(q[idx])
     # a nested list is a batch too, and a single pair broadcasts against a batch
-    np.testing.assert_allclose(kin.forward_kinematics(p, q[0].tolist()), fk[0], atol=1e-15)
-    np.testing.assert_allclose(kin.joint_torque_from_force(p, q, (1.0, 2.0))[1, 2],
+    assert_close(kin.forward_kinematics(p, q[0].tolist()), fk[0], atol=1e-15)
+    assert_close(kin.joint_torque_from_force(p, q, (1.0, 2.0))[1, 2],
                                kin.joint_torque_from_force(p, q[1, 2], (1.0, 2.0)), atol=1e-13)
 
 
 def test_integer_and_float32_inputs_work():
     p = ArmParams(l1=1.0, l2=0.8)
-    np.testing.assert_allclose(kin.forward_kinematics(p, np.array([0, 0])), (1.8, 0.0))
-    np.testing.assert_allclose(kin.forward_kinematics(p, np.array([0, 0], np.float32)),
+    assert_close(kin.forward_kinematics(p, np.array([0, 0])), (1.8, 0.0))
+    assert_close(kin.forward_kinematics(p, np.array([0, 0], np.float32)),
                                (1.8, 0.0))
-    np.testing.assert_allclose(kin.forward_kinematics(p, (0, 0)), (1.8, 0.0))
+    assert_close(kin.forward_kinematics(p, (0, 0)), (1.8, 0.0))
 
 
 @pytest.mark.parametrize('func', [
@@ -583,11 +588,11 @@ def test_non_broadcasting_batches_and_bad_params():
 def test_parameter_cache_follows_the_params_object():
     a = ArmParams(l1=1.0, l2=0.8)
     b = a.with_changes(l1=2.0)
-    np.testing.assert_allclose(kin.forward_kinematics(a, (0.0, 0.0)), (1.8, 0.0))
-    np.testing.assert_allclose(kin.forward_kinematics(b, (0.0, 0.0)), (2.8, 0.0))
+    assert_close(kin.forward_kinematics(a, (0.0, 0.0)), (1.8, 0.0))
+    assert_close(kin.forward_kinematics(b, (0.0, 0.0)), (2.8, 0.0))
     for _ in range(100):  # many short-lived params: the cache stays bounded and correct
         c = ArmParams(l1=0.5, l2=0.5)
-        np.testing.assert_allclose(kin.forward_kinematics(c, (0.0, 0.0)), (1.0, 0.0))
+        assert_close(kin.forward_kinematics(c, (0.0, 0.0)), (1.0, 0.0))
     assert len(kin._CACHE) <= 64
 
 

@@ -3,6 +3,7 @@ and that recording a scenario again gives the same joint states (1e-9)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -110,7 +111,7 @@ def test_joint_states_are_one_contiguous_run_covering_the_scenario(name):
     end_time = json.loads(_metadata(path)['end_time'])
     assert stamps[0] <= 2 * PERIOD_NS
     assert stamps[-1] >= round(end_time * 1e9)
-    assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}
+    assert {b - a for a, b in itertools.pairwise(stamps)} == {PERIOD_NS}
 
 
 @pytest.mark.parametrize('name', ['reach', 'wrench_push', 'impedance'])
@@ -205,8 +206,9 @@ def test_recording_again_gives_the_same_joint_states(ros_context, tmp_path):
     common = sorted(set(shipped) & set(fresh))
     assert common[0] == min(shipped) == min(fresh)
     assert common[-1] >= end_ns
-    worst = max(abs(a - b) for s in common for fa, fb in zip(shipped[s], fresh[s])
-                for a, b in zip(fa, fb))
+    worst = max(abs(a - b) for s in common
+                for fa, fb in zip(shipped[s], fresh[s], strict=True)
+                for a, b in zip(fa, fb, strict=True))
     assert worst <= 1e-9
 
 
@@ -218,3 +220,20 @@ def test_unknown_scenario_name_is_an_error(tmp_path, capsys):
     assert exit_info.value.code == 2
     assert 'no_such_scenario' in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize('name', sorted(EXPECTED))
+def test_bag_opens_with_the_rosbags_package(name):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from arm2r.bag import bag_summary
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    path = _path(name)
+    count = 0
+    with Reader(path) as reader:
+        for connection, _, raw in reader.messages():
+            store.deserialize_cdr(raw, connection.msgtype)
+            count += 1
+    assert count == bag_summary(path).message_count

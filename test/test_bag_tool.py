@@ -1,0 +1,524 @@
+"""The ``bag`` tool with ROS: record (in-process and as a process, SIGINT and SIGKILL), play
+into this process, info / plot / error handling, QoS adaptation.
+
+Recorded bags are checked with independent readers (rosbags, and a raw subscriber seeing the
+same wire bytes); played messages are compared byte for byte with what the bag holds.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from ros_helpers import spin_until
+
+from arm2r.bag import BagError, BagWriter, bag_summary, read_messages, type_hash
+
+ROOT = Path(__file__).resolve().parents[1]
+TOOL = [sys.executable, '-m', 'arm2r.bag_tool']
+
+
+def _joint_state(i: int):
+    from sensor_msgs.msg import JointState
+
+    message = JointState(name=['joint1', 'joint2'], position=[0.01 * i, -0.02 * i],
+                         velocity=[float(i), 0.5], effort=[1.5, -float(i)])
+    message.header.stamp.sec = i
+    message.header.frame_id = 'base_link'
+    return message
+
+
+def _cdr(message) -> bytes:
+    from rclpy.serialization import serialize_message
+
+    return serialize_message(message)
+
+
+class _Lines:
+    """Collects a process's stderr lines in a thread so the test can wait for one."""
+
+    def __init__(self, stream) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            self.lines.append(line.rstrip('\n'))
+
+    def text(self) -> str:
+        self._thread.join(timeout=5.0)
+        return '\n'.join(self.lines)
+
+    def wait_for(self, pattern: str, executor, timeout: float) -> bool:
+        regex = re.compile(pattern)
+        return spin_until(executor, lambda: any(regex.search(x) for x in self.lines), timeout)
+
+
+def _record_process(*args: str) -> tuple[subprocess.Popen, _Lines]:
+    process = subprocess.Popen([*TOOL, 'record', *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    return process, _Lines(process.stderr)
+
+
+def _run(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([*TOOL, *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def _joint_bag(path: Path, n: int, spacing_ns: int, topic: str = '/joint_states',
+               pose_topic: str | None = None, **writer_options) -> list[bytes]:
+    """A bag of ``n`` JointStates (rclpy-serialised) ``spacing_ns`` apart; returns the bytes."""
+    from geometry_msgs.msg import PoseStamped
+
+    datas = []
+    with BagWriter(path, **writer_options) as bag:
+        bag.add_channel(topic, 'sensor_msgs/msg/JointState')
+        if pose_topic:
+            bag.add_channel(pose_topic, 'geometry_msgs/msg/PoseStamped')
+        bag.add_channel('/chatter', 'std_msgs/msg/String')
+        for i in range(n):
+            t = 5_000_000_000 + i * spacing_ns
+            datas.append(_cdr(_joint_state(i)))
+            bag.write(topic, datas[-1], t)
+            if pose_topic:
+                pose = PoseStamped()
+                pose.pose.position.x = 1.0 + 0.01 * i
+                pose.pose.position.y = 0.3
+                bag.write(pose_topic, _cdr(pose), t)
+            if i % 10 == 0:
+                from std_msgs.msg import String
+
+                bag.write('/chatter', _cdr(String(data=f'note {i}')), t)
+    return datas
+
+
+# ---------------------------------------------------------------------------------------------
+# record
+
+
+def test_in_process_recording_reads_back_in_rosbags_with_the_published_values(
+        tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
+
+    from arm2r.bag_tool import BagRecorder
+
+    topic = '/bag_test/in_process'
+    node = Node('bag_test_publisher', context=ros_context)
+    executor.add_node(node)
+    publisher = node.create_publisher(
+        JointState, topic, QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    wire: list[bytes] = []  # what an independent raw subscriber receives
+    node.create_subscription(JointState, topic, wire.append, QoSProfile(depth=50), raw=True)
+    out = tmp_path / 'in_process.mcap'
+    recorder = BagRecorder(out, [topic], context=ros_context, discovery_period=0.1)
+    executor.add_node(recorder)
+    assert spin_until(executor, lambda: recorder.recorded_topics == [topic], 5.0)
+    assert spin_until(executor, lambda: publisher.get_subscription_count() == 2, 5.0)
+    n = 25
+    for i in range(n):
+        publisher.publish(_joint_state(i))
+        executor.spin_once(timeout_sec=0.002)
+    assert spin_until(executor, lambda: recorder.message_count == n and len(wire) == n, 5.0)
+    recorder.close()
+    assert recorder.message_count == n
+
+    assert [data for _, _, _, data in read_messages(out)] == wire  # exact wire bytes
+    with AnyReader([out]) as reader:
+        (connection,) = reader.connections
+        assert connection.topic == topic
+        assert connection.msgtype == 'sensor_msgs/msg/JointState'
+        qos = connection.ext.offered_qos_profiles
+        assert [q.durability.name for q in qos] == ['TRANSIENT_LOCAL']
+        assert [q.reliability.name for q in qos] == ['RELIABLE']
+        decoded = [reader.deserialize(raw, connection.msgtype)
+                   for _, _, raw in reader.messages()]
+    assert len(decoded) == n
+    for i, message in enumerate(decoded):
+        assert list(message.name) == ['joint1', 'joint2']
+        assert list(message.position) == [0.01 * i, -0.02 * i]
+        assert list(message.effort) == [1.5, -float(i)]
+        assert message.header.stamp.sec == i and message.header.frame_id == 'base_link'
+    channel = bag_summary(out).topics[topic]
+    assert channel.type_hash == type_hash('sensor_msgs/msg/JointState')
+
+
+def test_recorder_records_every_new_topic_but_the_excluded_ones(tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from arm2r.bag_tool import BagRecorder
+
+    node = Node('bag_test_graph', context=ros_context)
+    executor.add_node(node)
+    first = node.create_publisher(String, '/bag_test/first', 10)
+    node.create_publisher(String, '/diagnostics', 10)
+    recorder = BagRecorder(tmp_path / 'all.mcap', context=ros_context, discovery_period=0.1)
+    executor.add_node(recorder)
+    assert spin_until(executor, lambda: '/bag_test/first' in recorder.recorded_topics, 5.0)
+    late = node.create_publisher(String, '/bag_test/late', 10)  # appears after the start
+    assert spin_until(executor, lambda: '/bag_test/late' in recorder.recorded_topics, 5.0)
+    assert spin_until(executor, lambda: late.get_subscription_count() > 0
+                      and first.get_subscription_count() > 0, 5.0)
+    first.publish(String(data='a'))
+    late.publish(String(data='b'))
+    assert spin_until(executor, lambda: recorder.message_count == 2, 5.0)
+    recorder.close()
+    recorded = set(recorder.recorded_topics)
+    assert {'/bag_test/first', '/bag_test/late'} <= recorded
+    assert not recorded & {'/diagnostics', '/rosout', '/parameter_events', '/clock'}
+    assert {t: s.count for t, s in bag_summary(tmp_path / 'all.mcap').topics.items()
+            if t.startswith('/bag_test/')} == {'/bag_test/first': 1, '/bag_test/late': 1}
+
+
+def test_record_process_stopped_by_sigint_keeps_every_received_message(
+        tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
+
+    topic = '/bag_test/sigint'
+    out = tmp_path / 'sigint.mcap'
+    node = Node('bag_test_sigint', context=ros_context)
+    executor.add_node(node)
+    publisher = node.create_publisher(JointState, topic, QoSProfile(depth=100))
+    process, stderr = _record_process(topic, '-o', str(out), '--discovery-period', '0.2')
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 20.0), \
+            stderr.text()
+        n = 40
+        for i in range(n):
+            publisher.publish(_joint_state(i))
+            executor.spin_once(timeout_sec=0.002)
+        # Delivered and written before the signal: the status line says so.
+        assert stderr.wait_for(rf'\b{n} messages', executor, 10.0), stderr.lines
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0, stderr.text()
+    finally:
+        _stop(process)
+    assert 'Traceback' not in stderr.text()
+    summary = bag_summary(out)
+    assert summary.complete, summary.error
+    assert summary.topics[topic].count == n
+    with AnyReader([out]) as reader:
+        positions = [list(reader.deserialize(raw, c.msgtype).position)
+                     for c, _, raw in reader.messages()]
+    assert positions == [[0.01 * i, -0.02 * i] for i in range(n)]
+
+
+def test_record_process_killed_leaves_its_closed_chunks_readable(tmp_path, ros_context,
+                                                                 executor):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    topic = '/bag_test/sigkill'
+    out = tmp_path / 'killed.mcap'
+    node = Node('bag_test_sigkill', context=ros_context)
+    executor.add_node(node)
+    publisher = node.create_publisher(JointState, topic, QoSProfile(depth=100))
+    process, stderr = _record_process(topic, '-o', str(out), '--discovery-period', '0.2',
+                                      '--flush-interval', '0.2')
+    published = 0
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() > 0, 20.0), \
+            stderr.text()
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            publisher.publish(_joint_state(published))
+            published += 1
+            spin_until(executor, lambda: False, 0.01)
+        assert stderr.wait_for(r'\b[1-9]\d* messages', executor, 5.0)
+        process.send_signal(signal.SIGKILL)
+        assert process.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        _stop(process)
+
+    info = _run('info', str(out))
+    assert info.returncode == 1, info.stdout + info.stderr
+    assert 'Traceback' not in info.stderr
+    (warning,) = info.stderr.strip().splitlines()
+    assert 'warning' in warning and 'truncated' in warning
+    count = int(re.search(r'^Messages:\s+(\d+)$', info.stdout, re.MULTILINE).group(1))
+    assert 0 < count <= published
+    readable = list(read_messages(out, tolerant=True))
+    assert len(readable) == count
+    positions = [list(deserialize_message(d, JointState).position) for _, _, _, d in readable]
+    assert positions == [[0.01 * i, -0.02 * i] for i in range(count)]
+
+
+# ---------------------------------------------------------------------------------------------
+# play
+
+
+def test_play_process_delivers_the_bag_bytes_in_order_with_the_recorded_spacing(
+        tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    bag = tmp_path / 'play.mcap'
+    n, spacing_ns, rate = 40, 25_000_000, 2.0
+    sent = _joint_bag(bag, n, spacing_ns, topic='/bag_test/play_src')
+    duration_s = (n - 1) * spacing_ns * 1e-9
+    node = Node('bag_test_player_listener', context=ros_context)
+    executor.add_node(node)
+    arrivals: list[tuple[float, bytes]] = []
+    node.create_subscription(JointState, '/bag_test/play_dst',
+                             lambda data: arrivals.append((time.monotonic(), data)),
+                             QoSProfile(depth=100), raw=True)
+    chatter: list[bytes] = []
+    node.create_subscription(String, '/chatter', chatter.append, 10, raw=True)
+    clocks: list[int] = []
+    node.create_subscription(
+        Clock, '/clock', lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    process = subprocess.Popen(
+        [*TOOL, 'play', str(bag), '--topics', '/bag_test/play_src',
+         '--remap', '/bag_test/play_src:=/bag_test/play_dst', '--rate', str(rate),
+         '--delay', '15', '--clock', '50'],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: len(arrivals) == n, 30.0)
+        deadline = time.monotonic() + 10.0
+        while process.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        _stop(process)
+    _, stderr = process.communicate()
+    assert process.returncode == 0, stderr
+    assert 'Traceback' not in stderr
+    assert [data for _, data in arrivals] == sent  # all, in order, byte for byte
+    assert arrivals[-1][0] - arrivals[0][0] >= 0.8 * duration_s / rate
+    assert chatter == []  # not selected with --topics
+    assert len(clocks) > 3
+    assert all(5_000_000_000 <= c <= 5_000_000_000 + (n - 1) * spacing_ns for c in clocks)
+    assert clocks == sorted(clocks)
+
+
+def test_player_skips_topics_of_unknown_types_and_refuses_when_nothing_is_left(
+        tmp_path, ros_context):
+    from arm2r.bag_tool import BagPlayer
+
+    mixed = tmp_path / 'mixed.mcap'
+    with BagWriter(mixed) as bag:
+        bag.add_channel('/unknown', 'no_such_msgs/msg/Thing', definition='int32 x\n')
+        bag.add_channel('/known', 'std_msgs/msg/Empty')
+        bag.write('/unknown', b'\x00\x01\x00\x00\x07\x00\x00\x00', 1)
+        bag.write('/known', b'\x00\x01\x00\x00\x00', 2)
+    messages = io.StringIO()
+    player = BagPlayer(mixed, context=ros_context, message_stream=messages)
+    try:
+        assert player.played_topics == ['/known']
+        assert re.search(r'skipping /unknown: .*not installed', messages.getvalue())
+        result = player.play()
+        assert (result.published, result.interrupted) == (1, False)
+    finally:
+        player.destroy_node()
+
+    only_unknown = tmp_path / 'unknown.mcap'
+    with BagWriter(only_unknown) as bag:
+        bag.add_channel('/unknown', 'no_such_msgs/msg/Thing', definition='int32 x\n')
+        bag.write('/unknown', b'\x00\x01\x00\x00\x07\x00\x00\x00', 1)
+    with pytest.raises(BagError, match='nothing to play'):
+        BagPlayer(only_unknown, context=ros_context, message_stream=io.StringIO())
+    with pytest.raises(BagError, match='no topic of .* matches --topics /nope'):
+        BagPlayer(mixed, context=ros_context, topics=['/nope'])
+    with pytest.raises(BagError, match='past the end'):
+        BagPlayer(mixed, context=ros_context, start_offset=10.0, message_stream=io.StringIO())
+
+
+def test_player_loops_and_starts_at_the_offset(tmp_path, ros_context):
+    from arm2r.bag_tool import BagPlayer
+
+    bag = tmp_path / 'loop.mcap'
+    _joint_bag(bag, 10, 10_000_000)  # 10 joint states over 0.09 s, 1 chatter at t0
+    player = BagPlayer(bag, context=ros_context, topics=['/joint_states'], rate=10.0,
+                       start_offset=0.045)
+    try:
+        assert player.play().published == 5  # t = 0.05 ... 0.09 s
+    finally:
+        player.destroy_node()
+    looped = BagPlayer(bag, context=ros_context, loop=True, rate=100.0)
+    stop_at = time.monotonic() + 0.5
+    try:
+        result = looped.play(should_stop=lambda: time.monotonic() > stop_at)
+    finally:
+        looped.destroy_node()
+    assert result.interrupted and result.loops >= 3
+    # Every loop but the interrupted last one publishes all 11 messages.
+    assert (result.loops - 1) * 11 <= result.published <= result.loops * 11
+
+
+# ---------------------------------------------------------------------------------------------
+# info, plot and bad input through the command line
+
+
+def test_info_prints_the_summary(tmp_path, capsys):
+    from arm2r.bag_tool import main
+
+    bag = tmp_path / 'info.mcap'
+    _joint_bag(bag, 21, 50_000_000)
+    assert main(['info', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r'^Messages:\s+24$', out, re.MULTILINE)
+    assert re.search(r'^Duration:\s+1\.000000000s$', out, re.MULTILINE)
+    assert re.search(r'Topic: /joint_states +\| Type: sensor_msgs/msg/JointState +\| '
+                     r'Count: 21 \| Frequency: 20\.00 Hz', out)
+    assert 'Topic: /chatter' in out and 'Count: 3 ' in out
+    assert re.search(r'^Start: .*\(5\.000000000\)$', out, re.MULTILINE)
+
+
+def test_info_on_truncated_and_missing_files_warns_in_one_line_and_exits_1(tmp_path):
+    bag = tmp_path / 'whole.mcap'
+    _joint_bag(bag, 400, 1_000_000, chunk_size=4000)
+    data = bag.read_bytes()
+    half = tmp_path / 'half.mcap'
+    half.write_bytes(data[:len(data) // 2])
+
+    result = _run('info', str(half))
+    assert result.returncode == 1
+    assert 'Traceback' not in result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith('bag info: warning: ') and 'truncated' in line
+    count = int(re.search(r'^Messages:\s+(\d+)$', result.stdout, re.MULTILINE).group(1))
+    assert 0 < count < 400 + 40
+
+    missing = _run('info', str(tmp_path / 'missing.mcap'))
+    assert missing.returncode == 1 and missing.stdout == ''
+    assert missing.stderr.strip() == f'bag info: error: {tmp_path / "missing.mcap"}: no such file'
+
+
+def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
+    from arm2r.bag_tool import main
+
+    bag = tmp_path / 'ok.mcap'
+    _joint_bag(bag, 30, 10_000_000)
+    data = bytearray(bag.read_bytes())
+    data[len(data) // 2] ^= 0x04
+    flipped = tmp_path / 'flipped.mcap'
+    flipped.write_bytes(bytes(data))
+    text = tmp_path / 'notes.mcap'
+    text.write_text('not a bag\n')
+    only_chatter = tmp_path / 'chatter.mcap'
+    with BagWriter(only_chatter) as writer:
+        writer.add_channel('/chatter', 'std_msgs/msg/String')
+        writer.write('/chatter', _cdr(__import__('std_msgs.msg').msg.String(data='x')), 1)
+
+    cases = [
+        (['info', str(flipped)], 'warning: .*corrupt'),
+        (['info', str(text)], 'error: .*not an MCAP file'),
+        (['play', str(bag), '--topics', '/nope'], 'error: no topic of .* matches'),
+        (['play', str(bag), '--remap', 'nonsense'], "error: bad --remap rule 'nonsense'"),
+        (['play', str(bag), '--rate', '0'], 'error: --rate must be'),
+        (['play', str(tmp_path / 'missing.mcap')], 'error: .*no such file'),
+        (['plot', str(only_chatter), '-o', str(tmp_path / 'x.png')],
+         'error: .*no sensor_msgs/msg/JointState messages'),
+        (['plot', str(bag), '-o', str(tmp_path / 'no' / 'dir' / 'x.png')],
+         'error: cannot write'),
+        (['record', '-o', str(bag)], 'error: .*already exists'),
+    ]
+    for argv, pattern in cases:
+        assert main(argv) == 1, argv
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1, (argv, captured.err)
+        assert re.search(pattern, lines[0]), (argv, lines[0])
+        assert lines[0].startswith(f'bag {argv[0]}: ')
+    assert bag_summary(bag).complete  # the refused record did not touch the existing bag
+
+
+def test_plot_writes_a_png_with_the_forward_kinematics_or_the_pose_path(tmp_path):
+    from arm2r.bag_tool import planar_2r_tip, plot_bag
+
+    bag = tmp_path / 'fk.mcap'
+    _joint_bag(bag, 50, 20_000_000)
+    png = tmp_path / 'fk.png'
+    result = plot_bag(bag, png, l1=1.0, l2=0.8)
+    content = png.read_bytes()
+    assert content.startswith(b'\x89PNG\r\n\x1a\n') and len(content) > 20_000
+    assert result.path_source.startswith('forward kinematics of /joint_states')
+    assert (result.joint_messages, result.path_points) == (50, 50)
+    assert result.joints == ['joint1', 'joint2'] and result.complete
+
+    with_pose = tmp_path / 'pose.mcap'
+    _joint_bag(with_pose, 20, 20_000_000, pose_topic='/kinematics/end_effector_pose')
+    result = plot_bag(with_pose, tmp_path / 'pose.png')
+    assert result.path_source == '/kinematics/end_effector_pose' and result.path_points == 20
+    assert (tmp_path / 'pose.png').stat().st_size > 20_000
+
+    assert planar_2r_tip(0.0, 0.0, 1.0, 0.8) == pytest.approx((1.8, 0.0))
+    assert planar_2r_tip(math.pi / 2, 0.0, 1.0, 0.8) == pytest.approx((0.0, 1.8))
+    assert planar_2r_tip(0.0, math.pi, 1.0, 0.8) == pytest.approx((0.2, 0.0))
+    assert planar_2r_tip(0.0, math.pi / 2, 1.0, 0.8) == pytest.approx((1.0, 0.8))
+
+
+# ---------------------------------------------------------------------------------------------
+# QoS and argument helpers
+
+
+def test_playback_qos_follows_the_recorded_publishers():
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from arm2r.bag import QosRecord, qos_profiles_yaml
+    from arm2r.bag_tool import playback_qos
+
+    latched = playback_qos(qos_profiles_yaml([
+        QosRecord(reliability='best_effort', durability='transient_local')] * 2))
+    assert latched.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert latched.depth == 10
+    # rosbag2 metadata version 8 wrote rmw enum numbers: 2 = best effort, 1 = transient local.
+    old = playback_qos('- history: 1\n  depth: 5\n  reliability: 2\n  durability: 1\n')
+    assert (old.reliability, old.durability) == (ReliabilityPolicy.BEST_EFFORT,
+                                                 DurabilityPolicy.TRANSIENT_LOCAL)
+    mixed = playback_qos(qos_profiles_yaml([QosRecord(reliability='best_effort'), QosRecord()]))
+    for default in (mixed, playback_qos(''), playback_qos('{not: [yaml')):
+        assert default.reliability == ReliabilityPolicy.RELIABLE
+        assert default.durability == DurabilityPolicy.VOLATILE
+
+
+def test_subscription_qos_is_compatible_with_every_offer():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from arm2r.bag_tool import subscription_qos
+
+    reliable = QoSProfile(depth=1)
+    best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    assert subscription_qos([reliable, latched]).reliability == ReliabilityPolicy.RELIABLE
+    assert subscription_qos([reliable, latched]).durability == DurabilityPolicy.VOLATILE
+    assert subscription_qos([latched]).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert subscription_qos([reliable, best_effort]).reliability == \
+        ReliabilityPolicy.BEST_EFFORT
+
+
+def test_ros_arguments_are_split_from_the_tool_arguments():
+    from arm2r.bag_tool import split_ros_args
+
+    assert split_ros_args(['play', 'x.mcap', '--remap', 'a:=b']) == (
+        ['play', 'x.mcap', '--remap', 'a:=b'], [])
+    assert split_ros_args(['record', '--ros-args', '-p', 'use_sim_time:=true']) == (
+        ['record'], ['--ros-args', '-p', 'use_sim_time:=true'])
+    assert split_ros_args(['record', '--ros-args', '-r', '__ns:=/x', '--', '/a']) == (
+        ['record', '/a'], ['--ros-args', '-r', '__ns:=/x', '--'])

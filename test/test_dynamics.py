@@ -1,0 +1,487 @@
+"""arm2r.dynamics: model terms, identities, energy behaviour of the integrators, limits, errors.
+
+Reference values are independent of the code under test: hand formulas (uniform rods), finite
+differences of the code's own energy functions against its torques (consistency of g with V
+and of C with M), and energy / convergence-order properties of the integrators. The
+term-by-term check against a symbolic Euler-Lagrange derivation is in test_symbolic.py.
+"""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import arm2r.dynamics as dyn
+from arm2r.model import ArmParams
+
+
+def assert_close(actual, desired, rtol=0.0, atol=0.0):
+    """np.testing.assert_allclose without its silent default rtol=1e-7: tolerances explicit."""
+    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol)
+
+angles = st.floats(-math.pi, math.pi)
+pairs = st.tuples(angles, angles)
+rates = st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0))
+torques = st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0))
+
+
+@st.composite
+def arms(draw, friction: bool = False) -> ArmParams:
+    """Valid parameters with non-uniform centres of mass, inertias and a tilted gravity."""
+    l1 = draw(st.floats(0.1, 2.0))
+    l2 = draw(st.floats(0.1, 2.0))
+    m1 = draw(st.floats(0.1, 5.0))
+    m2 = draw(st.floats(0.1, 5.0))
+    extra = {}
+    if friction:
+        extra = {'b1': draw(st.floats(0.0, 2.0)), 'b2': draw(st.floats(0.0, 2.0)),
+                 'fc1': draw(st.floats(0.0, 1.0)), 'fc2': draw(st.floats(0.0, 1.0)),
+                 'coulomb_eps': draw(st.floats(1e-3, 1e-1))}
+    return ArmParams(l1=l1, l2=l2, m1=m1, m2=m2,
+                     r1=draw(st.floats(0.0, 1.0)) * l1, r2=draw(st.floats(0.0, 1.0)) * l2,
+                     I1=draw(st.floats(1e-3, 1.0)) * m1 * l1 ** 2,
+                     I2=draw(st.floats(1e-3, 1.0)) * m2 * l2 ** 2,
+                     gravity=(draw(st.floats(-15.0, 15.0)), draw(st.floats(-15.0, 15.0))),
+                     **extra)
+
+
+FREE = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)  # uniform rods, no friction, gravity -y
+
+
+# --------------------------------------------------------------------------- model terms
+
+def test_mass_matrix_of_uniform_rods_by_hand():
+    l1, l2, m1, m2 = 1.0, 0.8, 1.0, 0.8
+    p = ArmParams(l1=l1, l2=l2, m1=m1, m2=m2)
+    i2 = m2 * l2 ** 2 / 12  # rod about its centre
+    for q2 in (0.0, 0.4, math.pi / 2, 2.5):
+        c2 = math.cos(q2)
+        m22 = i2 + m2 * (l2 / 2) ** 2  # = m2 l2^2 / 3, link 2 about joint 2
+        m12 = m22 + m2 * l1 * (l2 / 2) * c2
+        m11 = m1 * l1 ** 2 / 3 + m2 * l1 ** 2 + m22 + m2 * l1 * l2 * c2
+        assert_close(dyn.mass_matrix(p, (1.1, q2)), [[m11, m12], [m12, m22]],
+                                   rtol=1e-14)
+
+
+@settings(max_examples=150)
+@given(arms(), pairs)
+def test_mass_matrix_is_symmetric_positive_definite(p, q):
+    m = dyn.mass_matrix(p, q)
+    assert m[0, 1] == m[1, 0]
+    eig = np.linalg.eigvalsh(m)
+    assert eig[0] > 0.0
+    # and M depends on q2 only
+    assert_close(dyn.mass_matrix(p, (q[0] + 1.0, q[1])), m, rtol=1e-15)
+
+
+@settings(max_examples=150)
+@given(arms(), pairs, rates)
+def test_mdot_minus_2c_is_skew_symmetric(p, q, qd):
+    h = 1e-6
+    qa, va = np.array(q), np.array(qd)
+    m_dot = (dyn.mass_matrix(p, qa + h * va) - dyn.mass_matrix(p, qa - h * va)) / (2 * h)
+    n = m_dot - 2.0 * dyn.coriolis_matrix(p, q, qd)
+    scale = 1.0 + np.abs(m_dot).max()
+    assert_close(n + n.T, 0.0, atol=1e-7 * scale)
+
+
+@settings(max_examples=150)
+@given(arms(), pairs)
+def test_gravity_vector_is_the_gradient_of_the_potential(p, q):
+    h = 1e-6
+    qa = np.array(q)
+    grad = [(dyn.potential_energy(p, qa + h * e) - dyn.potential_energy(p, qa - h * e)) / (2 * h)
+            for e in np.eye(2)]
+    assert_close(dyn.gravity_vector(p, q), grad, atol=1e-6)
+
+
+def test_potential_by_hand_for_a_tilted_gravity():
+    p = ArmParams(l1=1.0, l2=0.5, m1=2.0, m2=1.0, r1=0.3, r2=0.4, gravity=(3.0, -4.0))
+    q = (0.6, -1.1)
+    pc1 = 0.3 * np.array([math.cos(0.6), math.sin(0.6)])
+    pc2 = np.array([math.cos(0.6), math.sin(0.6)]) + 0.4 * np.array(
+        [math.cos(-0.5), math.sin(-0.5)])
+    g = np.array([3.0, -4.0])
+    assert math.isclose(dyn.potential_energy(p, q), -2.0 * g @ pc1 - 1.0 * g @ pc2,
+                        rel_tol=1e-14)
+
+
+@settings(max_examples=150)
+@given(arms(), pairs, rates)
+def test_kinetic_energy_from_centre_of_mass_velocities(p, q, qd):
+    # 1/2 m |v_c|^2 + 1/2 I w^2, the COM velocities by central differences of the positions
+    def coms(angles_):
+        a1, a12 = angles_[0], angles_[0] + angles_[1]
+        e1 = np.array([math.cos(a1), math.sin(a1)])
+        e12 = np.array([math.cos(a12), math.sin(a12)])
+        return p.r1 * e1, p.l1 * e1 + p.r2 * e12
+
+    h = 1e-6
+    qa, va = np.array(q), np.array(qd)
+    plus, minus = coms(qa + h * va), coms(qa - h * va)
+    v1 = (plus[0] - minus[0]) / (2 * h)
+    v2 = (plus[1] - minus[1]) / (2 * h)
+    expected = (0.5 * p.m1 * v1 @ v1 + 0.5 * p.I1 * qd[0] ** 2 + 0.5 * p.m2 * v2 @ v2
+                + 0.5 * p.I2 * (qd[0] + qd[1]) ** 2)
+    assert math.isclose(dyn.kinetic_energy(p, q, qd), expected, rel_tol=1e-7, abs_tol=1e-9)
+
+
+@settings(max_examples=150)
+@given(arms(friction=True), pairs, rates, torques)
+def test_power_balance_of_the_equations_of_motion(p, q, qd, tau):
+    """dE/dt along the motion equals the power of torque minus friction (Lagrange)."""
+    qa, va = np.array(q), np.array(qd)
+    qdd = dyn.forward_dynamics(p, q, qd, tau)
+    h = 1e-6
+    e_dot = (dyn.total_energy(p, qa + h * va, va + h * qdd)
+             - dyn.total_energy(p, qa - h * va, va - h * qdd)) / (2 * h)
+    power = va @ (np.array(tau) - dyn.friction_torque(p, qd))
+    scale = 1.0 + abs(power) + abs(va @ dyn.gravity_vector(p, q))
+    assert abs(e_dot - power) <= 1e-6 * scale
+
+
+@settings(max_examples=150)
+@given(arms(friction=True), pairs, rates, torques)
+def test_inverse_dynamics_undoes_forward_dynamics(p, q, qd, tau):
+    qdd = dyn.forward_dynamics(p, q, qd, tau)
+    back = dyn.inverse_dynamics(p, q, qd, qdd)
+    assert_close(back, tau, atol=1e-9 * (1 + np.abs(tau).max()))
+    kernel = dyn.forward_dynamics_scalar(p, *q, *qd, *tau)
+    assert_close(kernel, qdd, rtol=1e-12, atol=1e-12)
+
+
+def test_holding_torque_is_the_gravity_vector():
+    q = (0.4, -0.9)
+    tau = dyn.gravity_vector(FREE, q)
+    assert_close(dyn.forward_dynamics(FREE, q, (0.0, 0.0), tau), 0.0, atol=1e-13)
+    # horizontal stretched arm, gravity -y: both static moments by hand
+    assert_close(dyn.gravity_vector(FREE, (0.0, 0.0)),
+                               [9.81 * (0.5 + 0.8 * 1.0 + 0.8 * 0.4), 9.81 * 0.8 * 0.4],
+                               rtol=1e-14)
+
+
+def test_friction_torque_values_and_symmetry():
+    p = ArmParams(b1=0.3, b2=0.1, fc1=0.5, fc2=0.2, coulomb_eps=0.01)
+    f = dyn.friction_torque(p, (2.0, -0.005))
+    assert_close(f, [0.3 * 2.0 + 0.5 * math.tanh(200.0),
+                                   0.1 * -0.005 + 0.2 * math.tanh(-0.5)], rtol=1e-15)
+    assert_close(dyn.friction_torque(p, (-2.0, 0.005)), -f, rtol=1e-15)
+    assert dyn.friction_torque(p, (0.0, 0.0)).tolist() == [0.0, 0.0]
+
+
+def test_coriolis_matrix_by_hand():
+    p = FREE
+    h = 0.8 * 1.0 * 0.4 * math.sin(0.7)
+    c = dyn.coriolis_matrix(p, (0.2, 0.7), (1.5, -0.5))
+    assert_close(c, [[-h * -0.5, -h * 1.0], [h * 1.5, 0.0]], rtol=1e-15)
+
+
+def test_energies_by_hand():
+    # straight up at rest: V = g (m1 r1 + m2 (l1 + r2)); then spinning the stretched arm
+    assert math.isclose(dyn.potential_energy(FREE, (math.pi / 2, 0.0)),
+                        9.81 * (0.5 + 0.8 * 1.4), rel_tol=1e-14)
+    inertia_about_base = 1.0 / 3.0 + 0.8 * 0.64 / 12 + 0.8 * 1.4 ** 2
+    assert math.isclose(dyn.kinetic_energy(FREE, (0.3, 0.0), (2.0, 0.0)),
+                        0.5 * inertia_about_base * 4.0, rel_tol=1e-14)
+    q, qd = np.array([[0.1, 0.2], [1.0, -1.0]]), np.array([[0.5, 0.5], [1.0, 2.0]])
+    assert_close(dyn.total_energy(FREE, q, qd),
+                               [dyn.total_energy(FREE, q[i], qd[i]) for i in range(2)],
+                               rtol=1e-15)
+
+
+# --------------------------------------------------------------------------- integrators
+
+def swing(p, method, dt=1e-3, seconds=10.0):
+    q, qd = dyn.simulate(p, (0.3, 1.0), (0.0, 0.0), (0.0, 0.0), dt, round(seconds / dt),
+                         method=method, saturate=False, limits=False)
+    return q, qd, dyn.total_energy(p, q, qd)
+
+
+def test_rk4_conserves_energy_of_a_large_free_swing():
+    q, qd, energy = swing(FREE, 'rk4')
+    assert np.abs(q[:, 1]).max() > 2.0 and np.abs(qd).max() > 5.0  # a large swing indeed
+    drift = np.abs(energy - energy[0]).max() / abs(energy[0])
+    assert drift <= 1e-6
+    assert np.isfinite(q).all() and np.isfinite(qd).all()
+
+
+def test_symplectic_euler_energy_error_stays_bounded():
+    # Measured on this swing (link 2 reaches ~27 rad/s): max relative energy error 3.2e-2 at
+    # dt = 1 ms and 1.6e-2 at dt = 0.5 ms over 10 s, i.e. first order in dt and bounded (it
+    # oscillates; the error at t = 10 s is 2.9e-3). Non-symplectic explicit Euler drifts.
+    _, _, energy = swing(FREE, 'symplectic_euler')
+    error = np.abs(energy - energy[0]) / abs(energy[0])
+    _, _, energy_half = swing(FREE, 'symplectic_euler', dt=5e-4)
+    error_half = np.abs(energy_half - energy_half[0]) / abs(energy_half[0])
+    assert error.max() <= 0.05
+    assert 1.6 <= error.max() / error_half.max() <= 2.5
+    assert error[-1] <= 0.01
+
+
+@pytest.mark.parametrize('method', dyn.METHODS)
+def test_damped_energy_never_increases(method):
+    p = FREE.with_changes(b1=0.05, b2=0.05, fc1=0.02, fc2=0.02, coulomb_eps=0.05)
+    q, qd, energy = swing(p, method, seconds=5.0)
+    rises = np.diff(energy)
+    if method == 'rk4':
+        # dE/dt = -qd . f(qd) <= 0; allow only the integrator's local error (~1e-15 J)
+        assert rises.max() <= 1e-12
+    assert energy[-1] < energy[0] - 0.1  # and it does dissipate
+
+
+def trajectory_error(p, method, dt, t_end=0.5):
+    """State error at t_end against a fine RK4 reference."""
+    n = round(t_end / dt)
+    q, qd = dyn.simulate(p, (0.3, 1.0), (0.5, -1.0), (1.0, 0.5), dt, n, method=method,
+                         saturate=False, limits=False)
+    qr, qdr = dyn.simulate(p, (0.3, 1.0), (0.5, -1.0), (1.0, 0.5), 1e-4, 5000, method='rk4',
+                           saturate=False, limits=False)
+    return max(np.abs(q[-1] - qr[-1]).max(), np.abs(qd[-1] - qdr[-1]).max())
+
+
+@pytest.mark.parametrize(('method', 'order'), [('rk4', 4), ('symplectic_euler', 1)])
+def test_convergence_order(method, order):
+    p = FREE.with_changes(b1=0.1, b2=0.1)
+    coarse = trajectory_error(p, method, 0.02)
+    fine = trajectory_error(p, method, 0.01)
+    assert 2 ** order * 0.7 <= coarse / fine <= 2 ** order * 1.4
+
+
+@settings(max_examples=100)
+@given(arms(friction=True), pairs, rates, torques)
+def test_rk4_step_is_the_textbook_scheme_on_forward_dynamics(p, q, qd, tau):
+    dt = 2e-3
+
+    def f(x):  # x = (q1, q2, qd1, qd2)
+        return np.concatenate([x[2:], dyn.forward_dynamics(p, x[:2], x[2:], tau)])
+
+    x = np.array([*q, *qd])
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    expected = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert_close(dyn.step_scalar(p, *q, *qd, *tau, dt), expected, atol=1e-12)
+    qn, qdn = dyn.step(p, np.array([q]), np.array([qd]), np.array([tau]), dt)
+    assert_close(np.concatenate([qn[0], qdn[0]]), expected, atol=1e-12)
+
+
+@settings(max_examples=100)
+@given(arms(friction=True), pairs, rates, torques)
+def test_step_scalar_agrees_with_step(p, q, qd, tau):
+    dt = 1e-3
+    out = dyn.step_scalar(p, *q, *qd, *tau, dt)
+    qn, qdn = dyn.step(p, q, qd, tau, dt)
+    assert_close(out, [*qn, *qdn], rtol=0, atol=1e-12)
+    qs, qds = dyn.step(p, np.array([q, q]), np.array([qd, qd]), np.array(tau), dt)
+    assert_close(qs[1], qn, atol=1e-12)
+    assert_close(qds[0], qdn, atol=1e-12)
+
+
+@settings(max_examples=50)
+@given(arms(friction=True), st.integers(0, 2**32 - 1))
+def test_batch_steps_equal_scalar_steps(p, seed):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-3, 3, (3, 2, 2))
+    qd = rng.uniform(-3, 3, (3, 2, 2))
+    tau = rng.uniform(-5, 5, (3, 2, 2))
+    for method in dyn.METHODS:
+        qn, qdn = dyn.step(p, q, qd, tau, 2e-3, method)
+        assert qn.shape == (3, 2, 2) and np.isfinite(qn).all() and np.isfinite(qdn).all()
+        for idx in np.ndindex(3, 2):
+            one = dyn.step(p, q[idx], qd[idx], tau[idx], 2e-3, method)
+            assert_close(qn[idx], one[0], atol=1e-12)
+            assert_close(qdn[idx], one[1], atol=1e-11)
+    fd = dyn.forward_dynamics(p, q, qd, tau)
+    inv = dyn.inverse_dynamics(p, q, qd, fd)
+    m = dyn.mass_matrix(p, q)
+    c = dyn.coriolis_matrix(p, q, qd)
+    g = dyn.gravity_vector(p, q)
+    f = dyn.friction_torque(p, qd)
+    ke = dyn.kinetic_energy(p, q, qd)
+    for idx in np.ndindex(3, 2):
+        assert_close(fd[idx], dyn.forward_dynamics(p, q[idx], qd[idx], tau[idx]),
+                                   rtol=1e-12, atol=1e-10)
+        assert_close(inv[idx], tau[idx], atol=1e-9)
+        assert_close(m[idx], dyn.mass_matrix(p, q[idx]), rtol=1e-15)
+        assert_close(c[idx], dyn.coriolis_matrix(p, q[idx], qd[idx]), atol=1e-15)
+        assert_close(g[idx], dyn.gravity_vector(p, q[idx]), atol=1e-13)
+        assert_close(f[idx], dyn.friction_torque(p, qd[idx]), atol=1e-15)
+        assert math.isclose(ke[idx], dyn.kinetic_energy(p, q[idx], qd[idx]), rel_tol=1e-14)
+
+
+def test_symplectic_step_conserves_momentum_of_the_free_spin():
+    # no gravity, no torque: p1 = dL/dqd1 (angular momentum about the base) is conserved
+    p = FREE.with_changes(gravity=(0.0, 0.0))
+    q, qd = np.array([0.2, 1.0]), np.array([1.0, -2.0])
+    m0 = dyn.mass_matrix(p, q) @ qd
+    for _ in range(200):
+        q, qd = dyn.step(p, q, qd, (0.0, 0.0), 5e-3, 'symplectic_euler')
+    m1 = dyn.mass_matrix(p, q) @ qd
+    assert math.isclose(m1[0], m0[0], rel_tol=1e-12)
+
+
+# --------------------------------------------------------------------------- actuator & stops
+
+def test_saturate_effort():
+    p = ArmParams(tau1_max=5.0, tau2_max=2.0)
+    assert dyn.saturate_effort(p, (6.0, -1.0)).tolist() == [5.0, -1.0]
+    assert dyn.saturate_effort(p, [-9.0, 3.0]).tolist() == [-5.0, 2.0]
+    batch = dyn.saturate_effort(p, np.array([[6.0, -3.0], [1.0, 1.0]]))
+    assert batch.tolist() == [[5.0, -2.0], [1.0, 1.0]]
+    with pytest.raises(ValueError, match='tau must be finite'):
+        dyn.saturate_effort(p, (math.nan, 0.0))
+
+
+def test_apply_joint_limits_is_an_inelastic_stop():
+    p = ArmParams(q1_min=-1.0, q1_max=1.0, q2_min=-0.5, q2_max=2.0)
+    q, qd, hit = dyn.apply_joint_limits(p, (1.3, -0.7), (2.0, -1.0))
+    assert q.tolist() == [1.0, -0.5] and qd.tolist() == [0.0, 0.0] and hit.tolist() == [True,
+                                                                                        True]
+    # moving back inside is allowed; a joint inside is untouched
+    q, qd, hit = dyn.apply_joint_limits(p, (1.0, 0.3), (-2.0, 4.0))
+    assert q.tolist() == [1.0, 0.3] and qd.tolist() == [-2.0, 4.0] and hit.tolist() == [True,
+                                                                                        False]
+    q, qd, hit = dyn.apply_joint_limits(p, (-1.5, 2.0), (3.0, 1.0))
+    assert q.tolist() == [-1.0, 2.0] and qd.tolist() == [3.0, 0.0]
+    # batch equals scalar
+    qb = np.array([[1.3, -0.7], [1.0, 0.3], [-1.5, 2.0], [0.0, 0.0]])
+    vb = np.array([[2.0, -1.0], [-2.0, 4.0], [3.0, 1.0], [1.0, 1.0]])
+    qs, vs, hs = dyn.apply_joint_limits(p, qb, vb)
+    for i in range(4):
+        one = dyn.apply_joint_limits(p, qb[i], vb[i])
+        assert qs[i].tolist() == one[0].tolist() and vs[i].tolist() == one[1].tolist()
+        assert hs[i].tolist() == one[2].tolist()
+
+
+def test_infinite_limits_never_engage():
+    p = ArmParams(q1_min=-math.inf, q1_max=math.inf)
+    q, qd, hit = dyn.apply_joint_limits(p, (100.0, 0.0), (5.0, 0.0))
+    assert q[0] == 100.0 and qd[0] == 5.0 and not hit[0]
+
+
+# --------------------------------------------------------------------------- simulate
+
+def test_simulate_is_the_composition_saturate_step_limits():
+    p = FREE.with_changes(tau1_max=3.0, q2_min=-0.2, q2_max=0.2, b1=0.1)
+    tau = (10.0, -4.0)
+    for method in dyn.METHODS:
+        q_traj, qd_traj = dyn.simulate(p, (0.1, 0.0), (0.0, 0.0), tau, 2e-3, 300, method)
+        assert q_traj.shape == (301, 2) and q_traj[0].tolist() == [0.1, 0.0]
+        q, qd = np.array([0.1, 0.0]), np.zeros(2)
+        for i in range(300):
+            t = dyn.saturate_effort(p, tau)
+            q, qd = dyn.step(p, q, qd, t, 2e-3, method)
+            q, qd, _ = dyn.apply_joint_limits(p, q, qd)
+            assert_close(q_traj[i + 1], q, atol=1e-12)
+            assert_close(qd_traj[i + 1], qd, atol=1e-11)
+        assert q_traj[:, 1].min() == -0.2  # the stop was hit and held
+
+
+def test_simulate_with_a_torque_callable_and_a_batch():
+    p = FREE.with_changes(b1=0.2, b2=0.2)
+
+    def hold(t, q, qd):  # gravity compensation + PD towards (0.5, 0.5)
+        return dyn.gravity_vector(p, q) + 20.0 * (0.5 - q) - 5.0 * qd
+
+    q, qd = dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), hold, 2e-3, 2000)
+    assert_close(q[-1], (0.5, 0.5), atol=1e-3)
+    q0 = np.array([[0.0, 0.0], [1.0, -0.5]])
+    qb, qdb = dyn.simulate(p, q0, np.zeros((2, 2)), hold, 2e-3, 50)
+    assert qb.shape == (51, 2, 2)
+    for i in range(2):
+        one, _ = dyn.simulate(p, q0[i], (0.0, 0.0), hold, 2e-3, 50)
+        assert_close(qb[:, i], one, atol=1e-12)
+    with pytest.raises(ValueError, match='one torque pair'):
+        dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), lambda t, q, qd: np.zeros((1, 2)), 1e-3, 2)
+
+
+def test_physics_step_scalar_matches_simulate():
+    p = FREE.with_changes(tau2_max=1.0, q1_max=0.05)
+    state = (0.0, 0.3, 0.0, 0.0)
+    q_traj, qd_traj = dyn.simulate(p, state[:2], state[2:], (40.0, 3.0), 1e-3, 100)
+    hits = []
+    for i in range(100):
+        *state, at1, at2 = dyn.physics_step_scalar(p, *state, 40.0, 3.0, 1e-3)
+        hits.append(at1)
+        assert tuple(state) == (*q_traj[i + 1], *qd_traj[i + 1])
+        if at1:  # on the upper stop: the outward (positive) velocity was removed
+            assert state[0] == 0.05 and state[2] <= 0.0
+    assert any(hits) and q_traj[:, 0].max() == 0.05
+
+
+# --------------------------------------------------------------------------- errors
+
+def test_bad_inputs_raise_clear_errors():
+    p = FREE
+    with pytest.raises(ValueError, match=r'q must have shape \(2,\) or \(\.\.\., 2\) \(got shape '
+                                         r'\(3,\)\)'):
+        dyn.mass_matrix(p, (0.1, 0.2, 0.3))
+    with pytest.raises(ValueError, match=r'tau must have shape'):
+        dyn.forward_dynamics(p, (0.0, 0.0), (0.0, 0.0), (1.0,))
+    with pytest.raises(ValueError, match='qd must be finite'):
+        dyn.forward_dynamics(p, (0.0, 0.0), (math.inf, 0.0), (0.0, 0.0))
+    with pytest.raises(ValueError, match='q must be finite'):
+        dyn.gravity_vector(p, np.array([[0.0, math.nan]]))
+    with pytest.raises(ValueError, match='do not broadcast'):
+        dyn.forward_dynamics(p, np.zeros((3, 2)), np.zeros((4, 2)), (0.0, 0.0))
+    with pytest.raises(ValueError, match="method must be one of \\('rk4', 'symplectic_euler'\\)"):
+        dyn.step(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1e-3, method='euler')
+    with pytest.raises(ValueError, match='method must be one of'):
+        dyn.physics_step_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3, method='RK4')
+    with pytest.raises(ValueError, match='dt must be finite and > 0'):
+        dyn.step(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 0.0)
+    with pytest.raises(ValueError, match='dt must be finite and > 0'):
+        dyn.step_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1e-3)
+    with pytest.raises(ValueError, match='tau1 must be finite'):
+        dyn.step_scalar(p, 0.0, 0.0, 0.0, 0.0, math.nan, 0.0, 1e-3)
+    with pytest.raises(ValueError, match='n_steps must be an integer'):
+        dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1e-3, -1)
+    with pytest.raises(ValueError, match='n_steps must be an integer'):
+        dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1e-3, 2.5)
+    with pytest.raises(TypeError, match='ArmParams'):
+        dyn.mass_matrix(None, (0.0, 0.0))
+
+
+def test_singular_mass_matrix_parameters_are_refused_where_m_is_inverted():
+    # point mass on joint 2 (r2 = I2 = 0): M22 = 0
+    p = ArmParams(r2=0.0, I2=0.0)
+    assert dyn.mass_matrix(p, (0.0, 0.5))[1, 1] == 0.0
+    for call in (lambda: dyn.forward_dynamics(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0)),
+                 lambda: dyn.forward_dynamics_scalar(p, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0),
+                 lambda: dyn.step(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0), 1e-3),
+                 lambda: dyn.step_scalar(p, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1e-3),
+                 lambda: dyn.simulate(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0), 1e-3, 3)):
+        with pytest.raises(ValueError, match='mass matrix is singular'):
+            call()
+    # point masses at the elbow and at the tip (the textbook model): regular everywhere
+    regular = ArmParams(l1=1.0, l2=0.8, r1=1.0, I1=0.0, r2=0.8, I2=0.0)
+    assert np.isfinite(dyn.forward_dynamics(regular, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))).all()
+    # no inertia of link 1 about joint 1 and none of link 2 about its centre: singular at q2 = 0
+    with pytest.raises(ValueError, match='singular'):
+        dyn.forward_dynamics(ArmParams(r1=0.0, I1=0.0, I2=0.0), (0.0, 0.5), (0, 0), (0, 0))
+
+
+def test_diverging_step_raises_instead_of_returning_non_finite():
+    p = FREE
+    with pytest.raises(ValueError, match='diverged|did not converge'):
+        dyn.step(p, (0.0, 0.5), (1e150, 1e150), (0.0, 0.0), 1e10)
+    with pytest.raises(ValueError, match='diverged'):
+        dyn.step_scalar(p, 0.0, 0.5, 1e150, 1e150, 0.0, 0.0, 1e10)
+    with pytest.raises(ValueError, match='did not converge'):
+        dyn.step(p, (0.0, 1.0), (-1e3, 1e3), (0.0, 0.0), 0.3, 'symplectic_euler')
+    with pytest.raises(ValueError, match='did not converge'):
+        dyn.step(p, np.array([[0.0, 1.0]]), (-1e3, 1e3), (0.0, 0.0), 0.3, 'symplectic_euler')
+    # the Newton solve copes with large but sane steps (plain iteration diverges here)
+    q, qd = dyn.step(p, (0.0, 1.0), (30.0, -30.0), (0.0, 0.0), 0.01, 'symplectic_euler')
+    assert np.isfinite(q).all() and np.isfinite(qd).all()
+
+
+def test_docstring_examples():
+    result = doctest.testmod(dyn, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 20 and result.failed == 0

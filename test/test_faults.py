@@ -1,0 +1,326 @@
+"""Faults across processes: the simulator and the controller as separate executables, killed,
+restarted, paused and resumed while this process watches over DDS.
+
+The executables run as ``python -m arm2r.<node> --ros-args ...`` in a namespace of their own and
+inherit this session's ROS_DOMAIN_ID (test/conftest.py). Everything asserted is about SIM time or
+about what the nodes say (their log, /diagnostics); no wall-clock performance is asserted. The
+simulator runs free (real time), as it would on a robot, so a dead controller is really dead:
+
+* the controller killed mid-motion: the simulator's watchdog holds the last command for
+  ``command_timeout`` (sim time) then applies zero torque (the ``effort`` field of joint_states),
+  says so once, and a restarted controller takes over and stops the arm;
+* the simulator killed: the controller stops commanding (it only commands on fresh joint states),
+  says so once in its log and /diagnostics goes WARN with stale_joint_states; when a new
+  simulator starts (its time starts again at zero) the controller holds the pose it finds;
+* the simulator paused and resumed repeatedly while targets keep arriving: no joint state while
+  paused, sim time continues with no gap and no jump (stamps step by exactly one publish period),
+  the watchdog does not fire (sim time stood still), the controller reports each stale episode
+  once, and the arm ends at the last target.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+
+REPO = Path(__file__).resolve().parents[1]
+S = 1_000_000_000
+PERIOD_NS = 10_000_000          # default publish_rate 100 Hz
+COMMAND_TIMEOUT_NS = S // 2     # default command_timeout 0.5 s
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+_namespaces = itertools.count()
+
+
+class Process:
+    """One arm2r executable in a child process, its output (stdout + stderr) in a file."""
+
+    def __init__(self, module: str, namespace: str, log_dir: Path, *params: str) -> None:
+        self.module = module
+        self.log = log_dir / f'{module.rsplit(".", 1)[-1]}-{time.monotonic_ns()}.log'
+        args = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}']
+        for p in params:
+            args += ['-p', p]
+        self._file = open(self.log, 'w')  # noqa: SIM115 - closed in stop()
+        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+        self.popen = subprocess.Popen(args, cwd=REPO, stdout=self._file,
+                                      stderr=subprocess.STDOUT, env=env)
+
+    def output(self) -> str:
+        return self.log.read_text(errors='replace')
+
+    def kill(self) -> None:
+        """SIGKILL: no clean shutdown, as a crash or an OOM kill."""
+        self.popen.kill()
+        self.popen.wait(timeout=10)
+
+    def stop(self) -> int:
+        """SIGINT and wait: the normal end (exit code)."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._file.close()
+        return self.popen.returncode
+
+
+class Observer(Node):
+    """The test's eyes and hands: joint states, commands, diagnostics, targets, pause."""
+
+    def __init__(self, context, ns: str) -> None:
+        super().__init__(f'fault_observer_{next(_namespaces)}', context=context)
+        self.ns = ns
+        # (stamp ns, position, velocity, effort, wall receive time)
+        self.states: list[tuple[int, tuple, tuple, tuple, float]] = []
+        self.commands: list[tuple[float, ...]] = []
+        self.diagnostics: list[DiagnosticStatus] = []
+        self.create_subscription(JointState, f'{ns}/joint_states', self._on_state, RELIABLE)
+        self.create_subscription(Float64MultiArray, f'{ns}/effort_controller/commands',
+                                 lambda m: self.commands.append(tuple(m.data)), RELIABLE)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
+        self.target_pub = self.create_publisher(
+            JointState, f'{ns}/torque_controller/target_joints', RELIABLE)
+        self.pause_client = self.create_client(SetBool, f'{ns}/dynamics/pause')
+
+    def _on_state(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec * S + msg.header.stamp.nanosec
+        self.states.append((stamp, tuple(msg.position), tuple(msg.velocity), tuple(msg.effort),
+                            time.monotonic()))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.diagnostics += [s for s in msg.status if s.name.startswith(self.ns + '/')]
+
+    def target(self, q1: float, q2: float) -> None:
+        self.target_pub.publish(JointState(name=['joint1', 'joint2'], position=[q1, q2]))
+
+    def last_diagnostic(self, node: str) -> dict[str, str] | None:
+        for status in reversed(self.diagnostics):
+            if status.name == f'{self.ns}/{node}':
+                values = {kv.key: kv.value for kv in status.values}
+                values['__level__'] = level(status.level)
+                return values
+        return None
+
+
+def level(value) -> int:
+    """A DiagnosticStatus level (a byte field: bytes in rclpy) as an int."""
+    return value[0] if isinstance(value, bytes) else int(value)
+
+
+def wait(executor, predicate, timeout: float, what: str) -> None:
+    assert spin_until(executor, predicate, timeout), f'timed out waiting for {what}'
+
+
+def pause(executor, observer: Observer, paused: bool) -> None:
+    wait(executor, observer.pause_client.service_is_ready, 15.0, 'the pause service')
+    future = observer.pause_client.call_async(SetBool.Request(data=paused))
+    wait(executor, future.done, 10.0, 'the pause response')
+    assert future.result().success
+
+
+def all_finite(state) -> bool:
+    return all(math.isfinite(v) for part in state[1:4] for v in part)
+
+
+@pytest.fixture
+def processes(tmp_path):
+    started: list[Process] = []
+
+    def start(module: str, ns: str, *params: str) -> Process:
+        process = Process(module, ns, tmp_path, *params)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        process.stop()
+
+
+def start_sim(processes, ns: str) -> Process:
+    return processes('arm2r.dynamics_node', ns)
+
+
+def start_controller(processes, ns: str) -> Process:
+    return processes('arm2r.torque_controller_node', ns, 'use_sim_time:=true')
+
+
+# --------------------------------------------------------------------------- controller dies
+
+def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_resumes(
+        executor, ros_context, processes):
+    ns = f'/faults_ctl_{os.getpid()}_{next(_namespaces)}'
+    observer = Observer(ros_context, ns)
+    executor.add_node(observer)
+    sim = start_sim(processes, ns)
+    controller = start_controller(processes, ns)
+    wait(executor, lambda: len(observer.states) > 20 and observer.states[-1][3] != (0.0, 0.0),
+         30.0, 'the controller commanding (non-zero effort)')
+    wait(executor, lambda: observer.target_pub.get_subscription_count() >= 1, 10.0,
+         'the controller subscribing its target')
+    # (The simulator started first: its watchdog may have fired before the controller came up;
+    # only what is logged from here on counts.)
+    sim_mark = len(sim.output())
+    observer.target(1.6, -1.2)
+    wait(executor, lambda: max(abs(v) for v in observer.states[-1][2]) > 0.3, 15.0,
+         'the arm moving to the target')
+
+    controller.kill()
+    kill_ns = observer.states[-1][0]
+    wait(executor, lambda: any(s[3] == (0.0, 0.0) and s[0] > kill_ns for s in observer.states),
+         10.0, 'zero torque after the controller died')
+    zero_ns = next(s[0] for s in observer.states if s[3] == (0.0, 0.0) and s[0] > kill_ns)
+    # The last command was answered at about kill_ns (the controller answers every state within
+    # a period or two); the watchdog must release it command_timeout after that, within the
+    # period resolution plus the delivery lag of a few periods, and not before.
+    assert COMMAND_TIMEOUT_NS - 3 * PERIOD_NS <= zero_ns - kill_ns \
+        <= COMMAND_TIMEOUT_NS + 5 * PERIOD_NS, (zero_ns - kill_ns) / S
+    # Until then the last command is held: one constant non-zero effort.
+    held = {s[3] for s in observer.states if kill_ns + 3 * PERIOD_NS <= s[0] < zero_ns}
+    assert len(held) == 1 and held != {(0.0, 0.0)}, held
+    spin_until(executor, lambda: False, 0.5)
+    after = [s for s in observer.states if s[0] >= zero_ns]
+    assert after and all(s[3] == (0.0, 0.0) for s in after)
+    wait(executor, lambda: 'applying zero torque' in sim.output()[sim_mark:], 5.0,
+         'the watchdog warning')
+    assert sim.output()[sim_mark:].count('applying zero torque') == 1  # once per episode
+
+    restarted = start_controller(processes, ns)
+    wait(executor, lambda: observer.states[-1][3] != (0.0, 0.0), 30.0,
+         'the restarted controller commanding')
+    resume_ns = next(s[0] for s in observer.states if s[0] > zero_ns and s[3] != (0.0, 0.0))
+
+    def at_rest() -> bool:
+        recent = [s for s in observer.states if s[0] > resume_ns + S][-50:]
+        return len(recent) == 50 and all(max(abs(v) for v in s[2]) < 0.02 for s in recent)
+
+    wait(executor, at_rest, 30.0, 'the restarted controller stopping the arm')
+    wait(executor, lambda: 'commands resumed' in sim.output()[sim_mark:], 5.0,
+         'the watchdog info')
+    assert all(all_finite(s) for s in observer.states)
+    stamps = [s[0] for s in observer.states]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert restarted.stop() == 0 and sim.stop() == 0
+    for p in (sim, restarted):
+        assert 'Traceback' not in p.output(), p.output()[-3000:]
+
+
+# --------------------------------------------------------------------------- simulator dies
+
+def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
+        executor, ros_context, processes):
+    ns = f'/faults_sim_{os.getpid()}_{next(_namespaces)}'
+    observer = Observer(ros_context, ns)
+    executor.add_node(observer)
+    sim = start_sim(processes, ns)
+    controller = start_controller(processes, ns)
+    wait(executor, lambda: len(observer.commands) > 50, 30.0, 'commands')
+    mark = len(controller.output())  # (a start-up "no joint state yet" may be before this)
+    sim.kill()
+    killed_at = time.monotonic()
+    count = len(observer.commands)
+    # No fresh joint state, no command: after the in-flight ones, the count stops.
+    spin_until(executor, lambda: False, 0.3)
+    count = len(observer.commands)
+    assert count >= 50
+
+    def says_stale() -> bool:
+        d = observer.last_diagnostic('torque_controller')
+        return d is not None and d.get('stale_joint_states') == 'True' \
+            and d['__level__'] == level(DiagnosticStatus.WARN)
+
+    wait(executor, says_stale, 10.0, 'the controller reporting stale joint states')
+    wait(executor, lambda: 'not commanding until joint states resume'
+         in controller.output()[mark:], 5.0, 'the stale warning in the controller log')
+    assert len(observer.commands) == count, 'commands without joint states'
+    assert time.monotonic() - killed_at > 0.5  # (it waited for state_timeout, not sooner)
+    assert controller.output()[mark:].count('not commanding until joint states resume') == 1
+
+    new_sim = start_sim(processes, ns)  # its sim time starts again at zero
+    wait(executor, lambda: len(observer.commands) > count + 50, 30.0, 'commands again')
+    wait(executor, lambda: 'joint states resumed' in controller.output()[mark:], 5.0,
+         'the resume info in the controller log')
+    wait(executor, lambda: (observer.last_diagnostic('torque_controller') or {}).get(
+        'stale_joint_states') == 'False', 10.0, 'diagnostics back to fresh')
+    d = observer.last_diagnostic('torque_controller')
+    assert int(d['time_jumps_back']) == 1  # the new simulator's clock restarted at zero
+
+    # The new simulator is held where it starts (the controller holds the pose it finds).
+    def held() -> bool:
+        recent = observer.states[-30:]
+        return len(observer.states) > 200 and all(
+            max(abs(v) for v in s[2]) < 0.02 for s in recent)
+
+    wait(executor, held, 20.0, 'the arm held by the controller')
+    assert all(all(math.isfinite(v) for v in c) for c in observer.commands)
+    assert controller.stop() == 0 and new_sim.stop() == 0
+    for p in (controller, new_sim):
+        assert 'Traceback' not in p.output(), p.output()[-3000:]
+
+
+# --------------------------------------------------------------------------- pause / resume
+
+def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context, processes):
+    ns = f'/faults_pause_{os.getpid()}_{next(_namespaces)}'
+    observer = Observer(ros_context, ns)
+    executor.add_node(observer)
+    sim = start_sim(processes, ns)
+    controller = start_controller(processes, ns)
+    wait(executor, lambda: len(observer.states) > 20 and observer.states[-1][3] != (0.0, 0.0)
+         and observer.target_pub.get_subscription_count() >= 1, 30.0, 'the loop running')
+    start = len(observer.states)
+    sim_mark, controller_mark = len(sim.output()), len(controller.output())
+    targets = [(0.9, -0.6), (-0.4, 1.3), (1.2, 0.4), (0.2, -1.5)]
+    pauses = 4
+    paused_stamps = []
+    for k in range(pauses):
+        observer.target(*targets[k % len(targets)])
+        spin_until(executor, lambda: False, 0.3)  # moving
+        pause(executor, observer, True)
+        spin_until(executor, lambda: False, 0.1)  # states already in flight
+        frozen = len(observer.states)
+        paused_stamps.append(observer.states[-1][0])
+        # Load while paused: a burst of 500 targets, the last one wins at the next state.
+        for j in range(500):
+            observer.target(*targets[(k + 1 + j) % len(targets)])
+        spin_until(executor, lambda: False, 0.8)  # longer than the controller's state_timeout
+        assert len(observer.states) == frozen, 'joint states while paused'
+        pause(executor, observer, False)
+        wait(executor, lambda f=frozen: len(observer.states) > f + 5, 10.0, 'states again')
+        resumed = observer.states[frozen][0]
+        assert resumed == paused_stamps[-1] + PERIOD_NS, 'sim time jumped over the pause'
+    final = targets[(pauses + 499) % len(targets)]  # the last of the last burst
+
+    def arrived() -> bool:
+        q = observer.states[-1][1]
+        return math.dist(q, final) < 0.01 and max(abs(v) for v in observer.states[-1][2]) < 0.02
+
+    wait(executor, arrived, 30.0, f'the arm at the last target {final}')
+    stamps = [s[0] for s in observer.states]
+    steps = {b - a for a, b in zip(stamps, stamps[1:])}
+    assert steps == {PERIOD_NS}, f'sim time steps {sorted(steps)[:5]} (gap or jump)'
+    assert all(s[3] != (0.0, 0.0) for s in observer.states[start:]), 'the watchdog fired'
+    assert 'applying zero torque' not in sim.output()[sim_mark:]
+    log = controller.output()[controller_mark:]
+    assert log.count('not commanding until joint states resume') == pauses
+    assert log.count('joint states resumed') == pauses
+    assert all(all_finite(s) for s in observer.states)
+    assert controller.stop() == 0 and sim.stop() == 0
+    for p in (controller, sim):
+        assert 'Traceback' not in p.output(), p.output()[-3000:]
