@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import re
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
@@ -122,6 +123,23 @@ class ParameterBinding(Generic[ConfigT]):
 
 # --------------------------------------------------------------------------- diagnostics
 
+MAX_REASON_KEYS = 32
+_NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|\b(nan|inf)\b')
+
+
+def reason_category(reason: str) -> str:
+    """The value-free category of a rejection reason (see :meth:`NodeDiagnostics.reject`).
+
+    Example:
+        >>> reason_category('stale stamp 12.345 s: older than now (20.0 s)')
+        'stale stamp # s'
+
+    """
+    marks = (reason.find(c) for c in ':([\'"')
+    cut = min((i for i in marks if i >= 0), default=len(reason))
+    return _NUMBER.sub('#', reason[:cut]).strip() or 'invalid'
+
+
 class NodeDiagnostics:
     """Counts rejected inputs per reason and publishes /diagnostics at 1 Hz (wall time).
 
@@ -146,11 +164,19 @@ class NodeDiagnostics:
         return sum(self.rejections.values())
 
     def reject(self, topic: str, reason: str) -> None:
-        """Count a rejected input under ``topic: reason`` and warn (throttled per reason)."""
-        key = f'{topic}: {reason}'
+        """Count a rejected input and warn (throttled) with the full ``reason``.
+
+        The count key is the reason's category (:func:`reason_category`: the text before its
+        first ':', '(', '[' or quote, numbers replaced by '#'), so values in a reason never make a
+        new key, and at most MAX_REASON_KEYS keys exist (the rest count under 'other'): the
+        counters and every /diagnostics message stay bounded however much bad input arrives.
+        """
+        key = f'{topic}: {reason_category(reason)}'
+        if key not in self.rejections and len(self.rejections) >= MAX_REASON_KEYS:
+            key = f'{topic}: other'
         self.rejections[key] += 1
         self._node.get_logger().warning(
-            f'rejected message on {topic}: {reason} (rejected so far: {self.rejections[key]})',
+            f'rejected message on {topic}: {reason} (rejected so far: {self.rejected_total})',
             throttle_duration_sec=1.0)
 
     def publish(self) -> None:
