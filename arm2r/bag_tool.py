@@ -458,6 +458,9 @@ class BagRecorder(Node):
                        and t not in self._skipped]
             if missing:
                 self._warn(f'never saw a publisher on {", ".join(missing)}')
+        counts = ', '.join(f'{t} {c}' for t, c in self.writer.topic_counts.items())
+        if counts:
+            self._console.say(f'messages per topic: {counts}')
         self._console.say(f'wrote {self.writer.message_count} messages on '
                           f'{len(self._recorded)} topics to {self.writer.path} '
                           f'({human_size(self.writer.bytes_written)})')
@@ -466,6 +469,14 @@ class BagRecorder(Node):
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
+
+
+def _make_executor(kind: str, context: Context):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def _run_record(args, ros_argv: list[str]) -> int:
@@ -481,7 +492,7 @@ def _run_record(args, ros_argv: list[str]) -> int:
             status_stream=None if args.quiet else sys.stderr, overwrite=args.overwrite,
             chunk_size=args.chunk_size, flush_interval=args.flush_interval,
             compression=args.compression, use_sim_time=args.use_sim_time)
-        executor = SingleThreadedExecutor(context=context)
+        executor = _make_executor(args.executor, context)
         executor.add_node(recorder)
         try:
             while not stop.is_set and not recorder.done and context.ok():
@@ -513,7 +524,7 @@ class PlayResult:
     published: int = 0
     loops: int = 0
     interrupted: bool = False
-    wall_time: float = 0.0
+    wall_time: float = 0.0  # s, from the first message on (the --delay wait not included)
 
 
 class _Stopped(Exception):  # noqa: N818 - control flow, not an error
@@ -647,11 +658,12 @@ class BagPlayer(Node):
         try:
             if self.delay > 0:
                 self.wait_for_subscribers(self.delay, should_stop)
+            started = time.monotonic()
             while True:
                 if should_stop():
                     raise _Stopped
                 result.loops += 1
-                result.published += self._play_once(should_stop)
+                self._play_once(should_stop, result)
                 if not self.loop:
                     break
         except _Stopped:
@@ -666,8 +678,7 @@ class BagPlayer(Node):
             self._progress.close()
         return result
 
-    def _play_once(self, should_stop: Callable[[], bool]) -> int:
-        published = 0
+    def _play_once(self, should_stop: Callable[[], bool], result: PlayResult) -> None:
         start_ns, end_ns = self._start_ns, self._end_ns
         t0 = time.monotonic()
         period = 1.0 / self.clock_hz if self.clock_hz else None
@@ -703,10 +714,9 @@ class BagPlayer(Node):
                 continue
             wait_until(t0 + (log_time - start_ns) * 1e-9 / self.rate)
             self._play_publishers[channel.topic].publish(data)
-            published += 1
+            result.published += 1
         if self._progress is not None:
             self._show_progress(time.monotonic() - t0, total_s)
-        return published
 
     def _publish_clock(self, stamp_ns: int) -> None:
         message = self._clock_msg_type()
@@ -1044,6 +1054,9 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar='S', help='close and flush a chunk at this age; a crash loses '
                         f'at most this much (default {DEFAULT_FLUSH_INTERVAL:g} s)')
     record.add_argument('--compression', choices=('zstd', 'lz4', 'none'), default='zstd')
+    record.add_argument('--executor', choices=('single', 'events'), default='single',
+                        help='rclpy executor: single-threaded (default) or the experimental '
+                        'EventsExecutor (faster)')
     record.add_argument('-q', '--quiet', action='store_true', help='no status output')
     record.set_defaults(func=_run_record)
 

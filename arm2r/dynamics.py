@@ -32,7 +32,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from arm2r.kinematics import _batch, _pair
+from arm2r.kinematics import _batch, _finite_result, _overflow, _pair, _trig_arrays
 from arm2r.model import ArmParams
 
 __all__ = [
@@ -60,8 +60,8 @@ class _Constants:
     """Numbers derived from one ArmParams, computed once and cached by identity."""
 
     __slots__ = ('params', 'a1', 'a2', 'a3', 'j1', 'd0', 'a2sq', 'kg1', 'kg2', 'gx', 'gy',
-                 'phi', 'G1', 'G2', 'b1', 'b2', 'fc1', 'fc2', 'inv_eps', 'fd', 'tau1_max',
-                 'tau2_max', 'limits', 'singular')
+                 'b1', 'b2', 'fc1', 'fc2', 'inv_eps', 'fd', 'tau1_max', 'tau2_max', 'limits',
+                 'singular')
 
     def __init__(self, p: ArmParams) -> None:
         self.params = p
@@ -78,16 +78,13 @@ class _Constants:
         self.kg1 = m1 * r1 + m2 * l1
         self.kg2 = m2 * r2
         self.gx, self.gy = p.gravity
-        # gx sin(a) - gy cos(a) = |g| sin(a - phi) with phi = atan2(gy, gx): one sine per link
-        # in the hot loop instead of a sine, a cosine and three multiplies.
-        g_norm = math.hypot(self.gx, self.gy)
-        self.phi = math.atan2(self.gy, self.gx)
-        self.G1 = self.kg1 * g_norm
-        self.G2 = self.kg2 * g_norm
         self.b1, self.b2, self.fc1, self.fc2 = p.b1, p.b2, p.fc1, p.fc2
         self.inv_eps = 1.0 / p.coulomb_eps
-        self.fd = (self.a1, self.a2, self.a3, self.d0, self.a2sq, self.G1, self.G2, self.phi,
-                   self.b1, self.b2, self.fc1, self.fc2, self.inv_eps)
+        # The hot loops unpack this tuple once (one attribute lookup instead of 14); gravity
+        # enters as the static moments times the gravity components.
+        self.fd = (self.a1, self.a2, self.a3, self.d0, self.a2sq, self.kg1 * self.gx,
+                   self.kg1 * self.gy, self.kg2 * self.gx, self.kg2 * self.gy, self.b1, self.b2,
+                   self.fc1, self.fc2, self.inv_eps)
         self.tau1_max, self.tau2_max = p.tau1_max, p.tau2_max
         self.limits = (p.q1_min, p.q1_max, p.q2_min, p.q2_max)
         det_min = self.d0 - self.a2sq
@@ -225,12 +222,17 @@ def coriolis_matrix(p: ArmParams, q, qd):
     if flat is not None:
         h = k.a2 * _sin(flat[1])
         v1, v2 = flat[2], flat[3]
-        return _array(((-h * v2, -h * (v1 + v2)), (h * v1, 0.0)))
+        c12 = -h * (v1 + v2)
+        if c12 - c12 != 0.0:
+            _overflow('coriolis_matrix', c12)
+        return _array(((-h * v2, c12), (h * v1, 0.0)))
     qa, va = arrays
     h = k.a2 * np.sin(qa[..., 1])
     v1 = va[..., 0]
     v2 = va[..., 1]
-    return _matrix(-h * v2, -h * (v1 + v2), h * v1, np.zeros_like(h))
+    with np.errstate(over='ignore', invalid='ignore'):
+        out = _matrix(-h * v2, -h * (v1 + v2), h * v1, np.zeros_like(h))
+    return _finite_result(out, 'coriolis_matrix')
 
 
 def gravity_vector(p: ArmParams, q):
@@ -250,14 +252,15 @@ def gravity_vector(p: ArmParams, q):
     gx, gy = k.gx, k.gy
     if flat is not None:
         q1, q2 = flat
-        q12 = q1 + q2
-        g2 = k.kg2 * (gx * _sin(q12) - gy * _cos(q12))
-        return _array((k.kg1 * (gx * _sin(q1) - gy * _cos(q1)) + g2, g2))
-    qa = arrays[0]
-    q1 = qa[..., 0]
-    q12 = q1 + qa[..., 1]
-    g2 = k.kg2 * (gx * np.sin(q12) - gy * np.cos(q12))
-    return _stack2(k.kg1 * (gx * np.sin(q1) - gy * np.cos(q1)) + g2, g2)
+        s1 = _sin(q1)
+        c1 = _cos(q1)
+        s2 = _sin(q2)
+        c2 = _cos(q2)
+        g2 = k.kg2 * (gx * (s1 * c2 + c1 * s2) - gy * (c1 * c2 - s1 * s2))
+        return _array((k.kg1 * (gx * s1 - gy * c1) + g2, g2))
+    c1, s1, c12, s12 = _trig_arrays(arrays[0])
+    g2 = k.kg2 * (gx * s12 - gy * c12)
+    return _stack2(k.kg1 * (gx * s1 - gy * c1) + g2, g2)
 
 
 def friction_torque(p: ArmParams, qd):
@@ -275,10 +278,15 @@ def friction_torque(p: ArmParams, qd):
     flat, arrays = _parse(('qd',), qd)
     if flat is not None:
         v1, v2 = flat
-        return _array((k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps),
-                       k.b2 * v2 + k.fc2 * _tanh(v2 * k.inv_eps)))
+        f1 = k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps)
+        f2 = k.b2 * v2 + k.fc2 * _tanh(v2 * k.inv_eps)
+        if (f1 - f1) + (f2 - f2) != 0.0:
+            _overflow('friction_torque', f1, f2)
+        return _array((f1, f2))
     va = arrays[0]
-    return _friction_arrays(k, va[..., 0], va[..., 1], _stack=True)
+    with np.errstate(over='ignore', invalid='ignore'):
+        out = _friction_arrays(k, va[..., 0], va[..., 1], _stack=True)
+    return _finite_result(out, 'friction_torque')
 
 
 def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
@@ -293,14 +301,17 @@ def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
 
 def _qdd_scalar(k: _Constants, q1, q2, v1, v2, t1, t2):
     """Plain-float forward dynamics (the formula of :func:`forward_dynamics`)."""
-    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
+    s1 = _sin(q1)
+    c1 = _cos(q1)
     s2 = _sin(q2)
     c2 = _cos(q2)
     h = a2 * s2
     a2c = a2 * c2
     m12 = a3 + a2c
-    g2 = G2 * _sin(q1 + q2 - phi)
-    r1 = t1 + h * v2 * (v1 + v1 + v2) - G1 * _sin(q1 - phi) - g2 - b1 * v1
+    # s12, c12 by the addition theorem: finite even where q1 + q2 overflows
+    g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+    r1 = t1 + h * v2 * (v1 + v1 + v2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * v1
     r2 = t2 - h * v1 * v1 - g2 - b2 * v2
     if fc1 != 0.0:
         r1 -= fc1 * _tanh(v1 * inv_eps)
@@ -317,9 +328,11 @@ def _qdd_arrays(k: _Constants, q1, q2, v1, v2, t1, t2):
     h = k.a2 * s2
     a2c = k.a2 * c2
     m12 = k.a3 + a2c
-    g2 = k.G2 * np.sin(q1 + q2 - k.phi)
+    s1 = np.sin(q1)
+    c1 = np.cos(q1)
+    g2 = k.kg2 * (k.gx * (s1 * c2 + c1 * s2) - k.gy * (c1 * c2 - s1 * s2))
     f1, f2 = _friction_arrays(k, v1, v2)
-    r1 = t1 + h * v2 * (2.0 * v1 + v2) - k.G1 * np.sin(q1 - k.phi) - g2 - f1
+    r1 = t1 + h * v2 * (2.0 * v1 + v2) - k.kg1 * (k.gx * s1 - k.gy * c1) - g2 - f1
     r2 = t2 - h * v1 * v1 - g2 - f2
     det = k.d0 - k.a2sq * c2 * c2
     return (k.a3 * r1 - m12 * r2) / det, ((k.a1 + 2.0 * a2c) * r2 - m12 * r1) / det
@@ -355,11 +368,16 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     k = _invertible(p)
     flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
-        return _array(_qdd_scalar(k, *flat))
+        a1, a2 = _qdd_scalar(k, *flat)
+        if (a1 - a1) + (a2 - a2) != 0.0:
+            _overflow('forward_dynamics', a1, a2)
+        return _array((a1, a2))
     qa, va, ta = arrays
-    a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
-                         ta[..., 1])
-    return _stack2(a1, a2)
+    with np.errstate(over='ignore', invalid='ignore'):
+        a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
+                             ta[..., 1])
+        out = _stack2(a1, a2)
+    return _finite_result(out, 'forward_dynamics')
 
 
 def inverse_dynamics(p: ArmParams, q, qd, qdd):
@@ -381,15 +399,16 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
         c1 = _cos(q1)
         s2 = _sin(q2)
         c2 = _cos(q2)
-        q12 = q1 + q2
         h = k.a2 * s2
         a2c = k.a2 * c2
         m12 = k.a3 + a2c
-        g2 = k.kg2 * (k.gx * _sin(q12) - k.gy * _cos(q12))
+        g2 = k.kg2 * (k.gx * (s1 * c2 + c1 * s2) - k.gy * (c1 * c2 - s1 * s2))
         t1 = ((k.a1 + 2.0 * a2c) * u1 + m12 * u2 - h * v2 * (2.0 * v1 + v2)
               + k.kg1 * (k.gx * s1 - k.gy * c1) + g2 + k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps))
         t2 = (m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + k.b2 * v2
               + k.fc2 * _tanh(v2 * k.inv_eps))
+        if (t1 - t1) + (t2 - t2) != 0.0:
+            _overflow('inverse_dynamics', t1, t2)
         return _array((t1, t2))
     qa, va, ua = arrays
     q1 = qa[..., 0]
@@ -398,16 +417,18 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
     v2 = va[..., 1]
     u1 = ua[..., 0]
     u2 = ua[..., 1]
-    q12 = q1 + q2
+    c1, s1, c12, s12 = _trig_arrays(qa)
     h = k.a2 * np.sin(q2)
     a2c = k.a2 * np.cos(q2)
     m12 = k.a3 + a2c
-    g2 = k.kg2 * (k.gx * np.sin(q12) - k.gy * np.cos(q12))
-    f1, f2 = _friction_arrays(k, v1, v2)
-    t1 = ((k.a1 + 2.0 * a2c) * u1 + m12 * u2 - h * v2 * (2.0 * v1 + v2)
-          + k.kg1 * (k.gx * np.sin(q1) - k.gy * np.cos(q1)) + g2 + f1)
-    t2 = m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + f2
-    return _stack2(t1, t2)
+    g2 = k.kg2 * (k.gx * s12 - k.gy * c12)
+    with np.errstate(over='ignore', invalid='ignore'):
+        f1, f2 = _friction_arrays(k, v1, v2)
+        t1 = ((k.a1 + 2.0 * a2c) * u1 + m12 * u2 - h * v2 * (2.0 * v1 + v2)
+              + k.kg1 * (k.gx * s1 - k.gy * c1) + g2 + f1)
+        t2 = m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + f2
+        out = _stack2(t1, t2)
+    return _finite_result(out, 'inverse_dynamics')
 
 
 # --------------------------------------------------------------------------- energies
@@ -428,12 +449,18 @@ def kinetic_energy(p: ArmParams, q, qd):
     if flat is not None:
         _, q2, v1, v2 = flat
         a2c = k.a2 * _cos(q2)
-        return 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
+        energy = 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
+        if energy - energy != 0.0:
+            _overflow('kinetic_energy', energy)
+        return energy
     qa, va = arrays
     a2c = k.a2 * np.cos(qa[..., 1])
     v1 = va[..., 0]
     v2 = va[..., 1]
-    return 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
+    with np.errstate(over='ignore', invalid='ignore'):
+        energy = (0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2)
+                  + (k.a3 + a2c) * v1 * v2)
+    return _finite_result(energy, 'kinetic_energy')
 
 
 def potential_energy(p: ArmParams, q):
@@ -451,14 +478,14 @@ def potential_energy(p: ArmParams, q):
     flat, arrays = _parse(('q',), q)
     if flat is not None:
         q1, q2 = flat
-        q12 = q1 + q2
-        return -(k.kg1 * (k.gx * _cos(q1) + k.gy * _sin(q1))
-                 + k.kg2 * (k.gx * _cos(q12) + k.gy * _sin(q12)))
-    qa = arrays[0]
-    q1 = qa[..., 0]
-    q12 = q1 + qa[..., 1]
-    return -(k.kg1 * (k.gx * np.cos(q1) + k.gy * np.sin(q1))
-             + k.kg2 * (k.gx * np.cos(q12) + k.gy * np.sin(q12)))
+        s1 = _sin(q1)
+        c1 = _cos(q1)
+        s2 = _sin(q2)
+        c2 = _cos(q2)
+        return -(k.kg1 * (k.gx * c1 + k.gy * s1)
+                 + k.kg2 * (k.gx * (c1 * c2 - s1 * s2) + k.gy * (s1 * c2 + c1 * s2)))
+    c1, s1, c12, s12 = _trig_arrays(arrays[0])
+    return -(k.kg1 * (k.gx * c1 + k.gy * s1) + k.kg2 * (k.gx * c12 + k.gy * s12))
 
 
 def total_energy(p: ArmParams, q, qd):
@@ -588,19 +615,21 @@ def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
 
 def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     """Plain-float RK4; the forward dynamics of :func:`_qdd_scalar` inlined in the stage loop."""
-    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
     h2 = 0.5 * dt
     sq1, sq2, sv1, sv2 = q1, q2, v1, v2  # the stage state
     kq1 = kq2 = kv1 = kv2 = 0.0  # weighted sums k1 + 2 k2 + 2 k3 + k4
     # (weight of this stage, offset of the next stage's state along this stage's slope)
     for w, c in ((1.0, h2), (2.0, h2), (2.0, dt), (1.0, 0.0)):
+        s1 = _sin(sq1)
+        c1 = _cos(sq1)
         s2 = _sin(sq2)
         c2 = _cos(sq2)
         h = a2 * s2
         a2c = a2 * c2
         m12 = a3 + a2c
-        g2 = G2 * _sin(sq1 + sq2 - phi)
-        r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - G1 * _sin(sq1 - phi) - g2 - b1 * sv1
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * sv1
         r2 = t2 - h * sv1 * sv1 - g2 - b2 * sv2
         if fc1 != 0.0:
             r1 -= fc1 * _tanh(sv1 * inv_eps)
@@ -653,15 +682,17 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
 
 def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
     """Plain-float kernel of :func:`step_symplectic_euler_scalar`."""
-    a1, a2, a3, d0, a2sq, G1, G2, phi, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
     s2 = _sin(q2)
     c2 = _cos(q2)
     h = a2 * s2
     m12 = a3 + a2 * c2
     m11 = a1 + 2.0 * a2 * c2
     inv_det = 1.0 / (d0 - a2sq * c2 * c2)
-    g2 = G2 * _sin(q1 + q2 - phi)
-    g1 = G1 * _sin(q1 - phi) + g2
+    s1 = _sin(q1)
+    c1 = _cos(q1)
+    g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+    g1 = gx1 * s1 - gy1 * c1 + g2
     f1 = b1 * qd1 + fc1 * _tanh(qd1 * inv_eps)
     f2 = b2 * qd2 + fc2 * _tanh(qd2 * inv_eps)
     p1 = m11 * qd1 + m12 * qd2

@@ -42,16 +42,18 @@ Design decisions:
 * **Lockstep** (``lockstep: true``): after publishing the state at t, the next publish period is
   integrated *inside the command callback* of the next valid command (the answer to that state),
   so a closed loop runs as fast as the processes allow. With no valid command for
-  ``lockstep_timeout`` wall seconds the period is integrated anyway with the held torque, so the
+  ``lockstep_timeout`` wall seconds since the last joint state (steady clock) the period is
+  integrated anyway with the held torque, so the
   simulation never deadlocks on a dead or slow controller (and free fall works with no
   controller). Sim time still advances exactly one publish period per joint state.
 * **Command watchdog** (sim time, resolution one publish period): at the start of each period, if
   the last valid command (or the start / last reset, when there was none) is ``command_timeout``
   or more old, the torque is zero. Entering that state logs one warning (one per episode) and
-  /diagnostics shows ``watchdog: timed out``; the next valid command ends the episode (one info
-  log). In lockstep with a live controller every period has its answer, so the watchdog never
-  fires; when the controller dies the lockstep timeout keeps sim time moving and the watchdog
-  zeroes the torque after ``command_timeout`` of *sim* time, exactly as in free-running mode.
+  /diagnostics shows ``watchdog: timed out: zero torque`` (level WARN); the next valid command
+  ends the episode (one info log). In lockstep with a live controller every period has its
+  answer, so the watchdog never fires; when the controller dies the lockstep timeout keeps sim
+  time moving and the watchdog zeroes the torque after ``command_timeout`` of *sim* time, exactly
+  as in free-running mode.
 * **Reset**: the state goes back to ``initial_positions`` / ``initial_velocities``, the held
   command is dropped (zero torque until the next command, watchdog episode restarted), and sim
   time does NOT go back: it jumps forward by one publish period (no integration over it) and the
@@ -413,13 +415,15 @@ class DynamicsNode(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         data = msg.data
         if len(data) != 2:
+            # The text before ':' is the counting category of NodeDiagnostics.reject.
             self.diagnostics.reject(
-                COMMAND_TOPIC, f'expected 2 efforts [tau1, tau2], got {len(data)}')
+                COMMAND_TOPIC, 'empty command: expected 2 efforts [tau1, tau2]' if not data
+                else f'wrong length: expected 2 efforts [tau1, tau2], got {len(data)}')
             return
         tau1 = data[0]
         tau2 = data[1]
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
-            self.diagnostics.reject(COMMAND_TOPIC, 'non-finite effort')
+            self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
         self._cmd1 = tau1
         self._cmd2 = tau2

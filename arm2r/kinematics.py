@@ -250,11 +250,25 @@ def wrap_angle(angle):
     return np.where(w <= -_PI, _PI, w)
 
 
+def _overflow(what: str, *values) -> None:
+    raise ValueError(f'{what} overflows to non-finite values {values!r} for these (finite) '
+                     'inputs; they are far outside any physical range')
+
+
+def _finite_result(arr: np.ndarray, what: str) -> np.ndarray:
+    total = float(np.sum(arr))
+    if total - total != 0.0 and not np.isfinite(arr).all():
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise ValueError(f'{what} overflows to non-finite values (first at index {bad}) for '
+                         'these (finite) inputs; they are far outside any physical range')
+    return arr
+
+
 def absolute_from_relative(q):
     """Absolute link angles from relative joint angles: ``theta1 = q1, theta2 = q1 + q2`` (rad).
 
     The notes' angles are absolute (link 2 measured from +x); URDF/JointState angles are relative.
-    No wrapping is applied. Shape ``(2,)`` or ``(..., 2)``.
+    No wrapping is applied (ValueError if ``q1 + q2`` overflows). Shape ``(2,)`` or ``(..., 2)``.
 
     Example:
         >>> absolute_from_relative((0.5, 0.25)).tolist()
@@ -263,9 +277,13 @@ def absolute_from_relative(q):
     a = _pair(q)
     if a is not None:
         _finite_pair(a[0], a[1], 'q')
-        return np.array((a[0], a[0] + a[1]))
+        t2 = a[0] + a[1]
+        if t2 - t2 != 0.0:
+            _overflow('theta2 = q1 + q2', a[0], t2)
+        return _array((a[0], t2))
     arr = _batch(q, 'q')
-    return _stack2(arr[..., 0], arr[..., 0] + arr[..., 1], arr.shape[:-1])
+    out = _stack2(arr[..., 0], arr[..., 0] + arr[..., 1], arr.shape[:-1])
+    return _finite_result(out, 'theta2 = q1 + q2')
 
 
 def relative_from_absolute(theta):
@@ -280,9 +298,13 @@ def relative_from_absolute(theta):
     a = _pair(theta)
     if a is not None:
         _finite_pair(a[0], a[1], 'theta')
-        return np.array((a[0], a[1] - a[0]))
+        q2 = a[1] - a[0]
+        if q2 - q2 != 0.0:
+            _overflow('q2 = theta2 - theta1', a[0], q2)
+        return _array((a[0], q2))
     arr = _batch(theta, 'theta')
-    return _stack2(arr[..., 0], arr[..., 1] - arr[..., 0], arr.shape[:-1])
+    out = _stack2(arr[..., 0], arr[..., 1] - arr[..., 0], arr.shape[:-1])
+    return _finite_result(out, 'q2 = theta2 - theta1')
 
 
 def relative_torque_from_absolute(tau_abs):
@@ -300,9 +322,13 @@ def relative_torque_from_absolute(tau_abs):
     a = _pair(tau_abs)
     if a is not None:
         _finite_pair(a[0], a[1], 'tau_abs')
-        return np.array((a[0] + a[1], a[1]))
+        t1 = a[0] + a[1]
+        if t1 - t1 != 0.0:
+            _overflow('tau1 = T1 + T2', t1, a[1])
+        return _array((t1, a[1]))
     arr = _batch(tau_abs, 'tau_abs')
-    return _stack2(arr[..., 0] + arr[..., 1], arr[..., 1], arr.shape[:-1])
+    out = _stack2(arr[..., 0] + arr[..., 1], arr[..., 1], arr.shape[:-1])
+    return _finite_result(out, 'tau1 = T1 + T2')
 
 
 def absolute_torque_from_relative(tau):
@@ -317,12 +343,29 @@ def absolute_torque_from_relative(tau):
     a = _pair(tau)
     if a is not None:
         _finite_pair(a[0], a[1], 'tau')
-        return np.array((a[0] - a[1], a[1]))
+        t1 = a[0] - a[1]
+        if t1 - t1 != 0.0:
+            _overflow('T1 = tau1 - tau2', t1, a[1])
+        return _array((t1, a[1]))
     arr = _batch(tau, 'tau')
-    return _stack2(arr[..., 0] - arr[..., 1], arr[..., 1], arr.shape[:-1])
+    out = _stack2(arr[..., 0] - arr[..., 1], arr[..., 1], arr.shape[:-1])
+    return _finite_result(out, 'T1 = tau1 - tau2')
 
 
 # --------------------------------------------------------------------------- forward kinematics
+# cos(q1 + q2) and sin(q1 + q2) are always formed as c1 c2 - s1 s2 and s1 c2 + c1 s2: the same
+# four trigonometric calls as cos/sin of the sum, and finite for every finite q (q1 + q2 itself
+# overflows to inf for angles near 1.8e308, and sin(inf) is a math domain error).
+
+def _trig_arrays(arr: np.ndarray):
+    q1 = arr[..., 0]
+    q2 = arr[..., 1]
+    c1 = np.cos(q1)
+    s1 = np.sin(q1)
+    c2 = np.cos(q2)
+    s2 = np.sin(q2)
+    return c1, s1, c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+
 
 def elbow_position(p: ArmParams, q):
     """Position of the elbow (joint 2) in ``base_link``: ``[l1 c1, l1 s1]`` (m).
@@ -338,7 +381,7 @@ def elbow_position(p: ArmParams, q):
     a = _pair(q)
     if a is not None:
         _finite_pair(a[0], a[1], 'q')
-        return np.array((k.l1 * _cos(a[0]), k.l1 * _sin(a[0])))
+        return _array((k.l1 * _cos(a[0]), k.l1 * _sin(a[0])))
     arr = _batch(q, 'q')
     q1 = arr[..., 0]
     return _stack2(k.l1 * np.cos(q1), k.l1 * np.sin(q1), arr.shape[:-1])
@@ -347,15 +390,21 @@ def elbow_position(p: ArmParams, q):
 def forward_kinematics_scalar(p: ArmParams, q1: float, q2: float) -> tuple[float, float]:
     """Plain-float kernel of :func:`forward_kinematics`: ``(x, y)`` of the end effector (m).
 
-    No validation beyond what ``math`` does (non-finite in gives non-finite out).
+    No validation beyond what ``math`` does (ValueError for infinite angles, NaN propagates).
 
     Example:
         >>> forward_kinematics_scalar(ArmParams(l1=1.0, l2=0.8), 0.0, 0.0)
         (1.8, 0.0)
     """
-    k = _constants(p)
-    q12 = q1 + q2
-    return (k.l1 * _cos(q1) + k.l2 * _cos(q12), k.l1 * _sin(q1) + k.l2 * _sin(q12))
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p:
+        k = _constants(p)
+    c1 = _cos(q1)
+    s1 = _sin(q1)
+    c2 = _cos(q2)
+    s2 = _sin(q2)
+    l2 = k.l2
+    return (k.l1 * c1 + l2 * (c1 * c2 - s1 * s2), k.l1 * s1 + l2 * (s1 * c2 + c1 * s2))
 
 
 def forward_kinematics(p: ArmParams, q):
@@ -371,32 +420,41 @@ def forward_kinematics(p: ArmParams, q):
         >>> forward_kinematics(p, np.zeros((3, 2))).shape
         (3, 2)
     """
-    k = _constants(p)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p:
+        k = _constants(p)
     a = _pair(q)
     if a is not None:
         q1, q2 = a
-        q12 = q1 + q2
-        if q12 - q12 != 0.0:
+        if (q1 - q1) + (q2 - q2) != 0.0:
             _finite_pair(q1, q2, 'q')
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
         l1, l2 = k.l1, k.l2
-        return np.array((l1 * _cos(q1) + l2 * _cos(q12), l1 * _sin(q1) + l2 * _sin(q12)))
+        return _array((l1 * c1 + l2 * (c1 * c2 - s1 * s2), l1 * s1 + l2 * (s1 * c2 + c1 * s2)))
     arr = _batch(q, 'q')
-    q1 = arr[..., 0]
-    q12 = q1 + arr[..., 1]
+    c1, s1, c12, s12 = _trig_arrays(arr)
     out = np.empty(arr.shape)
     x = out[..., 0]
     y = out[..., 1]
-    np.multiply(k.l1, np.cos(q1), out=x)
-    x += k.l2 * np.cos(q12)
-    np.multiply(k.l1, np.sin(q1), out=y)
-    y += k.l2 * np.sin(q12)
+    np.multiply(k.l1, c1, out=x)
+    c12 *= k.l2
+    x += c12
+    np.multiply(k.l1, s1, out=y)
+    s12 *= k.l2
+    y += s12
     return out
 
 
 def end_effector_yaw(q):
     """Orientation of link 2 (end effector) from +x: ``q1 + q2`` (rad, not wrapped).
 
-    Returns a float for one configuration, an array of shape ``(...)`` for a batch.
+    Returns a float for one configuration, an array of shape ``(...)`` for a batch. Should the
+    sum overflow (angles near 1.8e308), the equivalent angle ``atan2(s12, c12)`` in
+    ``(-pi, pi]`` is returned instead of inf (``sin``/``cos`` reduce huge angles exactly; a
+    remainder by the rounded 2 pi would not).
 
     Example:
         >>> end_effector_yaw((0.5, 0.25))
@@ -405,9 +463,19 @@ def end_effector_yaw(q):
     a = _pair(q)
     if a is not None:
         _finite_pair(a[0], a[1], 'q')
-        return a[0] + a[1]
+        yaw = a[0] + a[1]
+        if yaw - yaw != 0.0:
+            c1, s1, c2, s2 = _cos(a[0]), _sin(a[0]), _cos(a[1]), _sin(a[1])
+            yaw = _atan2(s1 * c2 + c1 * s2, c1 * c2 - s1 * s2)
+        return yaw
     arr = _batch(q, 'q')
-    return arr[..., 0] + arr[..., 1]
+    with np.errstate(over='ignore'):
+        yaw = arr[..., 0] + arr[..., 1]
+    bad = ~np.isfinite(yaw)
+    if bad.any():
+        c1, s1, c12, s12 = _trig_arrays(arr[bad])
+        yaw[bad] = np.arctan2(s12, c12)
+    return yaw
 
 
 # --------------------------------------------------------------------------- Jacobians
@@ -423,24 +491,28 @@ def jacobian(p: ArmParams, q):
         >>> jacobian(p, (0.0, math.pi / 2)).round(12).tolist()
         [[-0.8, -0.8], [1.0, 0.0]]
     """
-    k = _constants(p)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p:
+        k = _constants(p)
     a = _pair(q)
     if a is not None:
-        _finite_pair(a[0], a[1], 'q')
-        q1 = a[0]
-        q12 = q1 + a[1]
-        ys = k.l2 * _sin(q12)
-        xs = k.l2 * _cos(q12)
-        return np.array(((-k.l1 * _sin(q1) - ys, -ys), (k.l1 * _cos(q1) + xs, xs)))
+        q1, q2 = a
+        _finite_pair(q1, q2, 'q')
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
+        ys = k.l2 * (s1 * c2 + c1 * s2)
+        xs = k.l2 * (c1 * c2 - s1 * s2)
+        return _array(((-k.l1 * s1 - ys, -ys), (k.l1 * c1 + xs, xs)))
     arr = _batch(q, 'q')
-    q1 = arr[..., 0]
-    q12 = q1 + arr[..., 1]
-    ys = k.l2 * np.sin(q12)
-    xs = k.l2 * np.cos(q12)
+    c1, s1, c12, s12 = _trig_arrays(arr)
+    ys = k.l2 * s12
+    xs = k.l2 * c12
     out = np.empty(arr.shape[:-1] + (2, 2))
-    out[..., 0, 0] = -k.l1 * np.sin(q1) - ys
+    out[..., 0, 0] = -k.l1 * s1 - ys
     out[..., 0, 1] = -ys
-    out[..., 1, 0] = k.l1 * np.cos(q1) + xs
+    out[..., 1, 0] = k.l1 * c1 + xs
     out[..., 1, 1] = xs
     return out
 
@@ -461,8 +533,8 @@ def jacobian_absolute(p: ArmParams, theta):
     if a is not None:
         _finite_pair(a[0], a[1], 'theta')
         t1, t2 = a
-        return np.array(((-k.l1 * _sin(t1), -k.l2 * _sin(t2)),
-                         (k.l1 * _cos(t1), k.l2 * _cos(t2))))
+        return _array(((-k.l1 * _sin(t1), -k.l2 * _sin(t2)),
+                       (k.l1 * _cos(t1), k.l2 * _cos(t2))))
     arr = _batch(theta, 'theta')
     t1 = arr[..., 0]
     t2 = arr[..., 1]
@@ -490,24 +562,31 @@ def jacobian_dot(p: ArmParams, q, qd):
     v = _both_pairs(q, qd, 'q', 'qd')
     if len(v) == 4:
         q1, q2, v1, v2 = v
-        q12 = q1 + q2
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
         w12 = v1 + v2
-        xs = k.l2 * _cos(q12) * w12
-        ys = k.l2 * _sin(q12) * w12
-        return np.array(((-k.l1 * _cos(q1) * v1 - xs, -xs), (-k.l1 * _sin(q1) * v1 - ys, -ys)))
+        xs = k.l2 * (c1 * c2 - s1 * s2) * w12
+        ys = k.l2 * (s1 * c2 + c1 * s2) * w12
+        j11 = -k.l1 * c1 * v1 - xs
+        j21 = -k.l1 * s1 * v1 - ys
+        if (j11 - j11) + (j21 - j21) != 0.0:
+            _overflow('jacobian_dot', j11, j21)
+        return _array(((j11, -xs), (j21, -ys)))
     qa, va = v
-    q1 = qa[..., 0]
-    q12 = q1 + qa[..., 1]
+    c1, s1, c12, s12 = _trig_arrays(qa)
     v1 = va[..., 0]
-    w12 = v1 + va[..., 1]
-    xs = k.l2 * np.cos(q12) * w12
-    ys = k.l2 * np.sin(q12) * w12
-    out = np.empty(qa.shape[:-1] + (2, 2))
-    out[..., 0, 0] = -k.l1 * np.cos(q1) * v1 - xs
-    out[..., 0, 1] = -xs
-    out[..., 1, 0] = -k.l1 * np.sin(q1) * v1 - ys
-    out[..., 1, 1] = -ys
-    return out
+    with np.errstate(over='ignore', invalid='ignore'):
+        w12 = v1 + va[..., 1]
+        xs = k.l2 * c12 * w12
+        ys = k.l2 * s12 * w12
+        out = np.empty(qa.shape[:-1] + (2, 2))
+        out[..., 0, 0] = -k.l1 * c1 * v1 - xs
+        out[..., 0, 1] = -xs
+        out[..., 1, 0] = -k.l1 * s1 * v1 - ys
+        out[..., 1, 1] = -ys
+    return _finite_result(out, 'jacobian_dot')
 
 
 def end_effector_velocity(p: ArmParams, q, qd):
@@ -525,17 +604,24 @@ def end_effector_velocity(p: ArmParams, q, qd):
     v = _both_pairs(q, qd, 'q', 'qd')
     if len(v) == 4:
         q1, q2, v1, v2 = v
-        q12 = q1 + q2
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
         w12 = v1 + v2
-        return np.array((-k.l1 * _sin(q1) * v1 - k.l2 * _sin(q12) * w12,
-                         k.l1 * _cos(q1) * v1 + k.l2 * _cos(q12) * w12))
+        vx = -k.l1 * s1 * v1 - k.l2 * (s1 * c2 + c1 * s2) * w12
+        vy = k.l1 * c1 * v1 + k.l2 * (c1 * c2 - s1 * s2) * w12
+        if (vx - vx) + (vy - vy) != 0.0:
+            _overflow('end_effector_velocity', vx, vy)
+        return _array((vx, vy))
     qa, va = v
-    q1 = qa[..., 0]
-    q12 = q1 + qa[..., 1]
+    c1, s1, c12, s12 = _trig_arrays(qa)
     v1 = va[..., 0]
-    w12 = v1 + va[..., 1]
-    return _stack2(-k.l1 * np.sin(q1) * v1 - k.l2 * np.sin(q12) * w12,
-                   k.l1 * np.cos(q1) * v1 + k.l2 * np.cos(q12) * w12, qa.shape[:-1])
+    with np.errstate(over='ignore', invalid='ignore'):
+        w12 = v1 + va[..., 1]
+        out = _stack2(-k.l1 * s1 * v1 - k.l2 * s12 * w12, k.l1 * c1 * v1 + k.l2 * c12 * w12,
+                      qa.shape[:-1])
+    return _finite_result(out, 'end_effector_velocity')
 
 
 def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
@@ -545,6 +631,7 @@ def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
     T = |J|_F^2, using J^T adj(J J^T) = D adj(J); l = 0 gives exactly adj(J) / D = J^-1.
     The effective damping is l_e^2 = max(0, lambda^2 - sigma_min^2), where sigma_min^2 =
     2 D^2 / (T + sqrt(T^2 - 4 D^2)) (the cancellation-free root of s^4 - T s^2 + D^2 = 0).
+    Returns the two numerators and the common denominator.
     """
     det = j11 * j22 - j12 * j21
     trace = j11 * j11 + j12 * j12 + j21 * j21 + j22 * j22
@@ -580,7 +667,6 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
         >>> joint_velocity(p, (0.0, 0.0), (1.0, 0.0)).tolist()  # stretched: along the link
         [0.0, 0.0]
     """
-    k = _constants(p)
     damping = float(damping)
     if not (damping >= 0.0 and math.isfinite(damping)):
         raise ValueError(f'damping must be finite and >= 0 (got {damping!r})')
@@ -588,22 +674,31 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
     v = _both_pairs(q, xd, 'q', 'xd')
     if len(v) == 4:
         q1, q2, x1, x2 = v
-        q12 = q1 + q2
-        ys = k.l2 * _sin(q12)
-        xs = k.l2 * _cos(q12)
-        num1, num2, denom = _dls(-k.l1 * _sin(q1) - ys, -ys, k.l1 * _cos(q1) + xs, xs,
-                                 x1, x2, lam2, _MathNs)
+        k = _constants(p)
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
+        ys = k.l2 * (s1 * c2 + c1 * s2)
+        xs = k.l2 * (c1 * c2 - s1 * s2)
+        num1, num2, denom = _dls(-k.l1 * s1 - ys, -ys, k.l1 * c1 + xs, xs, x1, x2, lam2, _MathNs)
         # denom == 0 only with damping == 0 at an exact singularity.
         if denom == 0.0:
             raise ValueError(f'J is singular at q = ({q1!r}, {q2!r}) and damping = 0')
-        return _array((num1 / denom, num2 / denom))
+        qd1 = num1 / denom
+        qd2 = num2 / denom
+        if (qd1 - qd1) + (qd2 - qd2) != 0.0:
+            _overflow('joint_velocity', qd1, qd2)
+        return _array((qd1, qd2))
     qa, xa = v
     jac = jacobian(p, qa)
-    num1, num2, denom = _dls(jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0], jac[..., 1, 1],
-                             xa[..., 0], xa[..., 1], lam2, np)
-    if not np.all(denom > 0.0):
-        raise ValueError('J is singular at some q of the batch and damping = 0')
-    return _stack2(num1 / denom, num2 / denom, qa.shape[:-1])
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        num1, num2, denom = _dls(jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0],
+                                 jac[..., 1, 1], xa[..., 0], xa[..., 1], lam2, np)
+        if not np.all(denom > 0.0):
+            raise ValueError('J is singular at some q of the batch and damping = 0')
+        out = _stack2(num1 / denom, num2 / denom, qa.shape[:-1])
+    return _finite_result(out, 'joint_velocity')
 
 
 def joint_torque_from_force(p: ArmParams, q, force):
@@ -623,16 +718,23 @@ def joint_torque_from_force(p: ArmParams, q, force):
     v = _both_pairs(q, force, 'q', 'force')
     if len(v) == 4:
         q1, q2, fx, fy = v
-        q12 = q1 + q2
-        t2 = k.l2 * (fy * _cos(q12) - fx * _sin(q12))
-        return np.array((k.l1 * (fy * _cos(q1) - fx * _sin(q1)) + t2, t2))
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
+        t2 = k.l2 * (fy * (c1 * c2 - s1 * s2) - fx * (s1 * c2 + c1 * s2))
+        t1 = k.l1 * (fy * c1 - fx * s1) + t2
+        if (t1 - t1) + (t2 - t2) != 0.0:
+            _overflow('joint_torque_from_force', t1, t2)
+        return _array((t1, t2))
     qa, fa = v
-    q1 = qa[..., 0]
-    q12 = q1 + qa[..., 1]
+    c1, s1, c12, s12 = _trig_arrays(qa)
     fx = fa[..., 0]
     fy = fa[..., 1]
-    t2 = k.l2 * (fy * np.cos(q12) - fx * np.sin(q12))
-    return _stack2(k.l1 * (fy * np.cos(q1) - fx * np.sin(q1)) + t2, t2, qa.shape[:-1])
+    with np.errstate(over='ignore', invalid='ignore'):
+        t2 = k.l2 * (fy * c12 - fx * s12)
+        out = _stack2(k.l1 * (fy * c1 - fx * s1) + t2, t2, qa.shape[:-1])
+    return _finite_result(out, 'joint_torque_from_force')
 
 
 # --------------------------------------------------------------------------- inverse kinematics

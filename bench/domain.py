@@ -34,7 +34,8 @@ def private_domain() -> Iterator[dict[str, str]]:
             handle.close()
             continue
         _recent.append(domain_id)
-        del _recent[:len(_recent) - RECENT_KEPT]
+        if len(_recent) > RECENT_KEPT:
+            del _recent[:len(_recent) - RECENT_KEPT]
         try:
             env = dict(os.environ)
             env['ROS_DOMAIN_ID'] = str(domain_id)

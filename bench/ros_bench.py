@@ -10,6 +10,8 @@ another) and reads the JSON line the case prints last. Cases:
   lost message as DynamicsNode's lockstep timeout does). Cycles/s. 2proc: controller in a child.
 * ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
   and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
+* ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false (it then
+  has no /clock subscription: one message delivery less per cycle), to show that cost.
 * ``lockstep-2proc``: the same two nodes, each in its own child process; cycles/s from
   DynamicsNode's /diagnostics (publish_periods over the receive times of two reports).
 * ``realtime-1khz``: DynamicsNode free-running (publish_rate 1000, real_time_factor 1) and
@@ -277,8 +279,15 @@ class Children:
 
 # --------------------------------------------------------------------------- cases
 
+#: Longest wait for a loop's first cycle (discovery across processes takes ~0.4 s normally).
+START_TIMEOUT_S = 5.0
+
+
 def rate_of(spinner: Spinner, counter, warmup: float, duration: float) -> dict[str, float]:
-    """Cycles/s of a monotonic counter over ``duration`` after ``warmup`` (wall seconds)."""
+    """Cycles/s of a monotonic counter over ``duration``, from ``warmup`` s after its first
+    count (wall seconds)."""
+    if not spinner.spin_until(lambda: counter() > 0, START_TIMEOUT_S):
+        raise RuntimeError(f'the loop did not start within {START_TIMEOUT_S} s')
     spinner.spin_for(warmup)
     c0, t0 = counter(), time.perf_counter()
     spinner.spin_for(duration)
@@ -298,17 +307,18 @@ def case_pingpong(kind: str, duration: float, two_processes: bool) -> dict[str, 
         else:
             nodes.append(BareController(context))
         spinner = Spinner(kind, nodes, context)
-        result = rate_of(spinner, lambda: sim.cycles, 1.0 if two_processes else 0.3, duration)
+        result = rate_of(spinner, lambda: sim.cycles, 0.5 if two_processes else 0.3, duration)
         spinner.stop()
     rclpy.try_shutdown(context=context)
     return result
 
 
-def case_lockstep_1proc(kind: str, duration: float) -> dict[str, Any]:
+def case_lockstep_1proc(kind: str, duration: float,
+                        controller: dict[str, Any] | None = None) -> dict[str, Any]:
     context = Context()
     rclpy.init(context=context)
     dyn = arm2r_node('dynamics', context, LOCKSTEP)
-    ctrl = arm2r_node('controller', context, {})
+    ctrl = arm2r_node('controller', context, controller or {})
     period = dyn.config.period_ns
     spinner = Spinner(kind, [dyn, ctrl], context)
     result = rate_of(spinner, lambda: dyn.sim_time_ns // period, 0.3, duration)
@@ -344,7 +354,14 @@ def case_lockstep_2proc(kind: str, duration: float) -> dict[str, Any]:
     with Children() as children:
         children.start(kind, ['dynamics'], {'dynamics': LOCKSTEP})
         children.start(kind, ['controller'])
-        spinner.spin_for(1.5)  # discovery, first cycles
+        # Discovery, first cycles: wait for a report interval with more periods than the
+        # lockstep timeout alone gives (20/s), i.e. the controller answering.
+        def looping() -> bool:
+            s = probe.samples
+            return len(s) >= 2 and s[-1][1] - s[-2][1] > 100
+
+        if not spinner.spin_until(looping, 2.0 + START_TIMEOUT_S):
+            raise RuntimeError('the lockstep loop did not start (controller not answering)')
         start = len(probe.samples)
 
         def long_enough() -> bool:
@@ -383,7 +400,9 @@ def case_realtime(kind: str, duration: float) -> dict[str, Any]:
     spinner = Spinner(kind, [probe], context)
     with Children() as children:
         children.start(kind, ['dynamics', 'controller'], {'dynamics': REALTIME})
-        spinner.spin_for(1.5)
+        if not spinner.spin_until(lambda: len(probe.times) > 0, START_TIMEOUT_S):
+            raise RuntimeError(f'no joint state within {START_TIMEOUT_S} s')
+        spinner.spin_for(1.0)
         start = len(probe.times)
         spinner.spin_for(duration)
         times = probe.times[start:]
@@ -687,6 +706,8 @@ CASES = {
     'pingpong-1proc': lambda k, d: case_pingpong(k, d, two_processes=False),
     'pingpong-2proc': lambda k, d: case_pingpong(k, d, two_processes=True),
     'lockstep-1proc': case_lockstep_1proc,
+    # Diagnostic variant: the controller without use_sim_time (no /clock subscription).
+    'lockstep-1proc-wallclock': lambda k, d: case_lockstep_1proc(k, d, {'use_sim_time': False}),
     'lockstep-2proc': case_lockstep_2proc,
     'realtime-1khz': case_realtime,
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),

@@ -109,7 +109,8 @@ def ros_rows(duration: float, raw: dict[str, Any]) -> list[Row]:
         label = EXECUTOR_LABEL[ex]
         sec = f'ROS, {label}'
         r = {case: run_case(case, ex, duration) for case in (
-            'pingpong-1proc', 'lockstep-1proc', 'pingpong-2proc', 'lockstep-2proc',
+            'pingpong-1proc', 'lockstep-1proc', 'lockstep-1proc-wallclock', 'pingpong-2proc',
+            'lockstep-2proc',
             'realtime-1khz', 'ik-bare', 'ik-roundtrip')}
         raw[ex] = r
 
@@ -130,6 +131,13 @@ def ros_rows(duration: float, raw: dict[str, Any]) -> list[Row]:
             ours=value('lockstep-1proc', 'cycle_s'), anchor=value('pingpong-1proc', 'cycle_s'),
             anchor_name='bare ping-pong, 1 process',
             target=Target('ratio', '<=', 1.3, 'ratio <= 1.3')))
+        rows.append(Row(
+            sec, 'lockstep loop, one process, controller use_sim_time false: cycle time', 's',
+            ours=value('lockstep-1proc-wallclock', 'cycle_s'),
+            anchor=value('pingpong-1proc', 'cycle_s'), anchor_name='bare ping-pong, 1 process',
+            note=err('lockstep-1proc-wallclock') or (
+                'diagnostic, not the shipped config: the difference to the row above is '
+                "what the controller's use_sim_time (/clock subscription) costs per cycle")))
         rows.append(Row(
             sec, 'lockstep loop, two processes: cycles/s', '1/s',
             ours=value('lockstep-2proc', 'rate'), anchor=value('pingpong-2proc', 'rate'),
@@ -158,11 +166,14 @@ def ros_rows(duration: float, raw: dict[str, Any]) -> list[Row]:
 # --------------------------------------------------------------------------- bags
 
 def bag_rows(n_messages: int, raw: dict[str, Any]) -> list[Row]:
+    """Bag figures: bench/bench_bag.py (the bag helper's measure()) when present, with anchors
+    measured here; otherwise this bench's own record/play cases (ros_bench.py)."""
     sec = 'bags (JointState)'
     try:
         bench_bag = importlib.import_module('bench_bag')
     except ModuleNotFoundError:
         bench_bag = None
+    rows: list[Row] = []
     if bench_bag is not None and hasattr(bench_bag, 'measure'):
         with private_domain() as env:
             previous = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID',
@@ -179,33 +190,76 @@ def bag_rows(n_messages: int, raw: dict[str, Any]) -> list[Row]:
                     else:
                         os.environ[k] = v
         raw['bench_bag'] = result
-        return _bag_rows_from(sec, result, 'bench/bench_bag.py measure()')
+        try:
+            import bag_anchor
+            anchor = bag_anchor.measure(n_messages)
+        except Exception as err:  # noqa: BLE001
+            anchor = {'error': f'{type(err).__name__}: {err}'}
+        raw['mcap_anchor'] = anchor
+        rows.extend(_bench_bag_rows(sec, result, anchor))
+        # The play figure above divides by the player's whole wall time (its wait for the
+        # subscriber and for the last acks included); this one is the publishing alone.
+        play = run_case('bag-play', 'single', float(n_messages))
+        raw['ros_bench'] = {'bag-play': play}
+        rows.append(Row(sec, 'play, flood: publish rate, first to last publish', '1/s',
+                        ours=play.get('rate'), anchor=play.get('anchor_rate'),
+                        anchor_name=play.get('anchor_name', ''), better='higher',
+                        note=play.get('error', '') or play.get('note', '')))
+        return rows
     result = {}
     for case in ('bag-record', 'bag-play'):
         result[case] = run_case(case, 'single', float(n_messages))
     raw['ros_bench'] = result
-    rows = []
-    for case, name in (('bag-record', 'record throughput'), ('bag-play', 'play throughput')):
+    for case, name in (('bag-record', 'record, flood: messages/s'),
+                       ('bag-play', 'play, flood: publish rate, first to last publish')):
         res = result[case]
-        rows.append(Row(sec, f'{name}: messages/s', '1/s', ours=res.get('rate'),
+        rows.append(Row(sec, name, '1/s', ours=res.get('rate'),
                         anchor=res.get('anchor_rate'), anchor_name=res.get('anchor_name', ''),
-                        better='higher',
-                        note=res.get('error', '') or res.get('note', '')))
+                        better='higher', note=res.get('error', '') or res.get('note', '')))
     return rows
 
 
-def _bag_rows_from(sec: str, result: dict[str, Any], source: str) -> list[Row]:
-    if 'error' in result:
-        return [Row(sec, 'record/play throughput', '1/s', note=f'{source}: {result["error"]}')]
-    rows = []
-    for key, value in result.items():
-        if isinstance(value, (int, float)) and ('per_s' in key or key.endswith('_rate')):
-            rows.append(Row(sec, key, '1/s', ours=float(value), better='higher',
-                            note=f'from {source}'))
-    if not rows:
-        rows.append(Row(sec, 'record/play throughput', '1/s',
-                        note=f'{source} returned no */s figure: {result!r}'))
-    return rows
+def _bench_bag_rows(sec: str, r: dict[str, Any], mcap: dict[str, Any]) -> list[Row]:
+    if 'error' in r:
+        return [Row(sec, 'bag tool throughput', '1/s',
+                    note=f'MISSING: bench/bench_bag.py measure() failed: {r["error"]}')]
+    n = r.get('n_messages')
+    flood = r.get('publish_flood_msgs_per_s')
+
+    def kept(prefix: str) -> str:
+        got, sent = r.get(f'{prefix}_received'), r.get(f'{prefix}_sent')
+        return f'{got} of {sent} received' if got is not None else ''
+
+    mcap_err = f'mcap anchor failed: {mcap["error"]}' if 'error' in mcap else ''
+    return [
+        Row(sec, f'write {n} messages to a file (no ROS)', '1/s',
+            ours=r.get('write_msgs_per_s'), anchor=mcap.get('write_msgs_per_s'),
+            anchor_name='mcap Writer, zstd, same chunk size', better='higher',
+            note=mcap_err or f'{r.get("write_bytes_per_message", 0):.1f} bytes per message'),
+        Row(sec, 'read and check every record (no ROS)', '1/s',
+            ours=r.get('read_msgs_per_s'), anchor=mcap.get('read_msgs_per_s'),
+            anchor_name='mcap reader, CRCs validated', better='higher', note=mcap_err),
+        Row(sec, 'record, flood, recorder on SingleThreadedExecutor', '1/s',
+            ours=r.get('record_flood_msgs_per_s'), anchor=flood,
+            anchor_name='publish rate of the flood', better='higher',
+            note=kept('record_flood') + ' (reliable, depth 1000: the rest is overwritten)'),
+        Row(sec, 'record, flood, recorder on EventsExecutor', '1/s',
+            ours=r.get('record_flood_events_msgs_per_s'), anchor=flood,
+            anchor_name='publish rate of the flood', better='higher',
+            note=kept('record_flood_events')),
+        Row(sec, 'record at 1 kHz', '1/s', ours=r.get('record_1khz_msgs_per_s'),
+            anchor=1000.0, anchor_name='nominal', better='higher', note=kept('record_1khz')),
+        Row(sec, 'play, flood (rate 1e6): published / PlayResult.wall_time', '1/s',
+            ours=r.get('play_flood_msgs_per_s'), anchor=flood,
+            anchor_name='bare publish loop (the flood)', better='higher',
+            note=kept('play_flood') + '; wall_time includes waiting for the recorder to '
+            'subscribe and for the last acks'),
+        Row(sec, 'play at 1 kHz (rate 1)', '1/s', ours=r.get('play_1khz_msgs_per_s'),
+            anchor=1000.0, anchor_name='nominal', better='higher',
+            note=kept('play_1khz') + (
+                f'; p99 lateness {r["play_1khz_p99_lateness_s"] * 1e3:.2f} ms'
+                if 'play_1khz_p99_lateness_s' in r else '')),
+    ]
 
 
 # --------------------------------------------------------------------------- main

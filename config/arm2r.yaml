@@ -23,19 +23,23 @@
     tau2_max: 25.0     # N m
 
 # "/**/dynamics" so the section also applies under a namespace (see kinematics).
+# Everything here is at its code default, so it is left commented out: a value set in this
+# section beats a command-line `-p name:=value` (rcl files -p under "/**", and the more specific
+# node key wins), so uncomment only what a deployment really fixes. `dynamics_node --help` lists
+# all parameters with ranges.
 /**/dynamics:
-  ros__parameters:
-    dt: 0.001                   # s, physics step (a whole number of ns)
-    publish_rate: 100.0         # Hz of sim time; 1/publish_rate must be a whole multiple of dt
-    real_time_factor: 1.0       # free-running pace (sim s per wall s)
-    lockstep: false             # true: one publish period per valid command (closed loop)
-    lockstep_timeout: 0.05      # wall s: lockstep advances anyway without a command
-    command_timeout: 0.5        # sim s without a valid command -> zero torque (watchdog)
-    publish_clock: true         # read-only
-    joint_names: [joint1, joint2]     # read-only
-    initial_positions: [0.3, 0.9]     # rad, start and ~/reset state
-    initial_velocities: [0.0, 0.0]    # rad/s
-    integrator: rk4             # rk4 | symplectic_euler
+  ros__parameters: {}
+    # dt: 0.001                  # s, physics step (a whole number of ns)
+    # publish_rate: 100.0        # Hz of sim time; 1/publish_rate must be a whole multiple of dt
+    # real_time_factor: 1.0      # free-running pace (sim s per wall s)
+    # lockstep: false            # true: one publish period per valid command (closed loop)
+    # lockstep_timeout: 0.05     # wall s: lockstep advances anyway without a command
+    # command_timeout: 0.5       # sim s without a valid command -> zero torque (watchdog)
+    # publish_clock: true        # read-only
+    # joint_names: [joint1, joint2]    # read-only
+    # initial_positions: [0.3, 0.9]    # rad, start and ~/reset state
+    # initial_velocities: [0.0, 0.0]   # rad/s
+    # integrator: rk4            # rk4 | symplectic_euler
 
 # "/**/kinematics" (not "kinematics") so the section also applies under a namespace
 # (e.g. /left_arm/kinematics); a plain key only matches the node at the root namespace.

@@ -187,6 +187,46 @@ def test_recorder_records_every_new_topic_but_the_excluded_ones(tmp_path, ros_co
     assert {t: s.count for t, s in bag_summary(tmp_path / 'all.mcap').topics.items()
             if t.startswith('/bag_test/')} == {'/bag_test/first': 1, '/bag_test/late': 1}
 
+    everything = BagRecorder(tmp_path / 'everything.mcap', context=ros_context,
+                             include_all=True, discovery_period=0.1,
+                             node_name='bag_test_recorder_all')
+    executor.add_node(everything)
+    assert spin_until(executor, lambda: {'/diagnostics', '/rosout'}
+                      <= set(everything.recorded_topics), 5.0), everything.recorded_topics
+    everything.close()
+
+
+def test_recorder_with_sim_time_logs_the_clock_time(tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    from arm2r.bag_tool import BagRecorder
+
+    node = Node('bag_test_sim_clock', context=ros_context)
+    executor.add_node(node)
+    clock = node.create_publisher(Clock, '/clock', 10)
+    chatter = node.create_publisher(String, '/bag_test/sim', 10)
+    recorder = BagRecorder(tmp_path / 'sim.mcap', ['/bag_test/sim'], context=ros_context,
+                           use_sim_time=True, discovery_period=0.1,
+                           node_name='bag_test_recorder_sim')
+    executor.add_node(recorder)
+    assert spin_until(executor, lambda: chatter.get_subscription_count() > 0
+                      and clock.get_subscription_count() > 0, 5.0)
+    sim_ns = 1234 * 10**9 + 5678
+
+    def clock_reached() -> bool:
+        message = Clock()
+        message.clock.sec, message.clock.nanosec = divmod(sim_ns, 10**9)
+        clock.publish(message)
+        return recorder.get_clock().now().nanoseconds == sim_ns
+
+    assert spin_until(executor, clock_reached, 5.0)
+    chatter.publish(String(data='at sim time'))
+    assert spin_until(executor, lambda: recorder.message_count == 1, 5.0)
+    recorder.close()
+    assert [t for _, _, t, _ in read_messages(tmp_path / 'sim.mcap')] == [sim_ns]
+
 
 def test_record_process_stopped_by_sigint_keeps_every_received_message(
         tmp_path, ros_context, executor):

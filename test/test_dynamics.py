@@ -485,3 +485,39 @@ def test_diverging_step_raises_instead_of_returning_non_finite():
 def test_docstring_examples():
     result = doctest.testmod(dyn, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 20 and result.failed == 0
+
+
+MAX = 1.7976931348623157e308
+
+
+def test_finite_angles_whose_sum_overflows_still_give_finite_results():
+    p = FREE.with_changes(gravity=(3.0, -9.0))
+    q = (MAX, MAX)
+    s1, c1 = math.sin(MAX), math.cos(MAX)
+    s12, c12 = 2 * s1 * c1, c1 * c1 - s1 * s1  # q1 = q2: double-angle formulas
+    g2 = 0.8 * 0.4 * (3.0 * s12 + 9.0 * c12)
+    g1 = (1.0 * 0.5 + 0.8 * 1.0) * (3.0 * s1 + 9.0 * c1) + g2
+    assert_close(dyn.gravity_vector(p, q), (g1, g2), atol=1e-12)
+    assert_close(dyn.gravity_vector(p, np.array([q])), [(g1, g2)], atol=1e-12)
+    potential = -(1.3 * (3.0 * c1 - 9.0 * s1) + 0.32 * (3.0 * c12 - 9.0 * s12))
+    assert math.isclose(dyn.potential_energy(p, q), potential, abs_tol=1e-12)
+    assert_close(dyn.inverse_dynamics(p, q, (0.0, 0.0), (0.0, 0.0)), (g1, g2), atol=1e-12)
+    assert_close(dyn.forward_dynamics(p, q, (0.0, 0.0), (g1, g2)), (0.0, 0.0), atol=1e-12)
+    out = dyn.step_scalar(p, *q, 0.0, 0.0, 0.0, 0.0, 1e-3)
+    assert all(math.isfinite(v) for v in out)
+
+
+def test_results_that_overflow_raise_instead_of_returning_inf():
+    p = FREE.with_changes(b1=1.0)
+    huge = (1e200, 1e200)
+    for call in (lambda: dyn.forward_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
+                 lambda: dyn.forward_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
+                 lambda: dyn.inverse_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
+                 lambda: dyn.inverse_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
+                 lambda: dyn.kinetic_energy(p, (0.1, 0.2), huge),
+                 lambda: dyn.kinetic_energy(p, np.array([[0.1, 0.2]]), huge),
+                 lambda: dyn.coriolis_matrix(p, (0.1, 0.2), (MAX, MAX)),
+                 lambda: dyn.friction_torque(p.with_changes(b1=2.0), (MAX, 0.0)),
+                 lambda: dyn.friction_torque(p.with_changes(b1=2.0), np.array([[MAX, 0.0]]))):
+        with pytest.raises(ValueError, match='overflows'):
+            call()

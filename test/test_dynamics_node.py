@@ -208,6 +208,21 @@ def test_pause_step_and_resume_free_running(executor, ros_context):
     assert spin_until(executor, lambda: len(probe.states) >= count + 5)
 
 
+def test_lockstep_command_received_while_paused_advances_at_unpause(executor, ros_context):
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
+    spin_until(executor, lambda: False, timeout=0.05)
+    count, t = len(probe.states), node.sim_time_ns
+    probe.send((3.0, -1.0))
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert len(probe.states) == count and node.sim_time_ns == t, 'held, not integrated'
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=False)).success
+    assert spin_until(executor, lambda: len(probe.states) == count + 1)
+    assert probe.states[-1][0] == t + 10**7 and probe.states[-1][3] == (3.0, -1.0)
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert len(probe.states) == count + 1, 'one answer, one period'
+
+
 def test_watchdog_zeroes_torque_after_command_timeout_and_logs_once(executor, ros_context):
     # The silence is stepped with ~/step while paused, so sim time is independent of wall time.
     node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0,
@@ -273,9 +288,10 @@ def test_bad_commands_are_rejected_counted_and_change_nothing(executor, ros_cont
     answered = len([s for s in probe.states if s[0] >= t0])
     topic = 'effort_controller/commands'
     assert rejections[f'{topic}: non-finite effort'] >= 3 * (answered - 1)
-    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 3'] >= answered - 1
-    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 0'] >= answered - 1
-    assert rejections[f'{topic}: expected 2 efforts [tau1, tau2], got 1'] >= answered - 1
+    assert rejections[f'{topic}: wrong length'] >= 2 * (answered - 1)
+    assert rejections[f'{topic}: empty command'] >= answered - 1
+    assert set(rejections) == {f'{topic}: {r}' for r in (
+        'non-finite effort', 'wrong length', 'empty command')}
     # /diagnostics reports them
     _, values = latest_status(executor, probe, node)
     assert int(values['rejected_inputs']) >= 6 * (answered - 1)
@@ -460,7 +476,8 @@ def test_second_process_over_dds(executor, ros_context):
     namespace = f'/dyn_xproc_{os.getpid()}'
     proc = subprocess.Popen(
         [sys.executable, '-m', 'arm2r.dynamics_node', '--ros-args', '-r', f'__ns:={namespace}',
-         '--params-file', os.path.join(REPO, 'config', 'arm2r.yaml')],
+         '--params-file', os.path.join(REPO, 'config', 'arm2r.yaml'),
+         '-p', 'real_time_factor:=2.0'],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe = Probe(ros_context, namespace)
@@ -474,12 +491,10 @@ def test_second_process_over_dds(executor, ros_context):
         assert {t for t in stamps_of(probe.states) if t >= probe.clock[0]} <= set(probe.clock)
         params = AsyncParameterClient(probe, f'{namespace}/dynamics')
         assert params.wait_for_services(timeout_sec=10.0)
-        future = params.get_parameters(['b1', 'publish_rate', 'integrator'])
+        future = params.get_parameters(['b1', 'real_time_factor'])
         assert spin_until(executor, future.done)
-        # b1 from the YAML's /** section (default 0.0), the others from its dynamics section
-        b1, rate, integrator = future.result().values
-        assert (b1.double_value, rate.double_value, integrator.string_value) == \
-            (0.05, 100.0, 'rk4')
+        # b1 from the YAML's /** section (default 0.0), real_time_factor from -p
+        assert [v.double_value for v in future.result().values] == [0.05, 2.0]
         future = params.set_parameters([Parameter('b1', value=0.2),
                                         Parameter('dt', value=-1.0)])
         assert spin_until(executor, future.done)

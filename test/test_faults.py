@@ -135,6 +135,11 @@ def pause(executor, observer: Observer, paused: bool) -> None:
     assert future.result().success
 
 
+def resting(states, n: int = 30) -> bool:
+    """The last ``n`` joint states all have |qd| < 0.02 rad/s."""
+    return len(states) >= n and all(max(abs(v) for v in s[2]) < 0.02 for s in states[-n:])
+
+
 def all_finite(state) -> bool:
     return all(math.isfinite(v) for part in state[1:4] for v in part)
 
@@ -174,6 +179,7 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
          30.0, 'the controller commanding (non-zero effort)')
     wait(executor, lambda: observer.target_pub.get_subscription_count() >= 1, 10.0,
          'the controller subscribing its target')
+    wait(executor, lambda: resting(observer.states), 30.0, 'the arm held at rest first')
     # (The simulator started first: its watchdog may have fired before the controller came up;
     # only what is logged from here on counts.)
     sim_mark = len(sim.output())
@@ -194,6 +200,9 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
     # Until then the last command is held: one constant non-zero effort.
     held = {s[3] for s in observer.states if kill_ns + 3 * PERIOD_NS <= s[0] < zero_ns}
     assert len(held) == 1 and held != {(0.0, 0.0)}, held
+    print(f'controller killed at sim {kill_ns / S:.2f} s, moving at '
+          f'{max(abs(v) for v in observer.states[-1][2]):.2f} rad/s; last command {held} held, '
+          f'zero torque from sim {zero_ns / S:.2f} s ({(zero_ns - kill_ns) / S:.2f} s later)')
     spin_until(executor, lambda: False, 0.5)
     after = [s for s in observer.states if s[0] >= zero_ns]
     assert after and all(s[3] == (0.0, 0.0) for s in after)
@@ -211,6 +220,8 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
         return len(recent) == 50 and all(max(abs(v) for v in s[2]) < 0.02 for s in recent)
 
     wait(executor, at_rest, 30.0, 'the restarted controller stopping the arm')
+    print(f'restarted controller: first command at sim {resume_ns / S:.2f} s; at rest by sim '
+          f'{observer.states[-1][0] / S:.2f} s')
     wait(executor, lambda: 'commands resumed' in sim.output()[sim_mark:], 5.0,
          'the watchdog info')
     assert all(all_finite(s) for s in observer.states)
@@ -251,6 +262,7 @@ def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
     assert len(observer.commands) == count, 'commands without joint states'
     assert time.monotonic() - killed_at > 0.5  # (it waited for state_timeout, not sooner)
     assert controller.output()[mark:].count('not commanding until joint states resume') == 1
+    print(f'simulator killed after {count} commands; WARN stale reported, no command since')
 
     new_sim = start_sim(processes, ns)  # its sim time starts again at zero
     wait(executor, lambda: len(observer.commands) > count + 50, 30.0, 'commands again')
@@ -313,10 +325,12 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
 
     wait(executor, arrived, 30.0, f'the arm at the last target {final}')
     stamps = [s[0] for s in observer.states]
-    steps = {b - a for a, b in zip(stamps, stamps[1:])}
+    steps = {b - a for a, b in zip(stamps[:-1], stamps[1:], strict=True)}
     assert steps == {PERIOD_NS}, f'sim time steps {sorted(steps)[:5]} (gap or jump)'
     assert all(s[3] != (0.0, 0.0) for s in observer.states[start:]), 'the watchdog fired'
     assert 'applying zero torque' not in sim.output()[sim_mark:]
+    print(f'{pauses} pauses of ~0.9 s with 500 targets each: {len(observer.states)} states, '
+          f'stamps step exactly {PERIOD_NS / 1e6:.0f} ms throughout, arm at {final}')
     log = controller.output()[controller_mark:]
     assert log.count('not commanding until joint states resume') == pauses
     assert log.count('joint states resumed') == pauses

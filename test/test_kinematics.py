@@ -599,3 +599,44 @@ def test_parameter_cache_follows_the_params_object():
 def test_docstring_examples():
     result = doctest.testmod(kin, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 20 and result.failed == 0
+
+
+MAX = 1.7976931348623157e308
+
+
+@pytest.mark.parametrize('q', [(MAX, MAX), (1e300, MAX), (-MAX, -1e300)])
+def test_finite_angles_whose_sum_overflows_still_give_finite_results(q):
+    p = ArmParams(l1=1.0, l2=0.8)
+    # math.sin/cos reduce any finite angle exactly; the sum's are the addition theorem's
+    c1, s1, c2, s2 = math.cos(q[0]), math.sin(q[0]), math.cos(q[1]), math.sin(q[1])
+    c12, s12 = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+    expected = (p.l1 * c1 + p.l2 * c12, p.l1 * s1 + p.l2 * s12)
+    assert_close(kin.forward_kinematics(p, q), expected, atol=1e-14)
+    assert_close(kin.forward_kinematics(p, np.array([q, q])), [expected] * 2, atol=1e-14)
+    assert_close(kin.jacobian(p, q), [[-p.l1 * s1 - p.l2 * s12, -p.l2 * s12],
+                                      [p.l1 * c1 + p.l2 * c12, p.l2 * c12]], atol=1e-14)
+    tau = kin.joint_torque_from_force(p, q, (1.0, 2.0))
+    assert_close(tau, (-expected[1] + 2.0 * expected[0], p.l2 * (2.0 * c12 - s12)), atol=1e-14)
+    yaw = kin.end_effector_yaw(q)
+    assert math.isfinite(yaw)
+    assert math.isclose(math.cos(yaw), c12, abs_tol=1e-15)
+    assert math.isclose(math.sin(yaw), s12, abs_tol=1e-15)
+    assert np.isfinite(kin.end_effector_yaw(np.array([q, (0.1, 0.2)]))).all()
+    with pytest.raises(ValueError, match='overflows'):
+        kin.absolute_from_relative(q if q[0] > 0 else (MAX, MAX))
+
+
+def test_results_that_overflow_raise_instead_of_returning_inf():
+    p = ArmParams()
+    with pytest.raises(ValueError, match='end_effector_velocity overflows'):
+        kin.end_effector_velocity(p, (0.1, 0.2), (MAX, MAX))
+    with pytest.raises(ValueError, match='end_effector_velocity overflows'):
+        kin.end_effector_velocity(p, np.array([[0.1, 0.2]]), (MAX, MAX))
+    with pytest.raises(ValueError, match='jacobian_dot overflows'):
+        kin.jacobian_dot(p, (0.1, 0.2), (MAX, MAX))
+    with pytest.raises(ValueError, match='joint_torque_from_force overflows'):
+        kin.joint_torque_from_force(p, np.array([[0.1, 0.2]]), (MAX, -MAX))
+    with pytest.raises(ValueError, match='joint_velocity overflows'):
+        kin.joint_velocity(p, (0.1, 0.2), (MAX, MAX))
+    with pytest.raises(ValueError, match='tau1 = T1 \\+ T2 overflows'):
+        kin.relative_torque_from_absolute((MAX, MAX))
