@@ -606,7 +606,7 @@ def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
         out = (math.inf,) * 4
     x = out[0] + out[1] + out[2] + out[3]
-    if x - x != 0.0:
+    if x - x != 0.0 and not all(map(math.isfinite, out)):  # (the sum of huge ones overflows)
         raise _StepError(f'the integration step diverged to non-finite values from q = '
                          f'({q1!r}, {q2!r}), qd = ({v1!r}, {v2!r}), tau = ({t1!r}, {t2!r}); '
                          f'dt = {dt!r} s is too large for this state and torque')

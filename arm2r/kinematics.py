@@ -193,7 +193,8 @@ def _batch(v, name: str) -> np.ndarray:
 def _require_finite(arr: np.ndarray, name: str) -> None:
     # One summing pass instead of isfinite().all(): a sum is finite iff every entry is, unless
     # finite entries overflow it, which the exact check below sorts out.
-    total = float(np.sum(arr))
+    with np.errstate(over='ignore', invalid='ignore'):
+        total = float(np.sum(arr))
     if total - total != 0.0 and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         index = tuple(int(i) for i in bad)
@@ -256,7 +257,8 @@ def _overflow(what: str, *values) -> None:
 
 
 def _finite_result(arr: np.ndarray, what: str) -> np.ndarray:
-    total = float(np.sum(arr))
+    with np.errstate(over='ignore', invalid='ignore'):  # as in _require_finite
+        total = float(np.sum(arr))
     if total - total != 0.0 and not np.isfinite(arr).all():
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValueError(f'{what} overflows to non-finite values (first at index {bad}) for '

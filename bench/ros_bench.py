@@ -23,10 +23,15 @@ another) and reads the JSON line the case prints last. Cases:
   talks to KinematicsNode in a child process, ``ik-bare`` to a bare echo node in a child that
   answers the first JointState after a request with a JointState (the same message pattern,
   no work). p50/p99 round trip.
+* ``bag-play`` / ``bag-record`` (``--duration`` = number of messages): BagPlayer publishing a
+  bag as fast as it can vs a bare publish loop of the same bytes (first to last publish, best
+  of 3); BagRecorder vs a bare raw subscriber under the same flood (best of 2). run.py uses
+  ``bag-record`` only when bench/bench_bag.py is absent.
 
 Executors: ``single`` (rclpy SingleThreadedExecutor) or ``events``
 (rclpy.experimental.EventsExecutor), used by every process of the case (the probe/client side
-too). Spinning happens in a background thread; the main thread only sleeps and reads counters.
+too). Every process spins in its main thread (see :class:`Spinner`); counters are read
+between spin_once calls.
 """
 
 from __future__ import annotations

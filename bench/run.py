@@ -196,11 +196,12 @@ def bag_rows(n_messages: int, raw: dict[str, Any]) -> list[Row]:
         except Exception as err:  # noqa: BLE001
             anchor = {'error': f'{type(err).__name__}: {err}'}
         raw['mcap_anchor'] = anchor
-        rows.extend(_bench_bag_rows(sec, result, anchor))
-        # The play figure above divides by the player's whole wall time (its wait for the
-        # subscriber and for the last acks included); this one is the publishing alone.
+        # bench_bag's play figure divides by the player's whole wall time (its wait for the
+        # subscriber and for the last acks included); this case times the publishing alone,
+        # next to a bare publish loop of the same serialised bytes (the anchor of both).
         play = run_case('bag-play', 'single', float(n_messages))
         raw['ros_bench'] = {'bag-play': play}
+        rows.extend(_bench_bag_rows(sec, result, anchor, play.get('anchor_rate')))
         rows.append(Row(sec, 'play, flood: publish rate, first to last publish', '1/s',
                         ours=play.get('rate'), anchor=play.get('anchor_rate'),
                         anchor_name=play.get('anchor_name', ''), better='higher',
@@ -219,7 +220,8 @@ def bag_rows(n_messages: int, raw: dict[str, Any]) -> list[Row]:
     return rows
 
 
-def _bench_bag_rows(sec: str, r: dict[str, Any], mcap: dict[str, Any]) -> list[Row]:
+def _bench_bag_rows(sec: str, r: dict[str, Any], mcap: dict[str, Any],
+                    bare_play: float | None) -> list[Row]:
     if 'error' in r:
         return [Row(sec, 'bag tool throughput', '1/s',
                     note=f'MISSING: bench/bench_bag.py measure() failed: {r["error"]}')]
@@ -250,8 +252,8 @@ def _bench_bag_rows(sec: str, r: dict[str, Any], mcap: dict[str, Any]) -> list[R
         Row(sec, 'record at 1 kHz', '1/s', ours=r.get('record_1khz_msgs_per_s'),
             anchor=1000.0, anchor_name='nominal', better='higher', note=kept('record_1khz')),
         Row(sec, 'play, flood (rate 1e6): published / PlayResult.wall_time', '1/s',
-            ours=r.get('play_flood_msgs_per_s'), anchor=flood,
-            anchor_name='bare publish loop (the flood)', better='higher',
+            ours=r.get('play_flood_msgs_per_s'), anchor=bare_play,
+            anchor_name='bare publish(bytes) loop', better='higher',
             note=kept('play_flood') + '; wall_time includes waiting for the recorder to '
             'subscribe and for the last acks'),
         Row(sec, 'play at 1 kHz (rate 1)', '1/s', ours=r.get('play_1khz_msgs_per_s'),

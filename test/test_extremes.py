@@ -39,8 +39,9 @@ S = 1_000_000_000
 PI = math.pi
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 _namespaces = itertools.count()
-DEFAULT_ARM = dict(l1=1.0, l2=0.8, m1=1.0, m2=0.8, gravity=[0.0, -9.81], tau1_max=50.0,
-                   tau2_max=25.0, q1_min=-2 * PI, q1_max=2 * PI, q2_min=-PI, q2_max=PI)
+DEFAULT_ARM = {'l1': 1.0, 'l2': 0.8, 'm1': 1.0, 'm2': 0.8, 'gravity': [0.0, -9.81],
+               'tau1_max': 50.0, 'tau2_max': 25.0, 'q1_min': -2 * PI, 'q1_max': 2 * PI,
+               'q2_min': -PI, 'q2_max': PI}
 
 
 # --------------------------------------------------------------------------- the model, by hand
@@ -98,29 +99,34 @@ class Case:
     rest_at: tuple[float, float] | None = None  # expected final q (at rest), tol rest_tol
     rest_tol: float = 0.01
     check_rest: bool = True
+    tip_radius: float | None = None              # expected final |tip| (m), at rest
 
 
-NARROW = dict(q1_min=-1.0, q1_max=1.0, q2_min=-1.2, q2_max=1.2)
-# A 1 mm, 1 g arm with 1 mN m motors, gains scaled to its inertia (~1e-9 kg m^2): about
-# 10 rad/s closed-loop bandwidth, as the default arm has.
-TINY = dict(l1=1e-3, l2=1e-3, m1=1e-3, m2=1e-3, tau1_max=1e-3, tau2_max=1e-3)
-TINY_GAINS = dict(kp=[2e-7, 1e-7], kd=[4e-8, 1.5e-8], max_effort=[1e-3, 1e-3],
-                  cartesian_stiffness=[0.2, 0.2], cartesian_damping=[0.04, 0.04])
+NARROW = {'q1_min': -1.0, 'q1_max': 1.0, 'q2_min': -1.2, 'q2_max': 1.2}
+# A 1 mm, 1 g arm with 1 mN m motors, the default gains scaled by its inertia (x 1e-9: the same
+# closed-loop bandwidth, ~10 rad/s, as the default arm).
+TINY = {'l1': 1e-3, 'l2': 1e-3, 'm1': 1e-3, 'm2': 1e-3, 'tau1_max': 1e-3, 'tau2_max': 1e-3}
+TINY_GAINS = {'kp': [1e-7, 5e-8], 'kd': [2.5e-8, 6e-9], 'max_effort': [1e-3, 1e-3],
+              'cartesian_stiffness': [0.2, 0.2], 'cartesian_damping': [0.02, 0.02]}
+# Its gravity pendulum time scale sqrt(l/g) is 10 ms: a 100 Hz loop cannot hold it (gravity
+# compensation a whole period stale), so the tiny arm runs at 1 kHz with 0.1 ms physics steps.
+TINY_SIM = {'dt': 1e-4, 'publish_rate': 1000.0}
 # The largest arm in range (100 m, 10 t links, 100 m/s^2 gravity): gravity needs ~1.5e8 N m,
 # the motors give 1e6: it falls, saturated.
-HUGE = dict(l1=100.0, l2=100.0, m1=1e4, m2=1e4, tau1_max=1e6, tau2_max=1e6,
-            gravity=[0.0, -100.0])
-HUGE_GAINS = dict(kp=[1e5, 1e5], kd=[1e4, 1e4], max_effort=[1e6, 1e6])
+HUGE = {'l1': 100.0, 'l2': 100.0, 'm1': 1e4, 'm2': 1e4, 'tau1_max': 1e6, 'tau2_max': 1e6,
+        'gravity': [0.0, -100.0]}
+HUGE_GAINS = {'kp': [1e5, 1e5], 'kd': [1e4, 1e4], 'max_effort': [1e6, 1e6]}
 # A 10 m, 100 kg arm the motors can hold, with the stiffest gains in range.
-BIG = dict(l1=10.0, l2=8.0, m1=100.0, m2=80.0, tau1_max=1e6, tau2_max=1e6, b1=2e3, b2=1e3)
-BIG_GAINS = dict(kp=[1e5, 5e4], kd=[1e4, 5e3], max_effort=[1e6, 1e6])
+BIG = {'l1': 10.0, 'l2': 8.0, 'm1': 100.0, 'm2': 80.0, 'tau1_max': 1e6, 'tau2_max': 1e6,
+       'b1': 1e3, 'b2': 5e2}
+BIG_GAINS = {'kp': [1e5, 5e4], 'kd': [1e4, 5e3], 'max_effort': [1e6, 1e6]}
 
 CASES = [
     Case('stops_rk4', (0.0, 0.0), None, arm=NARROW,
          torques=[(0.0, (1e12, 1e12)), (3.0, (-1e12, -1e12))], sim_s=6.0,
-         rest_at=(-1.0, -1.2), rest_tol=0.0),
+         rest_at=(-1.0, -1.2), rest_tol=0.0),  # BUG-3 in /work/notes/BUGS.md
     Case('stops_symplectic', (0.0, 0.0), None, arm=NARROW,
-         dynamics=dict(integrator='symplectic_euler'),
+         dynamics={'integrator': 'symplectic_euler'},
          torques=[(0.0, (-1e300, 1e300)), (3.0, (1e300, -1e300))], sim_s=6.0,
          rest_at=(1.0, -1.2), rest_tol=0.0),
     Case('joint_hold_stretched', (0.3, 0.0), 'joint', rest_at=(0.3, 0.0), sim_s=2.0),
@@ -131,18 +137,18 @@ CASES = [
     Case('wrench_stretched_radial', (0.0, 0.0), 'wrench', wrench=(40.0, 0.0),
          rest_at=(0.0, 0.0), rest_tol=1e-6, sim_s=2.0),
     Case('wrench_stretched_tangential_into_stop', (0.0, 0.0), 'wrench', wrench=(0.0, 30.0),
-         arm=dict(q1_max=1.0), rest_at=(1.0, 0.0), rest_tol=1e-3, sim_s=4.0),
+         arm={'q1_max': 1.0}, rest_at=(1.0, 0.0), rest_tol=1e-3, sim_s=4.0),
     Case('wrench_folded_towards_base', (0.3, PI), 'wrench', wrench=(-20.0, -5.0),
          check_rest=False, sim_s=3.0),
     Case('cartesian_target_beyond_reach', (0.3, 0.9), 'cartesian', target=(3.0, 1.0),
-         arm=dict(b1=0.5, b2=0.5), rest_at=(math.atan2(1.0, 3.0), 0.0), rest_tol=0.02,
+         arm={'b1': 0.5, 'b2': 0.5}, rest_at=(math.atan2(1.0, 3.0), 0.0), rest_tol=0.02,
          sim_s=8.0),
     Case('cartesian_target_at_the_base_folds', (0.3, 0.9), 'cartesian', target=(0.0, 0.0),
-         arm=dict(b1=0.5, b2=0.5), rest_at=None, sim_s=6.0),
+         arm={'b1': 0.5, 'b2': 0.5}, tip_radius=0.2, sim_s=6.0),  # |l1 - l2|: folded
     Case('tiny_joint_move', (0.3, 0.9), 'joint', arm=TINY, controller=TINY_GAINS,
-         target=(1.0, -0.5), rest_at=(1.0, -0.5), sim_s=6.0),
+         dynamics=TINY_SIM, target=(1.0, -0.5), rest_at=(1.0, -0.5), sim_s=3.0),
     Case('tiny_cartesian', (0.3, 0.9), 'cartesian', arm=TINY, controller=TINY_GAINS,
-         target=(1.2e-3, 0.8e-3), sim_s=6.0, check_rest=False),
+         dynamics=TINY_SIM, target=(1.2e-3, 0.8e-3), sim_s=3.0, check_rest=False),
     Case('huge_falls_saturated', (0.3, 0.9), 'joint', arm=HUGE, controller=HUGE_GAINS,
          sim_s=5.0, check_rest=False),
     Case('big_joint_move', (0.3, 0.9), 'joint', arm=BIG, controller=BIG_GAINS,
@@ -211,7 +217,7 @@ def overrides(values: dict[str, Any]) -> list[Parameter]:
 
 def run_case(executor, ros_context, case: Case):
     ns = f'/extremes_{next(_namespaces)}'
-    arm = {k: v for k, v in {**DEFAULT_ARM, **case.arm}.items()}
+    arm = {**DEFAULT_ARM, **case.arm}
     # Nothing moves before the loop is closed: a lockstep timeout no start-up reaches, then a
     # ~/reset (which publishes the initial state again) once everyone is matched, then the
     # ordinary 0.05 s timeout so a missing command can never stall the run.
@@ -257,7 +263,8 @@ def test_extreme_case_stays_physical(executor, ros_context, case):
     a = full_arm(arm)
     states = driver.states
     assert not dyn.paused, 'the simulator stopped (non-finite state)'
-    assert len(states) >= case.sim_s * 100 * 0.9
+    rate = case.dynamics.get('publish_rate', 100.0)
+    assert len(states) >= case.sim_s * rate * 0.9
     for stamp, q, qd, effort in states:
         values = (*q, *qd, *effort)
         assert all(math.isfinite(v) for v in values), (stamp, values)
@@ -288,6 +295,10 @@ def test_extreme_case_stays_physical(executor, ros_context, case):
         q, qd = states[-1][1], states[-1][2]
         assert max(abs(v) for v in qd) <= max(0.02, case.rest_tol), f'not at rest: qd = {qd}'
         assert math.dist(q, case.rest_at) <= case.rest_tol, f'at {q}, expected {case.rest_at}'
+    if case.tip_radius is not None:
+        q, qd = states[-1][1], states[-1][2]
+        assert max(abs(v) for v in qd) <= 0.02, f'not at rest: qd = {qd}'
+        assert abs(math.hypot(*tip(a, q)) - case.tip_radius) <= 0.01, f'tip at {tip(a, q)}'
     if case.name.startswith('stops'):
         # At the stops, at rest, exactly: the full saturated torque, nothing more.
         final_tau = case.torques[-1][1]
