@@ -21,8 +21,11 @@ on plain floats (``math``); a batch is vectorised with numpy. The ``*_scalar`` k
 return plain floats for the simulator's hot loop. Bad inputs (wrong shape, non-numeric,
 non-finite, dt <= 0, unknown method) raise ``ValueError`` naming the argument.
 
-Parameters whose mass matrix is singular somewhere (``det M = (I1 + m1 r1^2 + m2 l1^2) a3 -
-a2^2 cos^2 q2`` reaching 0, e.g. ``I2 = r2 = 0``) are rejected by the functions that invert M.
+Parameters whose mass matrix is singular somewhere (``det M = (I1 + m1 r1^2) a3 + m2 l1^2 I2 +
+a2^2 sin^2 q2`` reaching 0 at q2 = 0, e.g. ``I2 = r2 = 0``) are rejected by the functions that
+invert M. A result too large for a float (e.g. from velocities near 1e200) raises ValueError
+instead of returning inf; angles whose sum overflows are fine (c12, s12 come from the addition
+theorem).
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ _array = np.array
 class _Constants:
     """Numbers derived from one ArmParams, computed once and cached by identity."""
 
-    __slots__ = ('params', 'a1', 'a2', 'a3', 'j1', 'd0', 'a2sq', 'kg1', 'kg2', 'gx', 'gy',
+    __slots__ = ('params', 'a1', 'a2', 'a3', 'j1', 'd_min', 'a2sq', 'kg1', 'kg2', 'gx', 'gy',
                  'b1', 'b2', 'fc1', 'fc2', 'inv_eps', 'fd', 'tau1_max', 'tau2_max', 'limits',
                  'singular')
 
@@ -71,8 +74,10 @@ class _Constants:
         self.a3 = p.I2 + m2 * r2 * r2
         # a1 - a3 without the cancellation: link 1 about joint 1 plus the elbow mass.
         self.j1 = p.I1 + m1 * r1 * r1 + m2 * l1 * l1
-        # det M = j1 a3 - a2^2 c2^2 (expanded once here so the hot loop does two multiplies).
-        self.d0 = self.j1 * self.a3
+        # det M = j1 a3 - a2^2 c2^2 = d_min + a2^2 s2^2 with d_min = det M at q2 = 0, pi formed
+        # without cancellation: (I1 + m1 r1^2) a3 + m2 l1^2 I2. The hot loops use the sum of
+        # two non-negative terms, accurate even for nearly singular parameters.
+        self.d_min = (p.I1 + m1 * r1 * r1) * self.a3 + m2 * l1 * l1 * p.I2
         self.a2sq = self.a2 * self.a2
         # Static moments: m1 r1 + m2 l1 about joint 1 (link 1 + elbow), m2 r2 of link 2.
         self.kg1 = m1 * r1 + m2 * l1
@@ -82,19 +87,17 @@ class _Constants:
         self.inv_eps = 1.0 / p.coulomb_eps
         # The hot loops unpack this tuple once (one attribute lookup instead of 14); gravity
         # enters as the static moments times the gravity components.
-        self.fd = (self.a1, self.a2, self.a3, self.d0, self.a2sq, self.kg1 * self.gx,
+        self.fd = (self.a1, self.a2, self.a3, self.d_min, self.a2sq, self.kg1 * self.gx,
                    self.kg1 * self.gy, self.kg2 * self.gx, self.kg2 * self.gy, self.b1, self.b2,
                    self.fc1, self.fc2, self.inv_eps)
         self.tau1_max, self.tau2_max = p.tau1_max, p.tau2_max
         self.limits = (p.q1_min, p.q1_max, p.q2_min, p.q2_max)
-        det_min = self.d0 - self.a2sq
         self.singular = None
-        if not det_min > 1e-12 * self.d0:
+        if not self.d_min > 1e-12 * self.j1 * self.a3:
             self.singular = (
-                'the mass matrix is singular for these parameters (det M = '
-                f'(I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2) - (m2 l1 r2 cos q2)^2 reaches '
-                f'{det_min:.3g} at q2 = 0): give link 1 or link 2 rotational inertia '
-                f'(I1={p.I1}, I2={p.I2}, r1={r1}, r2={r2})')
+                'the mass matrix is singular for these parameters: det M at q2 = 0 is '
+                f'(I1 + m1 r1^2)(I2 + m2 r2^2) + m2 l1^2 I2 = {self.d_min:.3g}; give link 1 or '
+                f'link 2 rotational inertia (I1={p.I1}, I2={p.I2}, r1={r1}, r2={r2})')
 
 
 _CACHE: dict[int, _Constants] = {}
@@ -129,27 +132,70 @@ def _parse(names: tuple[str, ...], *values):
     """Flat plain floats if every value is one pair, else broadcast (..., 2) float arrays.
 
     Returns ``(floats, None)`` or ``(None, arrays)``; ValueError for bad shapes/values.
+    (:func:`_parse1` .. :func:`_parse3` are the same, unrolled for the hot single-pair paths.)
     """
     flat: list[float] = []
     for v in values:
         pair = _pair(v)
         if pair is None:
-            break
+            return None, _arrays(names, values)
         flat += pair
-    else:
-        total = sum(flat)  # ~3x cheaper than math.isfinite on each value
-        if total - total != 0.0:  # NaN/inf somewhere (or an overflowing sum: check exactly)
-            for i, x in enumerate(flat):
-                if not math.isfinite(x):
-                    name = names[i // 2]
-                    raise ValueError(f'{name} must be finite (got {values[i // 2]!r})')
-        return flat, None
+    _check_flat(names, values, flat)
+    return flat, None
+
+
+def _check_flat(names, values, flat) -> None:
+    total = sum(flat)
+    if total - total != 0.0:  # NaN/inf somewhere (or an overflowing sum: check exactly)
+        for i, x in enumerate(flat):
+            if not math.isfinite(x):
+                raise ValueError(f'{names[i // 2]} must be finite (got {values[i // 2]!r})')
+
+
+def _arrays(names, values):
     arrays = [_batch(v, name) for v, name in zip(values, names, strict=True)]
     try:
-        return None, np.broadcast_arrays(*arrays)
+        return np.broadcast_arrays(*arrays)
     except ValueError:
         shapes = ', '.join(f'{n} {a.shape}' for n, a in zip(names, arrays, strict=True))
         raise ValueError(f'shapes do not broadcast: {shapes}') from None
+
+
+def _parse1(name: str, u):
+    a = _pair(u)
+    if a is None:
+        return None, _arrays((name,), (u,))
+    if (a[0] - a[0]) + (a[1] - a[1]) != 0.0:
+        _check_flat((name,), (u,), a)
+    return a, None
+
+
+def _parse2(names, u, v):
+    a = _pair(u)
+    if a is not None:
+        b = _pair(v)
+        if b is not None:
+            flat = (a[0], a[1], b[0], b[1])
+            x = flat[0] + flat[1] + flat[2] + flat[3]
+            if x - x != 0.0:
+                _check_flat(names, (u, v), flat)
+            return flat, None
+    return None, _arrays(names, (u, v))
+
+
+def _parse3(names, u, v, w):
+    a = _pair(u)
+    if a is not None:
+        b = _pair(v)
+        if b is not None:
+            c = _pair(w)
+            if c is not None:
+                flat = (a[0], a[1], b[0], b[1], c[0], c[1])
+                x = flat[0] + flat[1] + flat[2] + flat[3] + flat[4] + flat[5]
+                if x - x != 0.0:
+                    _check_flat(names, (u, v, w), flat)
+                return flat, None
+    return None, _arrays(names, (u, v, w))
 
 
 def _stack2(a, b) -> np.ndarray:
@@ -195,7 +241,7 @@ def mass_matrix(p: ArmParams, q):
         [[1.304, 0.170667], [0.170667, 0.170667]]
     """
     k = _constants(p)
-    flat, arrays = _parse(('q',), q)
+    flat, arrays = _parse1('q', q)
     if flat is not None:
         a2c = k.a2 * _cos(flat[1])
         m12 = k.a3 + a2c
@@ -218,7 +264,7 @@ def coriolis_matrix(p: ArmParams, q, qd):
         [[-0.0, -0.32], [0.32, 0.0]]
     """
     k = _constants(p)
-    flat, arrays = _parse(('q', 'qd'), q, qd)
+    flat, arrays = _parse2(('q', 'qd'), q, qd)
     if flat is not None:
         h = k.a2 * _sin(flat[1])
         v1, v2 = flat[2], flat[3]
@@ -248,7 +294,7 @@ def gravity_vector(p: ArmParams, q):
         [15.8922, 3.1392]
     """
     k = _constants(p)
-    flat, arrays = _parse(('q',), q)
+    flat, arrays = _parse1('q', q)
     gx, gy = k.gx, k.gy
     if flat is not None:
         q1, q2 = flat
@@ -275,7 +321,7 @@ def friction_torque(p: ArmParams, qd):
         [0.7, -0.2]
     """
     k = _constants(p)
-    flat, arrays = _parse(('qd',), qd)
+    flat, arrays = _parse1('qd', qd)
     if flat is not None:
         v1, v2 = flat
         f1 = k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps)
@@ -301,7 +347,7 @@ def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
 
 def _qdd_scalar(k: _Constants, q1, q2, v1, v2, t1, t2):
     """Plain-float forward dynamics (the formula of :func:`forward_dynamics`)."""
-    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
     s1 = _sin(q1)
     c1 = _cos(q1)
     s2 = _sin(q2)
@@ -317,7 +363,7 @@ def _qdd_scalar(k: _Constants, q1, q2, v1, v2, t1, t2):
         r1 -= fc1 * _tanh(v1 * inv_eps)
     if fc2 != 0.0:
         r2 -= fc2 * _tanh(v2 * inv_eps)
-    det = d0 - a2sq * c2 * c2
+    det = d_min + a2sq * s2 * s2
     return (a3 * r1 - m12 * r2) / det, ((a1 + a2c + a2c) * r2 - m12 * r1) / det
 
 
@@ -334,7 +380,7 @@ def _qdd_arrays(k: _Constants, q1, q2, v1, v2, t1, t2):
     f1, f2 = _friction_arrays(k, v1, v2)
     r1 = t1 + h * v2 * (2.0 * v1 + v2) - k.kg1 * (k.gx * s1 - k.gy * c1) - g2 - f1
     r2 = t2 - h * v1 * v1 - g2 - f2
-    det = k.d0 - k.a2sq * c2 * c2
+    det = k.d_min + k.a2sq * s2 * s2
     return (k.a3 * r1 - m12 * r2) / det, ((k.a1 + 2.0 * a2c) * r2 - m12 * r1) / det
 
 
@@ -349,7 +395,10 @@ def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2:
         >>> forward_dynamics_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         (0.0, 0.0)
     """
-    return _qdd_scalar(_invertible(p), q1, q2, qd1, qd2, tau1, tau2)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
+    return _qdd_scalar(k, q1, q2, qd1, qd2, tau1, tau2)
 
 
 def forward_dynamics(p: ArmParams, q, qd, tau):
@@ -365,8 +414,10 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
         >>> bool(abs(forward_dynamics(p, (0.3, 0.5), (0.0, 0.0), tau)).max() < 1e-12)
         True
     """
-    k = _invertible(p)
-    flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
+    flat, arrays = _parse3(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
         a1, a2 = _qdd_scalar(k, *flat)
         if (a1 - a1) + (a2 - a2) != 0.0:
@@ -392,7 +443,7 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
         [1.304, 0.170667]
     """
     k = _constants(p)
-    flat, arrays = _parse(('q', 'qd', 'qdd'), q, qd, qdd)
+    flat, arrays = _parse3(('q', 'qd', 'qdd'), q, qd, qdd)
     if flat is not None:
         q1, q2, v1, v2, u1, u2 = flat
         s1 = _sin(q1)
@@ -445,7 +496,7 @@ def kinetic_energy(p: ArmParams, q, qd):
         0.652
     """
     k = _constants(p)
-    flat, arrays = _parse(('q', 'qd'), q, qd)
+    flat, arrays = _parse2(('q', 'qd'), q, qd)
     if flat is not None:
         _, q2, v1, v2 = flat
         a2c = k.a2 * _cos(q2)
@@ -475,7 +526,7 @@ def potential_energy(p: ArmParams, q):
         15.8922
     """
     k = _constants(p)
-    flat, arrays = _parse(('q',), q)
+    flat, arrays = _parse1('q', q)
     if flat is not None:
         q1, q2 = flat
         s1 = _sin(q1)
@@ -512,7 +563,7 @@ def saturate_effort(p: ArmParams, tau):
         [50.0, -25.0]
     """
     k = _constants(p)
-    flat, arrays = _parse(('tau',), tau)
+    flat, arrays = _parse1('tau', tau)
     if flat is not None:
         t1, t2 = flat
         m1, m2 = k.tau1_max, k.tau2_max
@@ -522,43 +573,115 @@ def saturate_effort(p: ArmParams, tau):
     return np.clip(arrays[0], -limit, limit)
 
 
-def _limit_scalar(lo: float, hi: float, q: float, v: float):
-    """One joint against its hard stops: (q, v, at_limit)."""
-    if q <= lo:
-        return lo, (v if v > 0.0 else 0.0), True
-    if q >= hi:
-        return hi, (v if v < 0.0 else 0.0), True
-    return q, v, False
+def _stops_scalar(k: _Constants, q1: float, q2: float, v1: float, v2: float):
+    """Hard stops on plain floats: ``(q1, q2, v1, v2, at_limit1, at_limit2)``."""
+    lo1, hi1, lo2, hi2 = k.limits
+    d1 = d2 = 0.0  # +1 on the upper stop, -1 on the lower one, 0 free
+    if q1 <= lo1:
+        q1, d1 = lo1, -1.0
+    elif q1 >= hi1:
+        q1, d1 = hi1, 1.0
+    if q2 <= lo2:
+        q2, d2 = lo2, -1.0
+    elif q2 >= hi2:
+        q2, d2 = hi2, 1.0
+    if d1 == 0.0 and d2 == 0.0:
+        return q1, q2, v1, v2, False, False
+    out1 = v1 * d1 > 0.0
+    out2 = v2 * d2 > 0.0
+    if out1 or out2:
+        v1, v2 = _impact(k, q2, v1, v2, d1, d2, out1, out2)
+    return q1, q2, v1, v2, d1 != 0.0, d2 != 0.0
+
+
+def _impact(k: _Constants, q2, v1, v2, d1, d2, out1, out2):
+    """Velocities after a plastic impact on the stops that ``v`` pushes into (see below)."""
+    if k.singular is not None:
+        raise ValueError(k.singular)
+    a2c = k.a2 * _cos(q2)
+    m11 = k.a1 + 2.0 * a2c
+    m12 = k.a3 + a2c
+    if out1 and out2:
+        # both stops: v+ = 0 takes the impulses -M v; a stop cannot pull, so if one of them
+        # would have to, only the other one acts (at most one can: M is positive definite)
+        lam1 = -(m11 * v1 + m12 * v2)
+        lam2 = -(m12 * v1 + k.a3 * v2)
+        if lam1 * d1 > 0.0:
+            out1 = False
+        elif lam2 * d2 > 0.0:
+            out2 = False
+        else:
+            return 0.0, 0.0
+    if out1:  # impulse on joint 1 only: v1 -> 0, joint 2 takes the reaction
+        v2 += m12 / k.a3 * v1
+        return (0.0, 0.0) if v2 * d2 > 0.0 else (0.0, v2)
+    v1 += m12 / m11 * v2  # impulse on joint 2 only
+    return (0.0, 0.0) if v1 * d1 > 0.0 else (v1, 0.0)
 
 
 def apply_joint_limits(p: ArmParams, q, qd):
-    """Hard stops: clamp ``q`` into ``[q_min, q_max]`` and zero the velocity pointing further out.
+    """Hard stops: clamp ``q`` into ``[q_min, q_max]``; a plastic impact removes the velocity
+    pointing further out.
 
-    Inelastic stop: at (or past) a limit the joint is put on it and an outward ``qd_i`` becomes
-    0; an inward ``qd_i`` is kept so the joint can leave the stop. Returns ``(q, qd, at_limit)``
-    with ``at_limit`` a bool array ``(2,)`` or ``(..., 2)``, True where the joint sits on a stop.
+    A joint at (or past) a limit is put on it. If its velocity points further out, the stop
+    applies the joint impulse that makes that velocity component 0 (inelastic: no bounce); in
+    the coupled arm the other joint takes the reaction, ``qd2 += (M12 / M22) qd1`` for a stop of
+    joint 1 (``qd1 += (M12 / M11) qd2`` for joint 2), and both velocities become 0 when both
+    stops act. The kinetic energy changes by ``-1/2 lambda^2 (M^-1)_ii <= 0``: a stop never
+    adds energy (merely zeroing the component would, for some velocities, since M12 != 0). An
+    inward ``qd_i`` is kept so the joint can leave the stop. Returns ``(q, qd, at_limit)`` with
+    ``at_limit`` a bool array ``(2,)`` or ``(..., 2)``, True where the joint sits on a stop.
     Infinite limits never engage. Units rad, rad/s.
 
     Example:
         >>> p = ArmParams(q2_min=-1.0, q2_max=1.0)
-        >>> q, qd, hit = apply_joint_limits(p, (0.0, 1.2), (0.5, 2.0))
-        >>> q.tolist(), qd.tolist(), hit.tolist()
-        ([0.0, 1.0], [0.5, 0.0], [False, True])
+        >>> q, qd, hit = apply_joint_limits(p, (0.0, 1.2), (0.0, 2.0))  # link 2 slams its stop
+        >>> q.tolist(), qd.round(6).tolist(), hit.tolist()  # ... and drags link 1 along
+        ([0.0, 1.0], [0.416493, 0.0], [False, True])
+        >>> apply_joint_limits(p, (0.0, 0.5), (0.5, 2.0))[1].tolist()  # free: unchanged
+        [0.5, 2.0]
     """
     k = _constants(p)
-    flat, arrays = _parse(('q', 'qd'), q, qd)
-    lo1, hi1, lo2, hi2 = k.limits
+    flat, arrays = _parse2(('q', 'qd'), q, qd)
     if flat is not None:
-        q1, v1, at1 = _limit_scalar(lo1, hi1, flat[0], flat[2])
-        q2, v2, at2 = _limit_scalar(lo2, hi2, flat[1], flat[3])
+        q1, q2, v1, v2, at1, at2 = _stops_scalar(k, *flat)
         return _array((q1, q2)), _array((v1, v2)), _array((at1, at2))
     qa, va = arrays
+    lo1, hi1, lo2, hi2 = k.limits
     lo = np.array((lo1, lo2))
     hi = np.array((hi1, hi2))
     below = qa <= lo
     above = qa >= hi
     q_out = np.clip(qa, lo, hi)
-    qd_out = np.where(below, np.maximum(va, 0.0), np.where(above, np.minimum(va, 0.0), va))
+    d = above.astype(np.float64) - below
+    out = va * d > 0.0
+    qd_out = va.copy()
+    if out.any():
+        if k.singular is not None:
+            raise ValueError(k.singular)
+        a2c = k.a2 * np.cos(q_out[..., 1])
+        m11 = k.a1 + 2.0 * a2c
+        m12 = k.a3 + a2c
+        v1 = va[..., 0]
+        v2 = va[..., 1]
+        d1 = d[..., 0]
+        d2 = d[..., 1]
+        o1 = out[..., 0]
+        o2 = out[..., 1]
+        lam1_pulls = -(m11 * v1 + m12 * v2) * d1 > 0.0
+        lam2_pulls = -(m12 * v1 + k.a3 * v2) * d2 > 0.0
+        both_out = o1 & o2
+        single1 = (o1 & ~o2) | (both_out & lam2_pulls & ~lam1_pulls)
+        single2 = (o2 & ~o1) | (both_out & lam1_pulls)
+        both = both_out & ~lam1_pulls & ~lam2_pulls
+        after1_v2 = v2 + m12 / k.a3 * v1
+        after2_v1 = v1 + m12 / m11 * v2
+        both |= single1 & (after1_v2 * d2 > 0.0)
+        both |= single2 & (after2_v1 * d1 > 0.0)
+        single1 &= ~both
+        single2 &= ~both
+        qd_out[..., 0] = np.where(both | single1, 0.0, np.where(single2, after2_v1, v1))
+        qd_out[..., 1] = np.where(both | single2, 0.0, np.where(single1, after1_v2, v2))
     return q_out, qd_out, below | above
 
 
@@ -578,7 +701,9 @@ def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
         >>> step_scalar(p, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.5)  # free spin of the stretched arm
         (0.5, 0.0, 1.0, 0.0)
     """
-    k = _invertible(p)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
@@ -615,7 +740,7 @@ def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
 
 def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     """Plain-float RK4; the forward dynamics of :func:`_qdd_scalar` inlined in the stage loop."""
-    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
     h2 = 0.5 * dt
     sq1, sq2, sv1, sv2 = q1, q2, v1, v2  # the stage state
     kq1 = kq2 = kv1 = kv2 = 0.0  # weighted sums k1 + 2 k2 + 2 k3 + k4
@@ -635,7 +760,7 @@ def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
             r1 -= fc1 * _tanh(sv1 * inv_eps)
         if fc2 != 0.0:
             r2 -= fc2 * _tanh(sv2 * inv_eps)
-        det = d0 - a2sq * c2 * c2
+        det = d_min + a2sq * s2 * s2
         u1 = (a3 * r1 - m12 * r2) / det
         u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
         kq1 += w * sv1
@@ -673,7 +798,9 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
         >>> [round(v, 12) for v in step_symplectic_euler_scalar(p, 0, 0, 1.0, 0, 0, 0, 0.5)]
         [0.5, 0.0, 1.0, 0.0]
     """
-    k = _invertible(p)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
@@ -682,13 +809,13 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
 
 def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
     """Plain-float kernel of :func:`step_symplectic_euler_scalar`."""
-    a1, a2, a3, d0, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
+    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
     s2 = _sin(q2)
     c2 = _cos(q2)
     h = a2 * s2
     m12 = a3 + a2 * c2
     m11 = a1 + 2.0 * a2 * c2
-    inv_det = 1.0 / (d0 - a2sq * c2 * c2)
+    inv_det = 1.0 / (d_min + a2sq * s2 * s2)
     s1 = _sin(q1)
     c1 = _cos(q1)
     g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
@@ -725,17 +852,17 @@ def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
     n2 = q2 + dt * w2
     c2n = _cos(n2)
     m12n = a3 + a2 * c2n
-    inv_det_n = 1.0 / (d0 - a2sq * c2n * c2n)
+    s2n = _sin(n2)
+    inv_det_n = 1.0 / (d_min + a2sq * s2n * s2n)
     return (n1, n2, (a3 * new_p1 - m12n * new_p2) * inv_det_n,
             ((a1 + 2.0 * a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
 
 
-_SCALAR_STEPS = {'rk4': step_scalar, 'symplectic_euler': step_symplectic_euler_scalar}
 _KERNELS = {'rk4': _rk4, 'symplectic_euler': _symplectic}
 
 
 def _check_method(method) -> None:
-    if method not in _SCALAR_STEPS:
+    if not isinstance(method, str) or method not in _KERNELS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
 
 
@@ -756,8 +883,10 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
     """
     _check_method(method)
     dt = _check_dt(dt)
-    k = _invertible(p)
-    flat, arrays = _parse(('q', 'qd', 'tau'), q, qd, tau)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
+    flat, arrays = _parse3(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
         out = _guarded(_KERNELS[method], k, *flat, dt)
         return _array((out[0], out[1])), _array((out[2], out[3]))
@@ -808,7 +937,7 @@ def _symplectic_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     h = k.a2 * s2
     m12 = k.a3 + k.a2 * c2
     m11 = k.a1 + 2.0 * k.a2 * c2
-    inv_det = 1.0 / (k.d0 - k.a2sq * c2 * c2)
+    inv_det = 1.0 / (k.d_min + k.a2sq * s2 * s2)
     g2 = k.kg2 * (k.gx * s12 - k.gy * c12)
     g1 = k.kg1 * (k.gx * s1 - k.gy * c1) + g2
     f1, f2 = _friction_arrays(k, v1, v2)
@@ -842,7 +971,8 @@ def _symplectic_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     n2 = q2 + dt * w2
     c2n = np.cos(n2)
     m12n = k.a3 + k.a2 * c2n
-    inv_det_n = 1.0 / (k.d0 - k.a2sq * c2n * c2n)
+    s2n = np.sin(n2)
+    inv_det_n = 1.0 / (k.d_min + k.a2sq * s2n * s2n)
     return (n1, n2, (k.a3 * new_p1 - m12n * new_p2) * inv_det_n,
             ((k.a1 + 2.0 * k.a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
 
@@ -859,26 +989,29 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
 
     Example:
         >>> p = ArmParams(gravity=(0.0, 0.0), q1_max=0.1)
-        >>> physics_step_scalar(p, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.5)
-        (0.1, 0.0, 0.0, 0.0, True, False)
+        >>> q1, q2, qd1, qd2, at1, at2 = physics_step_scalar(p, 0, 0, 1.0, 0, 0, 0, 0.5)
+        >>> (q1, q2, qd1, round(qd2, 6), at1, at2)  # link 1 stops, link 2 swings on
+        (0.1, 0.0, 0.0, 2.875, True, False)
     """
-    k = _constants(p)
+    k = _CACHE.get(id(p))
+    if k is None or k.params is not p or k.singular is not None:
+        k = _invertible(p)
+    try:
+        kernel = _KERNELS[method]
+    except (KeyError, TypeError):
+        _check_method(method)
+        raise
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
+    if x - x != 0.0 or not dt > 0.0:
+        _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
     if saturate:
         m1, m2 = k.tau1_max, k.tau2_max
         tau1 = m1 if tau1 > m1 else (-m1 if tau1 < -m1 else tau1)
         tau2 = m2 if tau2 > m2 else (-m2 if tau2 < -m2 else tau2)
-    try:
-        kernel = _SCALAR_STEPS[method]
-    except (KeyError, TypeError):
-        _check_method(method)
-        raise
-    q1, q2, qd1, qd2 = kernel(p, q1, q2, qd1, qd2, tau1, tau2, dt)
+    q1, q2, qd1, qd2 = _guarded(kernel, k, q1, q2, qd1, qd2, tau1, tau2, dt)
     if not limits:
         return q1, q2, qd1, qd2, False, False
-    lo1, hi1, lo2, hi2 = k.limits
-    q1, qd1, at1 = _limit_scalar(lo1, hi1, q1, qd1)
-    q2, qd2, at2 = _limit_scalar(lo2, hi2, q2, qd2)
-    return q1, q2, qd1, qd2, at1, at2
+    return _stops_scalar(k, q1, q2, qd1, qd2)
 
 
 TorqueInput = Callable[[float, np.ndarray, np.ndarray], object]
@@ -908,8 +1041,8 @@ def simulate(p: ArmParams, q0, qd0, tau, dt: float, n_steps: int, method: str = 
     n_steps = int(n_steps)
     _invertible(p)
     torque_fn = tau if callable(tau) else None
-    flat, arrays = (_parse(('q0', 'qd0'), q0, qd0) if torque_fn is not None
-                    else _parse(('q0', 'qd0', 'tau'), q0, qd0, tau))
+    flat, arrays = (_parse2(('q0', 'qd0'), q0, qd0) if torque_fn is not None
+                    else _parse3(('q0', 'qd0', 'tau'), q0, qd0, tau))
     if flat is not None:
         return _simulate_scalar(p, flat, torque_fn, dt, n_steps, method, saturate, limits)
     q, qd = arrays[0], arrays[1]

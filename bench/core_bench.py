@@ -55,8 +55,12 @@ def _peer_namespace(p: ArmParams) -> dict:
         'x': TARGET[0], 'y': TARGET[1]}
 
 
-def scalar_rows(p: ArmParams, repeats: int = 5) -> list[Row]:
-    """Per-call cost of one configuration: FK, Jacobian, IK, forward dynamics, one RK4 step."""
+def scalar_rows(p: ArmParams, repeats: int = 15) -> list[Row]:
+    """Per-call cost of one configuration: FK, Jacobian, IK, forward dynamics, one RK4 step.
+
+    Many short repeats (20 ms each), interleaved, best kept: a busy spell of the shared
+    machine then spoils some repeats of every timer instead of all repeats of one.
+    """
     sec = 'core, scalar (per call)'
     ns = _peer_namespace(p)
     kin, kin_err = _module('arm2r.kinematics')
@@ -66,7 +70,7 @@ def scalar_rows(p: ArmParams, repeats: int = 5) -> list[Row]:
 
     def measure(stmts: dict[str, str]) -> dict[str, float]:
         return timing.side_by_side({k: timing.make_timer(s, ns) for k, s in stmts.items()},
-                                   repeats=repeats)
+                                   repeats=repeats, budget=0.02)
 
     # Forward kinematics.
     stmts = {'anchor': 'pin.framesForwardKinematics(model, data, q); data.oMf[frame].translation',
@@ -115,6 +119,12 @@ def scalar_rows(p: ArmParams, repeats: int = 5) -> list[Row]:
         sec, 'forward dynamics: forward_dynamics(p, q, qd, tau), ndarray(2,)', 's',
         ours=t.get('ours'), anchor=t['anchor'], anchor_name='pin aba',
         target=Target('ratio', '<=', 0.7, 'ratio <= 0.7'), note=_notes(t, dyn_err)))
+    kernel = t.pop('kernel', None)
+    rows.append(Row(
+        sec, 'forward dynamics kernel: forward_dynamics_scalar(p, 6 floats)', 's',
+        ours=kernel, anchor=t['anchor'], anchor_name='pin aba',
+        target=Target('ratio', '<=', 0.7, 'ratio <= 0.7'),
+        note='' if kernel is not None else 'MISSING: arm2r.dynamics.forward_dynamics_scalar'))
 
     # One RK4 step vs MuJoCo mj_step (RK4 integrator, dt = 1 ms).
     stmts = {'anchor': 'mujoco.mj_step(mj_model, mj_data)',

@@ -112,7 +112,7 @@ def format_table(rows: list[Row]) -> str:
             section = sec
             out.append(fmt([f'**{sec}**'] + [''] * (len(header) - 1)))
         out.append(fmt(cells))
-    notes = [f'- {r.name}: {r.note}' for r in rows if r.note]
+    notes = [f'- {r.section} / {r.name}: {r.note}' for r in rows if r.note]
     if notes:
         out.append('')
         out.append('notes:')

@@ -103,15 +103,35 @@ def _run_case_once(case: str, executor: str, duration: float) -> dict[str, Any]:
         return result
 
 
-def ros_rows(duration: float, raw: dict[str, Any]) -> list[Row]:
+ROS_CASES = ('pingpong-1proc', 'lockstep-1proc', 'lockstep-1proc-wallclock', 'pingpong-2proc',
+             'lockstep-2proc', 'realtime-1khz', 'ik-bare', 'ik-roundtrip')
+#: The figure deciding which round of a case is kept, and whether larger is better.
+ROUND_KEY = {'realtime-1khz': ('p99_s', False), 'ik-bare': ('p50_s', False),
+             'ik-roundtrip': ('p50_s', False)}
+
+
+def _best_round(case: str, tries: list[dict[str, Any]]) -> dict[str, Any]:
+    key, larger = ROUND_KEY.get(case, ('rate', True))
+    good = [t for t in tries if isinstance(t.get(key), (int, float))]
+    if not good:
+        return tries[-1]
+    best = max(good, key=lambda t: t[key]) if larger else min(good, key=lambda t: t[key])
+    return {**best, 'rounds': tries}
+
+
+def ros_rows(duration: float, raw: dict[str, Any], rounds: int = 2) -> list[Row]:
+    """ROS rows; every case runs ``rounds`` times, interleaved with its anchor case (ours,
+    anchor, ours, anchor...), and the best round of each is kept: the machine is shared, and
+    a busy spell then spoils one round of both instead of all of one."""
     rows: list[Row] = []
     for ex in EXECUTORS:
         label = EXECUTOR_LABEL[ex]
         sec = f'ROS, {label}'
-        r = {case: run_case(case, ex, duration) for case in (
-            'pingpong-1proc', 'lockstep-1proc', 'lockstep-1proc-wallclock', 'pingpong-2proc',
-            'lockstep-2proc',
-            'realtime-1khz', 'ik-bare', 'ik-roundtrip')}
+        tries: dict[str, list[dict[str, Any]]] = {case: [] for case in ROS_CASES}
+        for _ in range(rounds):
+            for case in ROS_CASES:
+                tries[case].append(run_case(case, ex, duration))
+        r = {case: _best_round(case, t) for case, t in tries.items()}
         raw[ex] = r
 
         def value(case: str, key: str, r=r) -> float | None:
@@ -324,13 +344,13 @@ def main(argv: list[str] | None = None) -> int:
         if section == 'agreement':
             new, physics_ok = agreement_rows(100 if args.quick else 300)
         elif section == 'scalar':
-            new = core_bench.scalar_rows(p, repeats=3 if args.quick else 5)
+            new = core_bench.scalar_rows(p, repeats=5 if args.quick else 15)
         elif section == 'batch':
             sizes = (10 ** 4, 10 ** 5) if args.quick else (10 ** 4, 10 ** 6)
             new = core_bench.batch_rows(p, sizes=sizes, ik_size=10 ** 5 if args.quick else 10 ** 6)
         elif section == 'ros':
             raw['ros'] = {}
-            new = ros_rows(1.0 if args.quick else 3.0, raw['ros'])
+            new = ros_rows(1.0 if args.quick else 2.0, raw['ros'], rounds=1 if args.quick else 2)
         else:
             raw['bags'] = {}
             new = bag_rows(2000 if args.quick else 20000, raw['bags'])

@@ -338,25 +338,91 @@ def test_saturate_effort():
         dyn.saturate_effort(p, (math.nan, 0.0))
 
 
-def test_apply_joint_limits_is_an_inelastic_stop():
-    p = ArmParams(q1_min=-1.0, q1_max=1.0, q2_min=-0.5, q2_max=2.0)
-    q, qd, hit = dyn.apply_joint_limits(p, (1.3, -0.7), (2.0, -1.0))
-    assert q.tolist() == [1.0, -0.5] and qd.tolist() == [0.0, 0.0] and hit.tolist() == [True,
-                                                                                        True]
+def impact_by_enumeration(m, v, d):
+    """Plastic impact as a complementarity problem, solved by trying every active set.
+
+    d_i = +1 / -1 on the upper / lower stop, 0 free. Active joints end with v+_i = 0 and take an
+    inward impulse (lambda_i d_i <= 0); the others get no impulse and must not move outward.
+    """
+    stopped = [i for i in range(2) if d[i] != 0.0]
+    found = []
+    for mask in range(4):
+        active = [i for i in stopped if mask >> i & 1]
+        if len(active) != bin(mask).count('1'):
+            continue
+        # unknowns v+ (2) and lambda (2): M (v+ - v) = lambda; v+_i = 0 (i active);
+        # lambda_j = 0 (j inactive)
+        a = np.zeros((4, 4))
+        b = np.zeros(4)
+        a[:2, :2] = m
+        a[:2, 2:] = -np.eye(2)
+        b[:2] = m @ v
+        for row, i in enumerate(range(2)):
+            if i in active:
+                a[2 + row, i] = 1.0
+            else:
+                a[2 + row, 2 + i] = 1.0
+        x = np.linalg.solve(a, b)
+        v_plus, lam = x[:2], x[2:]
+        ok = all(lam[i] * d[i] <= 1e-12 for i in active) and all(
+            v_plus[i] * d[i] <= 1e-12 for i in stopped if i not in active)
+        if ok:
+            found.append(v_plus)
+    assert found, (m, v, d)
+    return found[0]
+
+
+@settings(max_examples=150)
+@given(arms(), st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)), rates)
+def test_hard_stops_are_a_plastic_impact(p, q, qd):
+    p = p.with_changes(q1_min=-1.0, q1_max=1.0, q2_min=-1.5, q2_max=1.5)
+    q_out, qd_out, hit = dyn.apply_joint_limits(p, q, qd)
+    lo, hi = np.array([-1.0, -1.5]), np.array([1.0, 1.5])
+    assert_close(q_out, np.clip(q, lo, hi))
+    d = np.where(np.array(q) >= hi, 1.0, np.where(np.array(q) <= lo, -1.0, 0.0))
+    assert hit.tolist() == (d != 0).tolist()
+    m = dyn.mass_matrix(p, q_out)
+    expected = impact_by_enumeration(m, np.array(qd), d)
+    assert_close(qd_out, expected, atol=1e-12 * (1 + np.abs(qd).max()))
+    # never pointing further out, and never more kinetic energy than before
+    assert np.all(qd_out * d <= 0.0)
+    assert dyn.kinetic_energy(p, q_out, qd_out) <= dyn.kinetic_energy(p, q_out, qd) + 1e-12
+    # batch path and the physics step agree
+    qb, qdb, hb = dyn.apply_joint_limits(p, np.array([q, (0.0, 0.0)]), np.array([qd, qd]))
+    assert_close(qb[0], q_out)
+    assert_close(qdb[0], qd_out, atol=1e-15)
+    assert hb[0].tolist() == hit.tolist() and qdb[1].tolist() == list(qd)
+
+
+def test_hard_stop_cases_by_hand():
+    p = FREE.with_changes(q1_min=-1.0, q1_max=1.0, q2_min=-0.5, q2_max=2.0)
+    # joint 2 past its upper stop moving out, joint 1 free at rest: joint 2 stops, joint 1 is
+    # dragged along by the reaction, qd1 = (M12 / M11) qd2
+    q, qd, hit = dyn.apply_joint_limits(p, (0.2, 2.3), (0.0, 1.0))
+    m = dyn.mass_matrix(p, (0.2, 2.0))
+    assert q.tolist() == [0.2, 2.0] and hit.tolist() == [False, True]
+    assert_close(qd, [m[0, 1] / m[0, 0], 0.0], rtol=1e-14)
     # moving back inside is allowed; a joint inside is untouched
     q, qd, hit = dyn.apply_joint_limits(p, (1.0, 0.3), (-2.0, 4.0))
     assert q.tolist() == [1.0, 0.3] and qd.tolist() == [-2.0, 4.0] and hit.tolist() == [True,
                                                                                         False]
-    q, qd, hit = dyn.apply_joint_limits(p, (-1.5, 2.0), (3.0, 1.0))
-    assert q.tolist() == [-1.0, 2.0] and qd.tolist() == [3.0, 0.0]
-    # batch equals scalar
-    qb = np.array([[1.3, -0.7], [1.0, 0.3], [-1.5, 2.0], [0.0, 0.0]])
-    vb = np.array([[2.0, -1.0], [-2.0, 4.0], [3.0, 1.0], [1.0, 1.0]])
-    qs, vs, hs = dyn.apply_joint_limits(p, qb, vb)
-    for i in range(4):
-        one = dyn.apply_joint_limits(p, qb[i], vb[i])
-        assert qs[i].tolist() == one[0].tolist() and vs[i].tolist() == one[1].tolist()
-        assert hs[i].tolist() == one[2].tolist()
+    # both joints driven out of both stops: everything stops
+    q, qd, hit = dyn.apply_joint_limits(p, (1.5, 2.5), (1.0, 1.0))
+    assert q.tolist() == [1.0, 2.0] and qd.tolist() == [0.0, 0.0] and hit.all()
+
+
+@pytest.mark.parametrize('method', dyn.METHODS)
+def test_stops_never_create_energy_and_a_pinned_joint_does_not_drive_the_other(method):
+    # both motors push towards the upper stops; joint 2 reaches its stop first
+    p = ArmParams(q1_min=-1.0, q1_max=1.0, q2_min=-1.2, q2_max=1.2)
+    tau = np.array([50.0, 25.0])
+    q, qd = dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), tuple(tau), 1e-3, 3000, method=method)
+    energy = dyn.total_energy(p, q, qd)
+    work = np.concatenate([[0.0], np.cumsum(np.diff(q, axis=0) @ tau)])  # torque is constant
+    assert (energy - energy[0] - work).max() <= 1e-6 * np.abs(work).max()
+    # with joint 2 locked the arm is one body about joint 1, and +50 N m beats gravity: q1 -> +1
+    assert_close(q[-1], (1.0, 1.2), atol=1e-6)
+    assert np.abs(qd[-1]).max() < 0.05
 
 
 def test_infinite_limits_never_engage():
@@ -434,6 +500,10 @@ def test_bad_inputs_raise_clear_errors():
         dyn.step(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1e-3, method='euler')
     with pytest.raises(ValueError, match='method must be one of'):
         dyn.physics_step_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3, method='RK4')
+    with pytest.raises(ValueError, match='method must be one of'):
+        dyn.simulate(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1e-3, 1, method=['rk4'])
+    with pytest.raises(ValueError, match='tau2 must be finite'):
+        dyn.physics_step_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, 1e-3)
     with pytest.raises(ValueError, match='dt must be finite and > 0'):
         dyn.step(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match='dt must be finite and > 0'):
