@@ -23,9 +23,9 @@ non-finite, dt <= 0, unknown method) raise ``ValueError`` naming the argument.
 
 Parameters whose mass matrix is singular somewhere (``det M = (I1 + m1 r1^2) a3 + m2 l1^2 I2 +
 a2^2 sin^2 q2`` reaching 0 at q2 = 0, e.g. ``I2 = r2 = 0``) are rejected by the functions that
-invert M. A result too large for a float (e.g. from velocities near 1e200) raises ValueError
-instead of returning inf; angles whose sum overflows are fine (c12, s12 come from the addition
-theorem).
+invert M. Angles whose sum overflows are fine (c12, s12 come from the addition theorem); a
+result too large for a float (from velocities near 1e200, say) comes back as inf, as in numpy
+and without warnings, and the integrators raise ValueError rather than return such a state.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from arm2r.kinematics import _batch, _finite_result, _overflow, _pair, _trig_arrays
+from arm2r.kinematics import _batch, _pair, _trig_arrays
 from arm2r.model import ArmParams
 
 __all__ = [
@@ -269,8 +269,6 @@ def coriolis_matrix(p: ArmParams, q, qd):
         h = k.a2 * _sin(flat[1])
         v1, v2 = flat[2], flat[3]
         c12 = -h * (v1 + v2)
-        if c12 - c12 != 0.0:
-            _overflow('coriolis_matrix', c12)
         return _array(((-h * v2, c12), (h * v1, 0.0)))
     qa, va = arrays
     h = k.a2 * np.sin(qa[..., 1])
@@ -278,7 +276,7 @@ def coriolis_matrix(p: ArmParams, q, qd):
     v2 = va[..., 1]
     with np.errstate(over='ignore', invalid='ignore'):
         out = _matrix(-h * v2, -h * (v1 + v2), h * v1, np.zeros_like(h))
-    return _finite_result(out, 'coriolis_matrix')
+    return out
 
 
 def gravity_vector(p: ArmParams, q):
@@ -326,13 +324,11 @@ def friction_torque(p: ArmParams, qd):
         v1, v2 = flat
         f1 = k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps)
         f2 = k.b2 * v2 + k.fc2 * _tanh(v2 * k.inv_eps)
-        if (f1 - f1) + (f2 - f2) != 0.0:
-            _overflow('friction_torque', f1, f2)
         return _array((f1, f2))
     va = arrays[0]
     with np.errstate(over='ignore', invalid='ignore'):
         out = _friction_arrays(k, va[..., 0], va[..., 1], _stack=True)
-    return _finite_result(out, 'friction_torque')
+    return out
 
 
 def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
@@ -420,15 +416,13 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     flat, arrays = _parse3(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
         a1, a2 = _qdd_scalar(k, *flat)
-        if (a1 - a1) + (a2 - a2) != 0.0:
-            _overflow('forward_dynamics', a1, a2)
         return _array((a1, a2))
     qa, va, ta = arrays
     with np.errstate(over='ignore', invalid='ignore'):
         a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
                              ta[..., 1])
         out = _stack2(a1, a2)
-    return _finite_result(out, 'forward_dynamics')
+    return out
 
 
 def inverse_dynamics(p: ArmParams, q, qd, qdd):
@@ -458,8 +452,6 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
               + k.kg1 * (k.gx * s1 - k.gy * c1) + g2 + k.b1 * v1 + k.fc1 * _tanh(v1 * k.inv_eps))
         t2 = (m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + k.b2 * v2
               + k.fc2 * _tanh(v2 * k.inv_eps))
-        if (t1 - t1) + (t2 - t2) != 0.0:
-            _overflow('inverse_dynamics', t1, t2)
         return _array((t1, t2))
     qa, va, ua = arrays
     q1 = qa[..., 0]
@@ -479,7 +471,7 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
               + k.kg1 * (k.gx * s1 - k.gy * c1) + g2 + f1)
         t2 = m12 * u1 + k.a3 * u2 + h * v1 * v1 + g2 + f2
         out = _stack2(t1, t2)
-    return _finite_result(out, 'inverse_dynamics')
+    return out
 
 
 # --------------------------------------------------------------------------- energies
@@ -501,8 +493,6 @@ def kinetic_energy(p: ArmParams, q, qd):
         _, q2, v1, v2 = flat
         a2c = k.a2 * _cos(q2)
         energy = 0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2) + (k.a3 + a2c) * v1 * v2
-        if energy - energy != 0.0:
-            _overflow('kinetic_energy', energy)
         return energy
     qa, va = arrays
     a2c = k.a2 * np.cos(qa[..., 1])
@@ -511,7 +501,7 @@ def kinetic_energy(p: ArmParams, q, qd):
     with np.errstate(over='ignore', invalid='ignore'):
         energy = (0.5 * ((k.a1 + 2.0 * a2c) * v1 * v1 + k.a3 * v2 * v2)
                   + (k.a3 + a2c) * v1 * v2)
-    return _finite_result(energy, 'kinetic_energy')
+    return energy
 
 
 def potential_energy(p: ArmParams, q):

@@ -251,26 +251,11 @@ def wrap_angle(angle):
     return np.where(w <= -_PI, _PI, w)
 
 
-def _overflow(what: str, *values) -> None:
-    raise ValueError(f'{what} overflows to non-finite values {values!r} for these (finite) '
-                     'inputs; they are far outside any physical range')
-
-
-def _finite_result(arr: np.ndarray, what: str) -> np.ndarray:
-    with np.errstate(over='ignore', invalid='ignore'):  # as in _require_finite
-        total = float(np.sum(arr))
-    if total - total != 0.0 and not np.isfinite(arr).all():
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise ValueError(f'{what} overflows to non-finite values (first at index {bad}) for '
-                         'these (finite) inputs; they are far outside any physical range')
-    return arr
-
-
 def absolute_from_relative(q):
     """Absolute link angles from relative joint angles: ``theta1 = q1, theta2 = q1 + q2`` (rad).
 
     The notes' angles are absolute (link 2 measured from +x); URDF/JointState angles are relative.
-    No wrapping is applied (ValueError if ``q1 + q2`` overflows). Shape ``(2,)`` or ``(..., 2)``.
+    No wrapping is applied. Shape ``(2,)`` or ``(..., 2)``.
 
     Example:
         >>> absolute_from_relative((0.5, 0.25)).tolist()
@@ -280,12 +265,10 @@ def absolute_from_relative(q):
     if a is not None:
         _finite_pair(a[0], a[1], 'q')
         t2 = a[0] + a[1]
-        if t2 - t2 != 0.0:
-            _overflow('theta2 = q1 + q2', a[0], t2)
         return _array((a[0], t2))
     arr = _batch(q, 'q')
     out = _stack2(arr[..., 0], arr[..., 0] + arr[..., 1], arr.shape[:-1])
-    return _finite_result(out, 'theta2 = q1 + q2')
+    return out
 
 
 def relative_from_absolute(theta):
@@ -301,12 +284,10 @@ def relative_from_absolute(theta):
     if a is not None:
         _finite_pair(a[0], a[1], 'theta')
         q2 = a[1] - a[0]
-        if q2 - q2 != 0.0:
-            _overflow('q2 = theta2 - theta1', a[0], q2)
         return _array((a[0], q2))
     arr = _batch(theta, 'theta')
     out = _stack2(arr[..., 0], arr[..., 1] - arr[..., 0], arr.shape[:-1])
-    return _finite_result(out, 'q2 = theta2 - theta1')
+    return out
 
 
 def relative_torque_from_absolute(tau_abs):
@@ -325,12 +306,10 @@ def relative_torque_from_absolute(tau_abs):
     if a is not None:
         _finite_pair(a[0], a[1], 'tau_abs')
         t1 = a[0] + a[1]
-        if t1 - t1 != 0.0:
-            _overflow('tau1 = T1 + T2', t1, a[1])
         return _array((t1, a[1]))
     arr = _batch(tau_abs, 'tau_abs')
     out = _stack2(arr[..., 0] + arr[..., 1], arr[..., 1], arr.shape[:-1])
-    return _finite_result(out, 'tau1 = T1 + T2')
+    return out
 
 
 def absolute_torque_from_relative(tau):
@@ -346,12 +325,10 @@ def absolute_torque_from_relative(tau):
     if a is not None:
         _finite_pair(a[0], a[1], 'tau')
         t1 = a[0] - a[1]
-        if t1 - t1 != 0.0:
-            _overflow('T1 = tau1 - tau2', t1, a[1])
         return _array((t1, a[1]))
     arr = _batch(tau, 'tau')
     out = _stack2(arr[..., 0] - arr[..., 1], arr[..., 1], arr.shape[:-1])
-    return _finite_result(out, 'T1 = tau1 - tau2')
+    return out
 
 
 # --------------------------------------------------------------------------- forward kinematics
@@ -573,8 +550,6 @@ def jacobian_dot(p: ArmParams, q, qd):
         ys = k.l2 * (s1 * c2 + c1 * s2) * w12
         j11 = -k.l1 * c1 * v1 - xs
         j21 = -k.l1 * s1 * v1 - ys
-        if (j11 - j11) + (j21 - j21) != 0.0:
-            _overflow('jacobian_dot', j11, j21)
         return _array(((j11, -xs), (j21, -ys)))
     qa, va = v
     c1, s1, c12, s12 = _trig_arrays(qa)
@@ -588,7 +563,7 @@ def jacobian_dot(p: ArmParams, q, qd):
         out[..., 0, 1] = -xs
         out[..., 1, 0] = -k.l1 * s1 * v1 - ys
         out[..., 1, 1] = -ys
-    return _finite_result(out, 'jacobian_dot')
+    return out
 
 
 def end_effector_velocity(p: ArmParams, q, qd):
@@ -613,8 +588,6 @@ def end_effector_velocity(p: ArmParams, q, qd):
         w12 = v1 + v2
         vx = -k.l1 * s1 * v1 - k.l2 * (s1 * c2 + c1 * s2) * w12
         vy = k.l1 * c1 * v1 + k.l2 * (c1 * c2 - s1 * s2) * w12
-        if (vx - vx) + (vy - vy) != 0.0:
-            _overflow('end_effector_velocity', vx, vy)
         return _array((vx, vy))
     qa, va = v
     c1, s1, c12, s12 = _trig_arrays(qa)
@@ -623,7 +596,7 @@ def end_effector_velocity(p: ArmParams, q, qd):
         w12 = v1 + va[..., 1]
         out = _stack2(-k.l1 * s1 * v1 - k.l2 * s12 * w12, k.l1 * c1 * v1 + k.l2 * c12 * w12,
                       qa.shape[:-1])
-    return _finite_result(out, 'end_effector_velocity')
+    return out
 
 
 def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
@@ -689,8 +662,6 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
             raise ValueError(f'J is singular at q = ({q1!r}, {q2!r}) and damping = 0')
         qd1 = num1 / denom
         qd2 = num2 / denom
-        if (qd1 - qd1) + (qd2 - qd2) != 0.0:
-            _overflow('joint_velocity', qd1, qd2)
         return _array((qd1, qd2))
     qa, xa = v
     jac = jacobian(p, qa)
@@ -700,7 +671,7 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
         if not np.all(denom > 0.0):
             raise ValueError('J is singular at some q of the batch and damping = 0')
         out = _stack2(num1 / denom, num2 / denom, qa.shape[:-1])
-    return _finite_result(out, 'joint_velocity')
+    return out
 
 
 def joint_torque_from_force(p: ArmParams, q, force):
@@ -726,8 +697,6 @@ def joint_torque_from_force(p: ArmParams, q, force):
         s2 = _sin(q2)
         t2 = k.l2 * (fy * (c1 * c2 - s1 * s2) - fx * (s1 * c2 + c1 * s2))
         t1 = k.l1 * (fy * c1 - fx * s1) + t2
-        if (t1 - t1) + (t2 - t2) != 0.0:
-            _overflow('joint_torque_from_force', t1, t2)
         return _array((t1, t2))
     qa, fa = v
     c1, s1, c12, s12 = _trig_arrays(qa)
@@ -736,7 +705,7 @@ def joint_torque_from_force(p: ArmParams, q, force):
     with np.errstate(over='ignore', invalid='ignore'):
         t2 = k.l2 * (fy * c12 - fx * s12)
         out = _stack2(k.l1 * (fy * c1 - fx * s1) + t2, t2, qa.shape[:-1])
-    return _finite_result(out, 'joint_torque_from_force')
+    return out
 
 
 # --------------------------------------------------------------------------- inverse kinematics

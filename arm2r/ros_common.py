@@ -152,6 +152,8 @@ class NodeDiagnostics:
         self._node = node
         self._status = status
         self.rejections: collections.Counter[str] = collections.Counter()
+        #: the latest full reason text per count key (the example a human wants to see)
+        self.last_reason: dict[str, str] = {}
         self.level = DiagnosticStatus.OK
         self.message = 'ok'
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -175,6 +177,7 @@ class NodeDiagnostics:
         if key not in self.rejections and len(self.rejections) >= MAX_REASON_KEYS:
             key = f'{topic}: other'
         self.rejections[key] += 1
+        self.last_reason[key] = reason
         self._node.get_logger().warning(
             f'rejected message on {topic}: {reason} (rejected so far: {self.rejected_total})',
             throttle_duration_sec=1.0)
@@ -188,6 +191,8 @@ class NodeDiagnostics:
         status.values = [KeyValue(key='rejected_inputs', value=str(self.rejected_total))]
         status.values += [KeyValue(key=f'rejected[{k}]', value=str(n))
                           for k, n in sorted(self.rejections.items())]
+        status.values += [KeyValue(key=f'last[{k}]', value=r)
+                          for k, r in sorted(self.last_reason.items())]
         status.values += [KeyValue(key=str(k), value=str(v)) for k, v in extra.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._node.get_clock().now().to_msg()

@@ -478,6 +478,7 @@ def run(args) -> int:
             'ik_answers': dict(driver.ik_answers),
             'ik_tracking_error_m': {
                 'n': len(tracking),
+                'reached_within_1mm': sum(e < 1e-3 for e in tracking),
                 'median': statistics.median(tracking) if tracking else None,
                 'p95': tracking[int(0.95 * (len(tracking) - 1))] if tracking else None,
                 'max': tracking[-1] if tracking else None},
@@ -531,7 +532,8 @@ def print_table(r: dict[str, Any]) -> None:
             f'{k} {v}' for k, v in r['distinct_rejection_reasons'].items())),
         ('internal errors', ', '.join(f'{k} {v}' for k, v in r['internal_errors'].items())),
         ('IK answers', ', '.join(f'{k} {v}' for k, v in r['ik_answers'].items())),
-        ('IK tracking error', 'n {n}, median {median}, p95 {p95}, max {max} m'.format(
+        ('IK targets in joint mode', 'n {n}, reached (< 1 mm, at rest) {reached_within_1mm}; '
+                                     'tip error median {median}, p95 {p95}, max {max} m'.format(
             **{k: (f'{v:.2g}' if isinstance(v, float) else v)
                for k, v in r['ik_tracking_error_m'].items()})),
         ('watchdog trips', str(r['watchdog_trips'])),

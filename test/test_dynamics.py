@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import doctest
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -577,17 +578,23 @@ def test_finite_angles_whose_sum_overflows_still_give_finite_results():
     assert all(math.isfinite(v) for v in out)
 
 
-def test_results_that_overflow_raise_instead_of_returning_inf():
-    p = FREE.with_changes(b1=1.0)
+def test_results_too_large_for_a_float_come_back_as_inf_but_steps_refuse():
+    p = FREE.with_changes(b1=2.0)
     huge = (1e200, 1e200)
-    for call in (lambda: dyn.forward_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
-                 lambda: dyn.forward_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
-                 lambda: dyn.inverse_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
-                 lambda: dyn.inverse_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
-                 lambda: dyn.kinetic_energy(p, (0.1, 0.2), huge),
-                 lambda: dyn.kinetic_energy(p, np.array([[0.1, 0.2]]), huge),
-                 lambda: dyn.coriolis_matrix(p, (0.1, 0.2), (MAX, MAX)),
-                 lambda: dyn.friction_torque(p.with_changes(b1=2.0), (MAX, 0.0)),
-                 lambda: dyn.friction_torque(p.with_changes(b1=2.0), np.array([[MAX, 0.0]]))):
-        with pytest.raises(ValueError, match='overflows'):
-            call()
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        for result in (dyn.forward_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
+                       dyn.forward_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
+                       dyn.inverse_dynamics(p, (0.1, 0.2), huge, (0.0, 0.0)),
+                       dyn.inverse_dynamics(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0)),
+                       dyn.kinetic_energy(p, (0.1, 0.2), huge),
+                       dyn.kinetic_energy(p, np.array([[0.1, 0.2]]), huge),
+                       dyn.coriolis_matrix(p, (0.1, 0.2), (MAX, MAX)),
+                       dyn.friction_torque(p, (MAX, 0.0)),
+                       dyn.friction_torque(p, np.array([[MAX, 0.0]]))):
+            assert not np.isfinite(result).all()
+    # the integrators never hand out such a state
+    with pytest.raises(ValueError, match='diverged'):
+        dyn.step_scalar(p, 0.1, 0.2, *huge, 0.0, 0.0, 1e-3)
+    with pytest.raises(ValueError, match='diverged'):
+        dyn.step(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0), 1e-3)

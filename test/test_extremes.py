@@ -136,8 +136,11 @@ CASES = [
          rest_at=(1.0, 0.0), sim_s=6.0),
     Case('wrench_stretched_radial', (0.0, 0.0), 'wrench', wrench=(40.0, 0.0),
          rest_at=(0.0, 0.0), rest_tol=1e-6, sim_s=2.0),
+    # Joint 1 pinned at its stop by J1^T F > 0; link 2 turns until it points along the force
+    # (q1 + q2 = pi/2, where J2^T F = 0 and the equilibrium is stable).
     Case('wrench_stretched_tangential_into_stop', (0.0, 0.0), 'wrench', wrench=(0.0, 30.0),
-         arm={'q1_max': 1.0}, rest_at=(1.0, 0.0), rest_tol=1e-3, sim_s=4.0),
+         arm={'q1_max': 1.0, 'b1': 2.0, 'b2': 2.0}, rest_at=(1.0, PI / 2 - 1.0), rest_tol=1e-3,
+         sim_s=8.0),
     Case('wrench_folded_towards_base', (0.3, PI), 'wrench', wrench=(-20.0, -5.0),
          check_rest=False, sim_s=3.0),
     Case('cartesian_target_beyond_reach', (0.3, 0.9), 'cartesian', target=(3.0, 1.0),

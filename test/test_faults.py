@@ -36,7 +36,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 REPO = Path(__file__).resolve().parents[1]
 S = 1_000_000_000
@@ -338,3 +338,140 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     assert controller.stop() == 0 and sim.stop() == 0
     for p in (controller, sim):
         assert 'Traceback' not in p.output(), p.output()[-3000:]
+
+
+# --------------------------------------------------------------------------- a late answer
+
+def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor, ros_context):
+    """Lockstep advances on "the command that answers the last joint state" (NODES.md). When an
+    answer is late (a GC pause, a busy CPU: longer than lockstep_timeout), the simulator
+    advances without it; the late answer must not then advance it once more, or every later
+    command is applied one period late, for ever (BUG-4: after two such hiccups the default
+    controller oscillates at full torque). Here a stand-in controller answers state k with the
+    torque (k mN m, 0) and is late once; from then on the effort applied over the period after
+    state k must still be the answer to state k."""
+    from rclpy.parameter import Parameter
+
+    from arm2r.dynamics_node import DynamicsNode
+
+    ns = f'/faults_late_{os.getpid()}_{next(_namespaces)}'
+    # Nothing advances before the loop is closed (a timeout no start-up reaches); the loop
+    # starts with the state ~/reset publishes; then the ordinary 50 ms timeout.
+    dynamics = DynamicsNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=60.0),
+        Parameter('gravity', value=[0.0, 0.0])])
+    peer = Node(f'late_controller_{next(_namespaces)}', context=ros_context)
+    states: list[tuple[int, tuple]] = []
+    answered: dict[int, float] = {}
+    late_k = 30
+    started = []
+    pub = peer.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', RELIABLE)
+
+    def answer(k: int) -> None:
+        answered[k] = k * 1e-3
+        pub.publish(Float64MultiArray(data=[k * 1e-3, 0.0]))
+
+    def on_state(msg: JointState) -> None:
+        k = (msg.header.stamp.sec * S + msg.header.stamp.nanosec) // PERIOD_NS
+        if not started:
+            return  # the start-up state: superseded by the reset's
+        states.append((k, tuple(msg.effort)))
+        if k == late_k:
+            return  # late: answered only after the simulator went on without it
+        if k == late_k + 1 and late_k not in answered:
+            answer(late_k)
+        answer(k)
+
+    peer.create_subscription(JointState, f'{ns}/joint_states', on_state, RELIABLE)
+    executor.add_node(peer)
+    executor.add_node(dynamics)
+    wait(executor, lambda: pub.get_subscription_count() >= 1, 10.0, 'matching')
+    reset = peer.create_client(Trigger, f'{ns}/dynamics/reset')
+    wait(executor, reset.service_is_ready, 10.0, 'the reset service')
+    started.append(True)
+    future = reset.call_async(Trigger.Request())  # publishes a state: the loop starts
+    wait(executor, future.done, 10.0, 'the reset')
+    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.05)])[0].successful
+    wait(executor, lambda: len(states) > late_k + 80, 30.0, 'the loop running past the hiccup')
+    assert late_k in answered and any(k == late_k + 1 for k, _ in states)
+    effort = dict(states)
+    first = min(k for k, _ in states)
+    # Before the hiccup the loop is aligned: the answer to k is applied over (k, k+1].
+    assert all(effort[k][0] == answered[k - 1] for k in range(first + 2, late_k))
+    shifted = [k for k in range(late_k + 3, late_k + 80)
+               if k in effort and k - 1 in answered and effort[k][0] != answered[k - 1]]
+    assert shifted == [], (
+        f'after the late answer, the effort of state k is no longer the answer to state k-1 '
+        f'(first at k = {shifted[0]}: effort {effort[shifted[0]][0]:.3f}, the answer to k-1 was '
+        f'{answered[shifted[0] - 1]:.3f}, to k-2 {answered.get(shifted[0] - 2, float("nan")):.3f})'
+    )
+
+
+# --------------------------------------------------------------------------- damaged bags
+
+@pytest.mark.parametrize('damage', ['truncated', 'bit_flipped'])
+def test_play_of_a_damaged_bag_publishes_the_readable_messages_and_says_so(
+        executor, ros_context, tmp_path, damage):
+    """``bag play`` on a bag cut short (a crash, a full disk) or with one flipped bit: every
+    readable message is published, byte for byte and in order (after a cut: the prefix; after a
+    flipped bit: all but the damaged chunk), one clear line says what was wrong, no traceback,
+    exit code 1. (The bag helper's tests cover
+    record under SIGINT/SIGKILL and ``info`` on damaged files; this is ``play``.)"""
+    from rclpy.serialization import serialize_message
+
+    from arm2r.bag import BagWriter
+
+    topic = f'/faults_bag_{os.getpid()}_{next(_namespaces)}/joint_states'
+    n = 300
+    written = []
+    path = tmp_path / 'whole.mcap'
+    with BagWriter(path, chunk_size=4000) as bag:
+        bag.add_channel(topic, 'sensor_msgs/msg/JointState')
+        for i in range(n):
+            msg = JointState(name=['joint1', 'joint2'], position=[0.01 * i, -0.02 * i])
+            msg.header.stamp.nanosec = i
+            data = bytes(serialize_message(msg))
+            written.append(data)
+            bag.write(topic, data, 1_000_000_000 + i * 2_000_000)
+    whole = path.read_bytes()
+    damaged = tmp_path / f'{damage}.mcap'
+    if damage == 'truncated':
+        damaged.write_bytes(whole[:len(whole) * 6 // 10])
+    else:
+        flipped = bytearray(whole)
+        flipped[len(whole) // 2] ^= 0x10
+        damaged.write_bytes(bytes(flipped))
+
+    node = Node(f'damaged_bag_listener_{next(_namespaces)}', context=ros_context)
+    received: list[bytes] = []
+    node.create_subscription(JointState, topic, lambda data: received.append(bytes(data)),
+                             RELIABLE, raw=True)
+    executor.add_node(node)
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'arm2r.bag_tool', 'play', str(damaged), '--delay', '10'],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait(executor, lambda: process.poll() is not None, 60.0, 'bag play to finish')
+        spin_until(executor, lambda: False, 0.3)  # the tail in flight
+        out, err = process.communicate(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 1, err
+    assert 'Traceback' not in err, err
+    assert 0 < len(received) < n, f'{len(received)} of {n} played'
+    # Byte for byte, in order, each message at most once: a subsequence of what was written.
+    index = {data: i for i, data in enumerate(written)}
+    positions = [index.get(data) for data in received]
+    assert None not in positions, 'a played message is not one that was written'
+    assert positions == sorted(set(positions)), 'out of order or repeated'
+    if damage == 'truncated':
+        assert positions == list(range(len(received))), 'not the prefix before the cut'
+    missing = sorted(set(range(n)) - set(positions))
+    # What is lost is one damaged run (a chunk), not scattered messages.
+    assert missing == list(range(missing[0], missing[-1] + 1)), missing
+    problem = [line for line in err.splitlines() if 'error' in line or 'warning' in line]
+    assert problem and any(('truncated' in line) or ('corrupt' in line) for line in problem), err
+    print(f'{damage}: played {len(received)} of {n} messages (lost {missing[0]}..{missing[-1]});'
+          f' says: {problem[-1]}')

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import doctest
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -622,21 +623,19 @@ def test_finite_angles_whose_sum_overflows_still_give_finite_results(q):
     assert math.isclose(math.cos(yaw), c12, abs_tol=1e-15)
     assert math.isclose(math.sin(yaw), s12, abs_tol=1e-15)
     assert np.isfinite(kin.end_effector_yaw(np.array([q, (0.1, 0.2)]))).all()
-    with pytest.raises(ValueError, match='overflows'):
-        kin.absolute_from_relative(q if q[0] > 0 else (MAX, MAX))
 
 
-def test_results_that_overflow_raise_instead_of_returning_inf():
+def test_results_too_large_for_a_float_come_back_as_inf_without_warnings():
+    # documented numpy-like behaviour for absurd inputs (1e308 rad/s): callers that publish
+    # check isfinite (the nodes count these as internal errors)
     p = ArmParams()
-    with pytest.raises(ValueError, match='end_effector_velocity overflows'):
-        kin.end_effector_velocity(p, (0.1, 0.2), (MAX, MAX))
-    with pytest.raises(ValueError, match='end_effector_velocity overflows'):
-        kin.end_effector_velocity(p, np.array([[0.1, 0.2]]), (MAX, MAX))
-    with pytest.raises(ValueError, match='jacobian_dot overflows'):
-        kin.jacobian_dot(p, (0.1, 0.2), (MAX, MAX))
-    with pytest.raises(ValueError, match='joint_torque_from_force overflows'):
-        kin.joint_torque_from_force(p, np.array([[0.1, 0.2]]), (MAX, -MAX))
-    with pytest.raises(ValueError, match='joint_velocity overflows'):
-        kin.joint_velocity(p, (0.1, 0.2), (MAX, MAX))
-    with pytest.raises(ValueError, match='tau1 = T1 \\+ T2 overflows'):
-        kin.relative_torque_from_absolute((MAX, MAX))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        for result in (kin.end_effector_velocity(p, (0.1, 0.2), (MAX, MAX)),
+                       kin.end_effector_velocity(p, np.array([[0.1, 0.2]]), (MAX, MAX)),
+                       kin.jacobian_dot(p, (0.1, 0.2), (MAX, MAX)),
+                       kin.joint_torque_from_force(p, np.array([[0.1, 0.2]]), (MAX, -MAX)),
+                       kin.joint_velocity(p, (0.1, 0.2), (MAX, MAX)),
+                       kin.relative_torque_from_absolute((MAX, MAX)),
+                       kin.absolute_from_relative(np.array([MAX, MAX]))):
+            assert not np.isfinite(result).all()

@@ -350,7 +350,7 @@ def test_bad_requests_are_rejected_answered_empty_and_counted(rig, executor):
     assert all(len(a.position) == 0 for a in probe.answers)
     assert sorted(stamp_to_ns(a.header.stamp) for a in probe.answers) == [
         99 * NS, 100 * NS + 1, 100 * NS + 2, 100 * NS + 3, 100 * NS + 4, 111 * NS]
-    reasons = ' | '.join(node.diagnostics.rejections)
+    reasons = ' | '.join(node.diagnostics.last_reason.values())
     assert node.diagnostics.rejected_total == 6
     for text in ('non-finite pose', "frame_id 'world'", 'stale stamp', 'future stamp'):
         assert text in reasons
@@ -381,7 +381,7 @@ def test_bad_joint_states_are_rejected_and_change_nothing(rig, executor, message
     message.header.stamp = ns_to_stamp(2 * NS)
     probe.state_pub.publish(message)
     _spin_for(executor, lambda: node.diagnostics.rejected_total == 1)
-    assert reason in next(iter(node.diagnostics.rejections))
+    assert reason in next(iter(node.diagnostics.last_reason.values()))
     assert len(probe.poses) == 1 and probe.answers == []  # nothing computed from it
     assert node.pending_requests == 1  # the pending request is still waiting
     send_state(executor, probe, (0.3, 0.9), 3 * NS)
@@ -505,7 +505,9 @@ def test_diagnostics_count_unsolved_requests_by_reason(rig, executor, ros_contex
     values = {kv.key: kv.value for kv in mine()[-1].values}
     assert values['ik_unsolved[beyond_reach]'] == '2'
     assert values['ik_unsolved'] == '2' and values['rejected_inputs'] == '1'
-    assert any('odom' in key for key in values)
+    # counted under a value-free key; the full reason (naming the frame) is the 'last[...]' value
+    assert any(k.startswith('rejected[') and 'frame_id' in k for k in values)
+    assert any(k.startswith('last[') and 'odom' in v for k, v in values.items())
 
 
 # ----------------------------------------------------------------------------- executable

@@ -112,8 +112,9 @@ class Rig:
         assert spin_until(self.executor,
                           lambda: self.controller.diagnostics.rejected_total > before)
         assert self.controller.diagnostics.rejected_total == before + 1
-        keys = [k for k in self.controller.diagnostics.rejections if k.startswith(topic)]
-        assert any(reason_part in k for k in keys), keys
+        reasons = [r for k, r in self.controller.diagnostics.last_reason.items()
+                   if k.startswith(topic)]
+        assert any(reason_part in r for r in reasons), reasons
         assert len(self.commands) == n
 
     def target(self, publish) -> None:
@@ -264,8 +265,8 @@ def test_targets_sent_before_the_first_joint_state(rig_factory):
     # 0.8 s one applies from the first joint state on.
     tau = rig.state(q, t_ns=1 * S)
     np.testing.assert_allclose(tau, statics(q, (0.0, 3.0)) + gravity(q), atol=1e-12)
-    assert [k for k in rig.controller.diagnostics.rejections
-            if k.startswith('~/target_wrench: stale stamp 0.2 s')]
+    assert [r for k, r in rig.controller.diagnostics.last_reason.items()
+            if k.startswith('~/target_wrench') and r.startswith('stale stamp 0.2 s')]
 
 
 def test_out_of_order_target_older_than_the_one_in_force_is_superseded(rig_factory):
