@@ -38,12 +38,13 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from arm2r.ros_common import make_executor
 from arm2r.bag import (
     DEFAULT_CHUNK_SIZE,
     DEFAULT_FLUSH_INTERVAL,
@@ -471,14 +472,6 @@ class BagRecorder(Node):
         super().destroy_node()
 
 
-def _make_executor(kind: str, context: Context):
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
-
-
 def _run_record(args, ros_argv: list[str]) -> int:
     context = Context()
     rclpy.init(args=ros_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -492,7 +485,7 @@ def _run_record(args, ros_argv: list[str]) -> int:
             status_stream=None if args.quiet else sys.stderr, overwrite=args.overwrite,
             chunk_size=args.chunk_size, flush_interval=args.flush_interval,
             compression=args.compression, use_sim_time=args.use_sim_time)
-        executor = _make_executor(args.executor, context)
+        executor = make_executor(context, args.executor)
         executor.add_node(recorder)
         try:
             while not stop.is_set and not recorder.done and context.ok():

@@ -413,11 +413,20 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     k = _CACHE.get(id(p))
     if k is None or k.params is not p or k.singular is not None:
         k = _invertible(p)
-    flat, arrays = _parse3(('q', 'qd', 'tau'), q, qd, tau)
-    if flat is not None:
-        a1, a2 = _qdd_scalar(k, *flat)
+    # _parse3 unrolled: this is the most called entry point of the core
+    a = _pair(q)
+    b = _pair(qd)
+    c = _pair(tau)
+    if a is not None and b is not None and c is not None:
+        q1, q2 = a
+        v1, v2 = b
+        t1, t2 = c
+        x = q1 + q2 + v1 + v2 + t1 + t2
+        if x - x != 0.0:
+            _check_flat(('q', 'qd', 'tau'), (q, qd, tau), (q1, q2, v1, v2, t1, t2))
+        a1, a2 = _qdd_scalar(k, q1, q2, v1, v2, t1, t2)
         return _array((a1, a2))
-    qa, va, ta = arrays
+    qa, va, ta = _arrays(('q', 'qd', 'tau'), (q, qd, tau))
     with np.errstate(over='ignore', invalid='ignore'):
         a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
                              ta[..., 1])

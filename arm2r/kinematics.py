@@ -12,12 +12,16 @@ Shorthand: ``c1 = cos q1``, ``s1 = sin q1``, ``c12 = cos(q1 + q2)``, ``s12 = sin
 Every function takes one configuration (tuple, list or ndarray of shape ``(2,)``; targets as two
 floats) or a batch (ndarray of shape ``(..., 2)``, targets as arrays) and returns the matching
 leading shape. One configuration runs on plain floats (``math``), which is several times faster
-than numpy for two numbers; a batch is vectorised (no Python loop over its entries). The
-``*_scalar`` kernels take and return plain floats for hot loops.
+than numpy for two numbers; a batch is vectorised (no Python loop over its entries; batch IK
+works through cache-sized blocks of 8192 targets). The ``*_scalar`` kernels take and return
+plain floats for hot loops.
 
 Bad inputs raise ``ValueError`` with the argument name: wrong shape (the last axis must have
 length 2), non-numeric or non-finite values. The exception is :func:`inverse_kinematics`, which
 reports unreachable and non-finite targets through ``IKSolution.reason`` instead of raising.
+cos/sin of ``q1 + q2`` are formed by the addition theorem, so any finite angles give finite
+positions; a result too large for a float (velocities near 1e308) comes back as inf, as in
+numpy, without a warning.
 """
 
 from __future__ import annotations
@@ -31,9 +35,9 @@ import numpy as np
 from arm2r.model import ArmParams
 
 __all__ = [
-    'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution', 'absolute_from_relative',
-    'absolute_torque_from_relative', 'clamp_to_workspace', 'elbow_position',
-    'end_effector_velocity', 'end_effector_yaw', 'forward_kinematics',
+    'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
+    'absolute_from_relative', 'absolute_torque_from_relative', 'clamp_to_workspace',
+    'elbow_position', 'end_effector_velocity', 'end_effector_yaw', 'forward_kinematics',
     'forward_kinematics_scalar', 'inverse_kinematics', 'inverse_kinematics_scalar', 'jacobian',
     'jacobian_absolute', 'jacobian_dot', 'joint_torque_from_force', 'joint_velocity',
     'relative_from_absolute', 'relative_torque_from_absolute', 'select_branch', 'wrap_angle',
@@ -52,8 +56,7 @@ _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _F64 = np.dtype(np.float64)
 _array = np.array
-_sin, _cos, _atan2, _acos, _sqrt, _hypot = (
-    math.sin, math.cos, math.atan2, math.acos, math.sqrt, math.hypot)
+_sin, _cos, _atan2, _sqrt, _hypot = math.sin, math.cos, math.atan2, math.sqrt, math.hypot
 
 
 class IKReason(enum.IntEnum):

@@ -237,8 +237,28 @@ def parse_cli(prog: str, description: str, argv: Sequence[str] | None,
     return options, argv
 
 
-def make_executor(context=None):
-    """The executor every arm2r executable spins (see README: chosen by measurement)."""
+EXECUTOR_KINDS = ('events', 'single')
+#: Environment variable choosing the executor of every arm2r executable (events | single).
+EXECUTOR_ENV = 'ARM2R_EXECUTOR'
+
+
+def make_executor(context=None, kind: str | None = None):
+    """The executor arm2r executables spin: the one place it is chosen.
+
+    ``kind`` 'events' is rclpy's EventsExecutor (rclpy.experimental), 'single' the
+    SingleThreadedExecutor; None reads ``$ARM2R_EXECUTOR`` and defaults to 'events'. Chosen by
+    measurement (bench/README.md, make bench): on these 2-core machines the lockstep loop runs
+    4-8x faster on EventsExecutor (5100-8000 vs 870-1740 cycles/s in one process) and its 1 kHz
+    real-time p99 period is 1.9 ms vs 5.0 ms. EventsExecutor must be spun from the main thread.
+    """
+    import os
+
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    if kind not in EXECUTOR_KINDS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: executor must be one of events, single')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
     from rclpy.executors import SingleThreadedExecutor
     return SingleThreadedExecutor(context=context)
 
@@ -265,7 +285,10 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
         for node in nodes:
             executor.add_node(node)
         try:
-            executor.spin()
+            # spin_once in a loop, not spin(): EventsExecutor.spin() does not return when the
+            # SIGINT handler shuts the context down (measured on rclpy 7.1.6).
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return 0

@@ -294,6 +294,18 @@ def test_extreme_case_stays_physical(executor, ros_context, case):
     print(f'{case.name}: {len(states)} states, max |qd| {vmax:.3g} rad/s, energy excess over '
           f'motor work {worst:.3g} J (scale {scale:.3g} J)')
     assert worst <= 1e-6 * scale, f'energy gained beyond the motor work: {worst} J'
+    # The published velocity is the derivative of the published position: over the last
+    # second, the displacement equals the (trapezoid) integral of the velocity.
+    tail = states[-int(rate) - 1:]
+    period = (tail[1][0] - tail[0][0]) * 1e-9
+    for j in (0, 1):
+        moved = tail[-1][1][j] - tail[0][1][j]
+        integral = sum(0.5 * (a[2][j] + b[2][j]) * period
+                       for a, b in zip(tail[:-1], tail[1:], strict=True))
+        travel = sum(abs(s[2][j]) * period for s in tail)
+        assert abs(moved - integral) <= 1e-4 + 0.01 * travel, (
+            f'joint {j + 1}: moved {moved:.6g} rad in the last second, its published velocity '
+            f'integrates to {integral:.6g} rad')
     if case.rest_at is not None and case.check_rest:
         q, qd = states[-1][1], states[-1][2]
         assert max(abs(v) for v in qd) <= max(0.02, case.rest_tol), f'not at rest: qd = {qd}'
