@@ -214,10 +214,6 @@ steps of dt = 0.001 s; it must be a whole number of steps (e.g. publish_rate 333
                     f"parameter 'initial_positions' = {list(q0)!r}: joint {i + 1} position "
                     f'{q!r} rad is outside its limits [q{i + 1}_min, q{i + 1}_max] = '
                     f'[{lo!r}, {hi!r}] rad')
-        try:  # e.g. I2 = r2 = 0: the mass matrix is singular, nothing can be integrated
-            dynamics.forward_dynamics_scalar(arm, *q0, *v['initial_velocities'], 0.0, 0.0)
-        except ValueError as err:
-            raise ValueError(f'arm parameters (I1, I2, r1, r2): {err}') from None
         return cls(
             arm=arm, dt=dt, publish_rate=rate, real_time_factor=v['real_time_factor'],
             lockstep=v['lockstep'], lockstep_timeout=v['lockstep_timeout'],

@@ -103,6 +103,17 @@ class ArmParams:
         _require('r2', self.r2, 0 <= self.r2 <= self.l2, f'in [0, l2={self.l2}]')
         _require('q1_min', self.q1_min, self.q1_min < self.q1_max, f'< q1_max={self.q1_max}')
         _require('q2_min', self.q2_min, self.q2_min < self.q2_max, f'< q2_max={self.q2_max}')
+        # det M(q) = (I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2) - (m2 l1 r2 cos q2)^2 is smallest at
+        # cos q2 = +-1, where it equals (I1 + m1 r1^2)(I2 + m2 r2^2) + m2 l1^2 I2: with zero it
+        # the mass matrix is singular there (e.g. point masses at the joints), so reject it.
+        det_min = (self.I1 + self.m1 * self.r1 ** 2) * (self.I2 + self.m2 * self.r2 ** 2) \
+            + self.m2 * self.l1 ** 2 * self.I2
+        scale = (self.m1 + self.m2) ** 2 * (self.l1 + self.l2) ** 4
+        if not det_min > 1e-12 * scale:
+            raise ValueError(
+                'ArmParams.I1 must give a non-singular mass matrix: (I1 + m1 r1^2)(I2 + m2 r2^2)'
+                f' + m2 l1^2 I2 = {det_min!r} (with I1={self.I1!r}, r1={self.r1!r}, '
+                f'I2={self.I2!r}, r2={self.r2!r})')
 
     @property
     def reach_max(self) -> float:

@@ -115,6 +115,7 @@ def build(context, executor_kind: str, seed: int):
             self.last_q = (0.0, 0.0)
             self.last_state = None
             self.rest_since_ns: int | None = None
+            self.first_miss_ns: int | None = None
             self.ik_pub = self.create_publisher(PoseStamped, 'kinematics/ik_request', reliable)
             self.wrench_pub = self.create_publisher(
                 WrenchStamped, 'torque_controller/target_wrench', reliable)
@@ -213,8 +214,10 @@ def build(context, executor_kind: str, seed: int):
             rng = self.rng
             if self.ik_target is not None and controller.mode == 'joint':
                 x, y = self.tip(self.last_q)
-                self.tracking_errors.append(math.hypot(x - self.ik_target[0],
-                                                       y - self.ik_target[1]))
+                error = math.hypot(x - self.ik_target[0], y - self.ik_target[1])
+                self.tracking_errors.append(error)
+                if error >= 1e-3 and self.first_miss_ns is None:
+                    self.first_miss_ns = now
             self.ik_target = None
             self.next_action_ns = now + rng.choice((3, 4, 5, 6)) * S
             action = rng.choices(('ik_reachable', 'ik_unreachable', 'ik_ahead', 'wrench',
@@ -445,6 +448,13 @@ def run(args) -> int:
         if driver.non_finite:
             failures.append(f'{len(driver.non_finite)} non-finite values: '
                             f'{driver.non_finite[:5]}')
+        missed = [e for e in driver.tracking_errors if e >= 1e-3]
+        if missed:
+            failures.append(f'{len(missed)} of {len(driver.tracking_errors)} reachable IK targets '
+                            f'not reached (tip within 1 mm, at rest, within 31 s); the first at '
+                            f'sim {(driver.first_miss_ns - start_ns) / S:.0f} s')
+        periods = int(diag['dynamics'].get('publish_periods', 0) or 0)
+        commands = int(diag['dynamics'].get('commands', 0) or 0)
         rates = [w['cycles_per_s'] for w in windows]
         full = [w for w in windows if w['cycles'] >= 0.99 * args.window * S / PERIOD_NS]
         full_rates = [w['cycles_per_s'] for w in full] or rates
@@ -483,8 +493,11 @@ def run(args) -> int:
                 'p95': tracking[int(0.95 * (len(tracking) - 1))] if tracking else None,
                 'max': tracking[-1] if tracking else None},
             'watchdog_trips': diag['dynamics'].get('watchdog_trips'),
-            'sim_commands': diag['dynamics'].get('commands'),
-            'sim_periods': diag['dynamics'].get('publish_periods'),
+            'sim_commands': commands,
+            'sim_periods': periods,
+            # Periods integrated with no command (lockstep timeouts, plus the start): each one
+            # after the start shifts the loop by a period for good (BUG-4).
+            'periods_without_command': periods - commands,
             'non_finite': driver.non_finite,
             'machine': {'python': sys.version.split()[0], 'platform': platform.platform(),
                         'cpus': os.cpu_count()},
@@ -537,7 +550,8 @@ def print_table(r: dict[str, Any]) -> None:
             **{k: (f'{v:.2g}' if isinstance(v, float) else v)
                for k, v in r['ik_tracking_error_m'].items()})),
         ('watchdog trips', str(r['watchdog_trips'])),
-        ('sim commands / periods', f'{r["sim_commands"]} / {r["sim_periods"]}'),
+        ('sim commands / periods', f'{r["sim_commands"]} / {r["sim_periods"]} '
+                                   f'({r["periods_without_command"]} periods without a command)'),
     ]
     width = max(len(k) for k, _ in rows)
     print('\n' + '-' * 100)

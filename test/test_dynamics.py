@@ -519,23 +519,16 @@ def test_bad_inputs_raise_clear_errors():
         dyn.mass_matrix(None, (0.0, 0.0))
 
 
-def test_singular_mass_matrix_parameters_are_refused_where_m_is_inverted():
-    # point mass on joint 2 (r2 = I2 = 0): M22 = 0
-    p = ArmParams(r2=0.0, I2=0.0)
-    assert dyn.mass_matrix(p, (0.0, 0.5))[1, 1] == 0.0
-    for call in (lambda: dyn.forward_dynamics(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0)),
-                 lambda: dyn.forward_dynamics_scalar(p, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0),
-                 lambda: dyn.step(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0), 1e-3),
-                 lambda: dyn.step_scalar(p, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1e-3),
-                 lambda: dyn.simulate(p, (0.0, 0.5), (0.0, 0.0), (0.0, 0.0), 1e-3, 3)):
-        with pytest.raises(ValueError, match='mass matrix is singular'):
-            call()
+def test_singular_mass_matrix_parameters_are_refused():
+    # ArmParams refuses a model whose M(q) is singular somewhere (det M is smallest at
+    # cos q2 = +-1), so the dynamics never invert a singular matrix.
+    with pytest.raises(ValueError, match='non-singular mass matrix'):
+        ArmParams(r2=0.0, I2=0.0)  # point mass on joint 2: M22 = 0
+    with pytest.raises(ValueError, match='non-singular mass matrix'):
+        ArmParams(r1=0.0, I1=0.0, I2=0.0)  # singular at q2 = 0
     # point masses at the elbow and at the tip (the textbook model): regular everywhere
     regular = ArmParams(l1=1.0, l2=0.8, r1=1.0, I1=0.0, r2=0.8, I2=0.0)
     assert np.isfinite(dyn.forward_dynamics(regular, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))).all()
-    # no inertia of link 1 about joint 1 and none of link 2 about its centre: singular at q2 = 0
-    with pytest.raises(ValueError, match='singular'):
-        dyn.forward_dynamics(ArmParams(r1=0.0, I1=0.0, I2=0.0), (0.0, 0.5), (0, 0), (0, 0))
 
 
 def test_diverging_step_raises_instead_of_returning_non_finite():

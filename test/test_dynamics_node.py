@@ -430,7 +430,7 @@ def test_symplectic_euler_integrator_equals_simulate(executor, ros_context):
     ({'dt': 0.0010000001}, "'dt' = 0.0010000001 s must be a whole number of nanoseconds"),
     ({'dt': 1e-6, 'publish_rate': 1.0}, 'at most 100000'),
     ({'dt': 0.001, 'publish_rate': 2000.0}, '0.5 physics steps'),
-    ({'I2': 0.0, 'r2': 0.0}, 'mass matrix is singular'),
+    ({'I2': 0.0, 'r2': 0.0}, 'non-singular mass matrix'),
     ({'q2_max': 0.5}, "'initial_positions' = [0.3, 0.9]: joint 2 position 0.9 rad is outside"),
     ({'initial_velocities': [0.0, math.inf]}, "'initial_velocities' must be finite"),
     ({'lockstep': 1}, "'lockstep' must be a bool"),

@@ -43,6 +43,8 @@ S = 1_000_000_000
 PERIOD_NS = 10_000_000          # default publish_rate 100 Hz
 COMMAND_TIMEOUT_NS = S // 2     # default command_timeout 0.5 s
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Wall seconds for executables to start and match (generous: a loaded 2-core CI machine).
+STARTUP_S = 60.0
 _namespaces = itertools.count()
 
 
@@ -176,7 +178,7 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
     sim = start_sim(processes, ns)
     controller = start_controller(processes, ns)
     wait(executor, lambda: len(observer.states) > 20 and observer.states[-1][3] != (0.0, 0.0),
-         30.0, 'the controller commanding (non-zero effort)')
+         STARTUP_S, 'the controller commanding (non-zero effort)')
     wait(executor, lambda: observer.target_pub.get_subscription_count() >= 1, 10.0,
          'the controller subscribing its target')
     wait(executor, lambda: resting(observer.states), 30.0, 'the arm held at rest first')
@@ -211,7 +213,7 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
     assert sim.output()[sim_mark:].count('applying zero torque') == 1  # once per episode
 
     restarted = start_controller(processes, ns)
-    wait(executor, lambda: observer.states[-1][3] != (0.0, 0.0), 30.0,
+    wait(executor, lambda: observer.states[-1][3] != (0.0, 0.0), STARTUP_S,
          'the restarted controller commanding')
     resume_ns = next(s[0] for s in observer.states if s[0] > zero_ns and s[3] != (0.0, 0.0))
 
@@ -241,7 +243,7 @@ def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
     executor.add_node(observer)
     sim = start_sim(processes, ns)
     controller = start_controller(processes, ns)
-    wait(executor, lambda: len(observer.commands) > 50, 30.0, 'commands')
+    wait(executor, lambda: len(observer.commands) > 50, STARTUP_S, 'commands')
     mark = len(controller.output())  # (a start-up "no joint state yet" may be before this)
     sim.kill()
     killed_at = time.monotonic()
@@ -265,7 +267,7 @@ def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
     print(f'simulator killed after {count} commands; WARN stale reported, no command since')
 
     new_sim = start_sim(processes, ns)  # its sim time starts again at zero
-    wait(executor, lambda: len(observer.commands) > count + 50, 30.0, 'commands again')
+    wait(executor, lambda: len(observer.commands) > count + 50, STARTUP_S, 'commands again')
     wait(executor, lambda: 'joint states resumed' in controller.output()[mark:], 5.0,
          'the resume info in the controller log')
     wait(executor, lambda: (observer.last_diagnostic('torque_controller') or {}).get(
@@ -295,7 +297,7 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     sim = start_sim(processes, ns)
     controller = start_controller(processes, ns)
     wait(executor, lambda: len(observer.states) > 20 and observer.states[-1][3] != (0.0, 0.0)
-         and observer.target_pub.get_subscription_count() >= 1, 30.0, 'the loop running')
+         and observer.target_pub.get_subscription_count() >= 1, STARTUP_S, 'the loop running')
     start = len(observer.states)
     sim_mark, controller_mark = len(sim.output()), len(controller.output())
     targets = [(0.9, -0.6), (-0.4, 1.3), (1.2, 0.4), (0.2, -1.5)]

@@ -63,3 +63,10 @@ def test_with_changes_recomputes_rod_values_only_when_defaulted():
     assert custom.with_changes(l1=2.0).r1 == 0.2
     with pytest.raises(ValueError, match='l2 must be > 0'):
         p.with_changes(l2=0.0)
+
+
+def test_singular_mass_matrix_rejected():
+    # point mass of link 1 at joint 1 and a point-mass link 2: M is singular at q2 = 0
+    with pytest.raises(ValueError, match='non-singular mass matrix'):
+        ArmParams(r1=0.0, I1=0.0, I2=0.0)
+    ArmParams(r1=0.0, I1=0.0, I2=1e-3)  # a little inertia on link 2 makes it regular
