@@ -857,7 +857,9 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     The path is from a ``geometry_msgs/msg/PoseStamped`` topic (``pose_topic``, else
     ``/kinematics/end_effector_pose``, else any), or else forward kinematics of the first two
     joints with link lengths ``l1``, ``l2`` (m), drawn over the reachable annulus
-    ``|l1 - l2| <= r <= l1 + l2``. Times are log times relative to the bag start (s).
+    ``|l1 - l2| <= r <= l1 + l2``. The time axis is the joint states' header stamps (the
+    simulation time, which a lockstep run compresses in wall time) relative to the first one,
+    or the log time since the bag start when the stamps are zero.
     """
     import matplotlib
 
@@ -904,6 +906,7 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     fk_t, fk_q = [], []
     pose_xy = []
     joint_messages = 0
+    stamp_origin: int | None = None  # first joint-state stamp (ns); 0: use log times
     wanted = list(joint_topics) + ([pose_topic] if pose_topic else [])
     reader = BagReader(path)
     for channel, log_time, _, data in reader.messages(wanted):
@@ -914,6 +917,11 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
             continue
         message = deserialize_message(data, joint_cls)
         joint_messages += 1
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        if stamp_origin is None:
+            stamp_origin = stamp if stamp > 0 else 0
+        if stamp_origin:
+            t = (stamp - stamp_origin) * 1e-9
         names = list(message.name) or [f'joint{i + 1}' for i in range(len(message.position))]
         for i, name in enumerate(names):
             entry = series.setdefault((channel.topic, name), {
@@ -950,7 +958,8 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
             axis.text(0.5, 0.5, f'no {key} data', transform=axis.transAxes, ha='center',
                       va='center', color='gray')
     axes[0].set_title(f'Joint states ({", ".join(joint_topics)})')
-    axes[2].set_xlabel('time since bag start (s)')
+    axes[2].set_xlabel('header stamp since the first joint state (s)' if stamp_origin
+                       else 'time since bag start (s)')
 
     workspace = figure.add_subplot(grid[:, 1])
     r_min, r_max = abs(l1 - l2), l1 + l2

@@ -922,13 +922,12 @@ def test_dynamics_storm_counts_rejections_and_leaves_no_trace(executor, ros_cont
 
 # --------------------------------------------------------------------------- bursts
 
-@pytest.mark.parametrize('depth_multiple', [50])
-def test_burst_beyond_the_queue_depth_keeps_the_controller_up(executor, ros_context,
-                                                              depth_multiple):
+def test_burst_beyond_the_queue_depth_keeps_the_controller_up(executor, ros_context):
     """500 joint states at once into a depth-10 queue: DDS may drop some (KEEP_LAST), but the
     node stays up, every command is finite, each message is handled at most once, and the next
     valid joint state is answered normally."""
     rng = random.Random(3)
+    depth_multiple = 50
     ns = f'/fuzz_burst_{next(_namespaces)}'
     node = TorqueControllerNode(context=ros_context, namespace=ns,
                                 parameter_overrides=[Parameter('use_sim_time', value=True)])
@@ -999,14 +998,14 @@ def test_overflowing_joint_angles_do_not_crash_the_nodes(executor, ros_context, 
     cases = [(0.3, 0.9), (MAX, MAX), (1e300, MAX), (-MAX, -1e300), (0.3, 0.9)]
     for k, q in enumerate(cases):
         before = handled() + node.diagnostics.rejected_total
+        outputs = monitor.count(output[1])
         pub.publish(JointState(header=stamp_header((k + 1) * 10 * MS), name=list(JOINTS),
                                position=list(q), velocity=[0.0, 0.0]))
         wait(executor, lambda b=before: handled() + node.diagnostics.rejected_total == b + 1,
              lambda q=q: f'joint state {q} neither answered, nor counted, nor rejected')
+        if k in (0, len(cases) - 1):  # an ordinary state, before and after: answered as usual
+            assert monitor.count(output[1]) == outputs + 1
     assert monitor.non_finite == []
-    last = monitor.received[output[1]][-1]
-    assert stamp_ns(last.header.stamp if hasattr(last, 'header') else stamp_of(50 * MS)) \
-        == 50 * MS
 
 
 def test_rejection_reasons_and_diagnostics_stay_bounded(executor, ros_context):
