@@ -21,7 +21,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- MCAP reading/writing for the bag tool; rosdep key python3-mcap-pip on apt installs -->
+  <!-- bag plot; the bag tool also needs the `mcap` Python package (pip install mcap==1.6.0),
+       which has no rosdep key this package relies on -->
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- used by launch/arm2r.launch.py on a full ROS install -->
   <exec_depend>launch</exec_depend>
