@@ -251,6 +251,11 @@ class DynamicsNode(Node):
         self._watchdog_trips = 0
         self._commands = 0
         self._answered = False  # lockstep: a valid command answered the last published state
+        # lockstep: a state was left unanswered (timeout advance, or a reset published a new
+        # state over it); its late answer must not advance the loop again, or every command
+        # would from then on answer the state before the last one (one period more delay).
+        self._skip_late_answer = False
+        self._lockstep_timeouts = 0
         self._paused = False
         self._internal_errors = 0
         self._resets = 0
@@ -342,9 +347,9 @@ class DynamicsNode(Node):
         if self._has_cmd and t_ns - self._cmd_ns < self._timeout_ns:
             # physics_step_scalar saturates too (as simulate does); this is the value published
             # as the applied effort.
-            tau = dynamics.saturate_effort(p, (self._cmd1, self._cmd2))
-            tau1 = float(tau[0])
-            tau2 = float(tau[1])
+            # (saturate_effort on the validated, finite command floats, without its ndarray)
+            tau1, tau2 = dynamics._saturate_scalar(dynamics._constants(p), self._cmd1,
+                                                   self._cmd2)
         else:
             tau1 = tau2 = 0.0
             if not self._timed_out and t_ns - self._cmd_ns >= self._timeout_ns:
@@ -431,7 +436,12 @@ class DynamicsNode(Node):
             self.get_logger().info(
                 f'watchdog: commands resumed at t = {_format_s(self._t_ns)}')
         if self._lockstep:
-            if self._paused:
+            if self._skip_late_answer:
+                # Held as the torque, but no advance. If it was in fact the answer to the new
+                # state, the lockstep timeout advances one timeout later: self-correcting, never
+                # a permanent shift.
+                self._skip_late_answer = False
+            elif self._paused:
                 self._answered = True
             else:
                 self._advance()
@@ -441,6 +451,8 @@ class DynamicsNode(Node):
         # that when the loop runs close to the timeout) is not a timeout: check the wall time.
         if (self._lockstep and not self._paused
                 and _monotonic() - self._published_wall >= self._lockstep_timeout_s):
+            self._lockstep_timeouts += 1
+            self._skip_late_answer = True
             self._advance()
 
     def _on_pace_timer(self) -> None:
@@ -531,6 +543,7 @@ class DynamicsNode(Node):
             'integrator': self.config.integrator,
             'watchdog': watchdog,
             'watchdog_trips': self._watchdog_trips,
+            'lockstep_timeouts': self._lockstep_timeouts,
             'commands': self._commands,
             'rejected_commands': self.diagnostics.rejected_total,
             'resets': self._resets,
