@@ -280,6 +280,12 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
         except (ValueError, ParameterException, TypeError) as err:
             print(f'error: {err}', file=sys.stderr)
             return 1
+        except Exception:
+            # A SIGINT/SIGTERM during start-up shuts the context down under the constructor
+            # (rclpy's handler), which then fails creating an entity: a normal, quiet exit.
+            if not rclpy.ok():
+                return 0
+            raise
         nodes = made if isinstance(made, list) else [made]
         executor = make_executor()
         for node in nodes:
