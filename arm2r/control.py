@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from arm2r.dynamics import gravity_vector, mass_matrix
+from arm2r.dynamics import _constants, _gravity_scalar, _mass_scalar, gravity_vector, mass_matrix
 from arm2r.kinematics import forward_kinematics, jacobian, joint_torque_from_force
 from arm2r.model import ArmParams
 
@@ -143,6 +143,23 @@ def pd_gravity_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, q_ref: ArrayLik
         tau = tau + np.einsum('...ij,...j->...i', mass_matrix(p, q),
                               np.asarray(qdd_ref, dtype=float))
     return tau
+
+
+def _pd_gravity_floats(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float, r1: float,
+                       r2: float, rd1: float, rd2: float, kp1: float, kp2: float, kd1: float,
+                       kd2: float, ff: tuple[float, float] | None) -> tuple[float, float]:
+    """:func:`pd_gravity_torque` of one configuration on plain, finite floats (the controller's
+    per-cycle path): the same operations in the same order, no validation, a float pair out."""
+    k = _constants(p)
+    g1, g2 = _gravity_scalar(k, q1, q2)
+    tau1 = kp1 * (r1 - q1) + kd1 * (rd1 - qd1) + g1
+    tau2 = kp2 * (r2 - q2) + kd2 * (rd2 - qd2) + g2
+    if ff is not None:
+        a1, a2 = ff
+        m11, m12, m22 = _mass_scalar(k, q2)
+        tau1 += m11 * a1 + m12 * a2
+        tau2 += m12 * a1 + m22 * a2
+    return tau1, tau2
 
 
 def impedance_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, x_des: ArrayLike,
@@ -453,21 +470,28 @@ class MinimumJerkPath:
                 side = -1
         return above, True
 
+    def _sample_floats(self, t: float) -> tuple[Sequence[float], Sequence[float],
+                                                Sequence[float]]:
+        """:meth:`sample` as plain-float sequences (the same numbers; the controller's
+        per-cycle path)."""
+        if t >= self._t_end:
+            zeros = (0.0,) * self.qf.size
+            return self.qf.tolist(), zeros, zeros
+        s = t - self.t0
+        if s <= 0.0:
+            return self.q0.tolist(), self.v0.tolist(), self.a0.tolist()
+        q, qd, qdd = [], [], []
+        for q0, v0, a0, c3, c4, c5 in self._joints:
+            q.append(q0 + s * (v0 + s * (0.5 * a0 + s * (c3 + s * (c4 + s * c5)))))
+            qd.append(v0 + s * (a0 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5))))
+            qdd.append(a0 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5)))
+        return q, qd, qdd
+
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reference (q, qd, qdd) at time ``t`` (s): rad, rad/s, rad/s^2, each shape (n,).
 
         ``t`` is clamped to [t0, t0 + T]: before t0 the start state (q0, v0, a0), after the end
         exactly (qf, 0, 0).
         """
-        if t >= self._t_end:
-            zeros = np.zeros(self.qf.size)
-            return self.qf.copy(), zeros, zeros.copy()
-        s = t - self.t0
-        if s <= 0.0:
-            return self.q0.copy(), self.v0.copy(), self.a0.copy()
-        q, qd, qdd = [], [], []
-        for q0, v0, a0, c3, c4, c5 in self._joints:
-            q.append(q0 + s * (v0 + s * (0.5 * a0 + s * (c3 + s * (c4 + s * c5)))))
-            qd.append(v0 + s * (a0 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5))))
-            qdd.append(a0 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5)))
-        return np.array(q), np.array(qd), np.array(qdd)
+        q, qd, qdd = self._sample_floats(t)
+        return np.array(q, dtype=float), np.array(qd, dtype=float), np.array(qdd, dtype=float)

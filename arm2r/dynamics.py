@@ -30,12 +30,13 @@ and without warnings, and the integrators raise ValueError rather than return su
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
 import numpy as np
 
-from arm2r.kinematics import _batch, _pair, _trig_arrays
+from arm2r.kinematics import _F64, _batch, _pair, _trig_arrays
 from arm2r.model import ArmParams
 
 __all__ = [
@@ -55,6 +56,8 @@ SYMPLECTIC_MAX_ITERATIONS = 50
 
 _sin, _cos, _tanh = math.sin, math.cos, math.tanh
 _array = np.array
+_ndarray = np.ndarray
+_SHAPE2 = (2,)
 
 
 # --------------------------------------------------------------------------- derived constants
@@ -64,7 +67,7 @@ class _Constants:
 
     __slots__ = ('params', 'a1', 'a2', 'a3', 'j1', 'd_min', 'a2sq', 'kg1', 'kg2', 'gx', 'gy',
                  'b1', 'b2', 'fc1', 'fc2', 'inv_eps', 'fd', 'tau1_max', 'tau2_max', 'limits',
-                 'singular')
+                 'singular', 'qdd', 'rk4', 'kernels')
 
     def __init__(self, p: ArmParams) -> None:
         self.params = p
@@ -92,6 +95,11 @@ class _Constants:
                    self.fc1, self.fc2, self.inv_eps)
         self.tau1_max, self.tau2_max = p.tau1_max, p.tau2_max
         self.limits = (p.q1_min, p.q1_max, p.q2_min, p.q2_max)
+        # The scalar hot-path kernels with these constants bound as closure cells (no
+        # per-call unpacking of ``fd``); ``kernels`` maps each method of :func:`step` to one.
+        self.qdd = _qdd_kernel(self.fd)
+        self.rk4 = _rk4_kernel(self.fd)
+        self.kernels = {'rk4': self.rk4, 'symplectic_euler': functools.partial(_symplectic, self)}
         self.singular = None
         if not self.d_min > 1e-12 * self.j1 * self.a3:
             self.singular = (
@@ -243,12 +251,17 @@ def mass_matrix(p: ArmParams, q):
     k = _constants(p)
     flat, arrays = _parse1('q', q)
     if flat is not None:
-        a2c = k.a2 * _cos(flat[1])
-        m12 = k.a3 + a2c
-        return _array(((k.a1 + 2.0 * a2c, m12), (m12, k.a3)))
+        m11, m12, m22 = _mass_scalar(k, flat[1])
+        return _array(((m11, m12), (m12, m22)))
     a2c = k.a2 * np.cos(arrays[0][..., 1])
     m12 = k.a3 + a2c
     return _matrix(k.a1 + 2.0 * a2c, m12, m12, k.a3)
+
+
+def _mass_scalar(k: _Constants, q2: float) -> tuple[float, float, float]:
+    """``(M11, M12, M22)`` of :func:`mass_matrix` on plain floats (M21 = M12)."""
+    a2c = k.a2 * _cos(q2)
+    return k.a1 + 2.0 * a2c, k.a3 + a2c, k.a3
 
 
 def coriolis_matrix(p: ArmParams, q, qd):
@@ -293,18 +306,23 @@ def gravity_vector(p: ArmParams, q):
     """
     k = _constants(p)
     flat, arrays = _parse1('q', q)
-    gx, gy = k.gx, k.gy
     if flat is not None:
-        q1, q2 = flat
-        s1 = _sin(q1)
-        c1 = _cos(q1)
-        s2 = _sin(q2)
-        c2 = _cos(q2)
-        g2 = k.kg2 * (gx * (s1 * c2 + c1 * s2) - gy * (c1 * c2 - s1 * s2))
-        return _array((k.kg1 * (gx * s1 - gy * c1) + g2, g2))
+        return _array(_gravity_scalar(k, flat[0], flat[1]))
+    gx, gy = k.gx, k.gy
     c1, s1, c12, s12 = _trig_arrays(arrays[0])
     g2 = k.kg2 * (gx * s12 - gy * c12)
     return _stack2(k.kg1 * (gx * s1 - gy * c1) + g2, g2)
+
+
+def _gravity_scalar(k: _Constants, q1: float, q2: float) -> tuple[float, float]:
+    """``(g1, g2)`` of :func:`gravity_vector` on plain floats."""
+    gx, gy = k.gx, k.gy
+    s1 = _sin(q1)
+    c1 = _cos(q1)
+    s2 = _sin(q2)
+    c2 = _cos(q2)
+    g2 = k.kg2 * (gx * (s1 * c2 + c1 * s2) - gy * (c1 * c2 - s1 * s2))
+    return k.kg1 * (gx * s1 - gy * c1) + g2, g2
 
 
 def friction_torque(p: ArmParams, qd):
@@ -341,30 +359,37 @@ def _friction_arrays(k: _Constants, v1, v2, _stack: bool = False):
     return _stack2(f1, f2) if _stack else (f1, f2)
 
 
-def _qdd_scalar(k: _Constants, q1, q2, v1, v2, t1, t2):
-    """Plain-float forward dynamics (the formula of :func:`forward_dynamics`)."""
-    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
-    s1 = _sin(q1)
-    c1 = _cos(q1)
-    s2 = _sin(q2)
-    c2 = _cos(q2)
-    h = a2 * s2
-    a2c = a2 * c2
-    m12 = a3 + a2c
-    # s12, c12 by the addition theorem: finite even where q1 + q2 overflows
-    g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
-    r1 = t1 + h * v2 * (v1 + v1 + v2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * v1
-    r2 = t2 - h * v1 * v1 - g2 - b2 * v2
-    if fc1 != 0.0:
-        r1 -= fc1 * _tanh(v1 * inv_eps)
-    if fc2 != 0.0:
-        r2 -= fc2 * _tanh(v2 * inv_eps)
-    det = d_min + a2sq * s2 * s2
-    return (a3 * r1 - m12 * r2) / det, ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+def _qdd_kernel(fd: tuple) -> Callable[..., tuple[float, float]]:
+    """Plain-float forward dynamics (the formula of :func:`forward_dynamics`) of one model:
+    ``qdd(q1, q2, v1, v2, t1, t2) -> (qdd1, qdd2)``, the constants ``fd`` bound as closure cells
+    (built once per ArmParams by :class:`_Constants`)."""
+    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = fd
+    sin, cos, tanh = _sin, _cos, _tanh
+    coulomb = fc1 != 0.0 or fc2 != 0.0
+
+    def qdd(q1, q2, v1, v2, t1, t2):
+        s1 = sin(q1)
+        c1 = cos(q1)
+        s2 = sin(q2)
+        c2 = cos(q2)
+        h = a2 * s2
+        a2c = a2 * c2
+        m12 = a3 + a2c
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        r1 = t1 + h * v2 * (v1 + v1 + v2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * v1
+        r2 = t2 - h * v1 * v1 - g2 - b2 * v2
+        if coulomb:
+            if fc1 != 0.0:
+                r1 -= fc1 * tanh(v1 * inv_eps)
+            if fc2 != 0.0:
+                r2 -= fc2 * tanh(v2 * inv_eps)
+        det = d_min + a2sq * s2 * s2
+        return (a3 * r1 - m12 * r2) / det, ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+    return qdd
 
 
 def _qdd_arrays(k: _Constants, q1, q2, v1, v2, t1, t2):
-    """Vectorised :func:`_qdd_scalar` on component arrays."""
+    """Vectorised :func:`_qdd_kernel` on component arrays."""
     s2 = np.sin(q2)
     c2 = np.cos(q2)
     h = k.a2 * s2
@@ -394,7 +419,7 @@ def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2:
     k = _CACHE.get(id(p))
     if k is None or k.params is not p or k.singular is not None:
         k = _invertible(p)
-    return _qdd_scalar(k, q1, q2, qd1, qd2, tau1, tau2)
+    return k.qdd(q1, q2, qd1, qd2, tau1, tau2)
 
 
 def forward_dynamics(p: ArmParams, q, qd, tau):
@@ -413,7 +438,18 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     k = _CACHE.get(id(p))
     if k is None or k.params is not p or k.singular is not None:
         k = _invertible(p)
-    # _parse3 unrolled: this is the most called entry point of the core
+    # _parse3 unrolled: this is the most called entry point of the core. Three float64
+    # ndarrays of shape (2,) first (the common case; what _pair accepts as a pair).
+    if (type(q) is _ndarray and type(qd) is _ndarray and type(tau) is _ndarray
+            and q.dtype is _F64 and qd.dtype is _F64 and tau.dtype is _F64
+            and q.shape == _SHAPE2 and qd.shape == _SHAPE2 and tau.shape == _SHAPE2):
+        q1, q2 = q.tolist()
+        v1, v2 = qd.tolist()
+        t1, t2 = tau.tolist()
+        x = q1 + q2 + v1 + v2 + t1 + t2
+        if x - x != 0.0:
+            _check_flat(('q', 'qd', 'tau'), (q, qd, tau), (q1, q2, v1, v2, t1, t2))
+        return _array(k.qdd(q1, q2, v1, v2, t1, t2))
     a = _pair(q)
     b = _pair(qd)
     c = _pair(tau)
@@ -424,8 +460,7 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
         x = q1 + q2 + v1 + v2 + t1 + t2
         if x - x != 0.0:
             _check_flat(('q', 'qd', 'tau'), (q, qd, tau), (q1, q2, v1, v2, t1, t2))
-        a1, a2 = _qdd_scalar(k, q1, q2, v1, v2, t1, t2)
-        return _array((a1, a2))
+        return _array(k.qdd(q1, q2, v1, v2, t1, t2))
     qa, va, ta = _arrays(('q', 'qd', 'tau'), (q, qd, tau))
     with np.errstate(over='ignore', invalid='ignore'):
         a1, a2 = _qdd_arrays(k, qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0],
@@ -564,12 +599,16 @@ def saturate_effort(p: ArmParams, tau):
     k = _constants(p)
     flat, arrays = _parse1('tau', tau)
     if flat is not None:
-        t1, t2 = flat
-        m1, m2 = k.tau1_max, k.tau2_max
-        return _array((m1 if t1 > m1 else (-m1 if t1 < -m1 else t1),
-                       m2 if t2 > m2 else (-m2 if t2 < -m2 else t2)))
+        return _array(_saturate_scalar(k, flat[0], flat[1]))
     limit = np.array((k.tau1_max, k.tau2_max))
     return np.clip(arrays[0], -limit, limit)
+
+
+def _saturate_scalar(k: _Constants, t1: float, t2: float) -> tuple[float, float]:
+    """:func:`saturate_effort` on plain (finite) floats."""
+    m1, m2 = k.tau1_max, k.tau2_max
+    return (m1 if t1 > m1 else (-m1 if t1 < -m1 else t1),
+            m2 if t2 > m2 else (-m2 if t2 < -m2 else t2))
 
 
 def _stops_scalar(k: _Constants, q1: float, q2: float, v1: float, v2: float):
@@ -706,7 +745,7 @@ def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
-    return _guarded(_rk4, k, q1, q2, qd1, qd2, tau1, tau2, dt)
+    return _guarded(k.rk4, q1, q2, qd1, qd2, tau1, tau2, dt)
 
 
 def _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt) -> None:
@@ -721,10 +760,11 @@ class _StepError(ValueError):
     """Raised by the integrators themselves (as opposed to math on an overflowed state)."""
 
 
-def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
-    """``kernel(k, ...)`` with a diverging step reported as ValueError, never returned."""
+def _guarded(kernel, q1, q2, v1, v2, t1, t2, dt):
+    """``kernel(...)`` (one of ``_Constants.kernels``) with a diverging step reported as
+    ValueError, never returned."""
     try:
-        out = kernel(k, q1, q2, v1, v2, t1, t2, dt)
+        out = kernel(q1, q2, v1, v2, t1, t2, dt)
     except _StepError:
         raise
     except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
@@ -737,41 +777,128 @@ def _guarded(kernel, k: _Constants, q1, q2, v1, v2, t1, t2, dt):
     return out
 
 
-def _rk4(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
-    """Plain-float RK4; the forward dynamics of :func:`_qdd_scalar` inlined in the stage loop."""
-    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = k.fd
-    h2 = 0.5 * dt
-    sq1, sq2, sv1, sv2 = q1, q2, v1, v2  # the stage state
-    kq1 = kq2 = kv1 = kv2 = 0.0  # weighted sums k1 + 2 k2 + 2 k3 + k4
-    # (weight of this stage, offset of the next stage's state along this stage's slope)
-    for w, c in ((1.0, h2), (2.0, h2), (2.0, dt), (1.0, 0.0)):
-        s1 = _sin(sq1)
-        c1 = _cos(sq1)
-        s2 = _sin(sq2)
-        c2 = _cos(sq2)
+def _rk4_kernel(fd: tuple) -> Callable[..., tuple[float, float, float, float]]:
+    """Plain-float RK4 step of one model: ``rk4(q1, q2, v1, v2, t1, t2, dt) -> (q1', q2', v1',
+    v2')`` (the formula of :func:`step_scalar`), the constants ``fd`` bound as closure cells.
+
+    The four stages are written out, each with the forward dynamics of :func:`_qdd_kernel`
+    inlined: stage state ``(sq, sv)``, slope ``(sv, u)``, weighted sums ``kq, kv`` of
+    ``k1 + 2 k2 + 2 k3 + k4``; the next stage starts at ``(q + c sv, v + c u)`` with
+    ``c = dt/2, dt/2, dt``.
+    """
+    a1, a2, a3, d_min, a2sq, gx1, gy1, gx2, gy2, b1, b2, fc1, fc2, inv_eps = fd
+    sin, cos, tanh = _sin, _cos, _tanh
+    coulomb = fc1 != 0.0 or fc2 != 0.0
+
+    def rk4(q1, q2, v1, v2, t1, t2, dt):
+        h2 = 0.5 * dt
+        # stage 1 at (q, v)
+        s1 = sin(q1)
+        c1 = cos(q1)
+        s2 = sin(q2)
+        c2 = cos(q2)
+        h = a2 * s2
+        a2c = a2 * c2
+        m12 = a3 + a2c
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        r1 = t1 + h * v2 * (v1 + v1 + v2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * v1
+        r2 = t2 - h * v1 * v1 - g2 - b2 * v2
+        if coulomb:
+            if fc1 != 0.0:
+                r1 -= fc1 * tanh(v1 * inv_eps)
+            if fc2 != 0.0:
+                r2 -= fc2 * tanh(v2 * inv_eps)
+        det = d_min + a2sq * s2 * s2
+        u1 = (a3 * r1 - m12 * r2) / det
+        u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+        kq1 = 0.0 + v1
+        kq2 = 0.0 + v2
+        kv1 = 0.0 + u1
+        kv2 = 0.0 + u2
+        sq1 = q1 + h2 * v1
+        sq2 = q2 + h2 * v2
+        sv1 = v1 + h2 * u1
+        sv2 = v2 + h2 * u2
+        # stage 2 at t + dt/2 along k1
+        s1 = sin(sq1)
+        c1 = cos(sq1)
+        s2 = sin(sq2)
+        c2 = cos(sq2)
         h = a2 * s2
         a2c = a2 * c2
         m12 = a3 + a2c
         g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
         r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * sv1
         r2 = t2 - h * sv1 * sv1 - g2 - b2 * sv2
-        if fc1 != 0.0:
-            r1 -= fc1 * _tanh(sv1 * inv_eps)
-        if fc2 != 0.0:
-            r2 -= fc2 * _tanh(sv2 * inv_eps)
+        if coulomb:
+            if fc1 != 0.0:
+                r1 -= fc1 * tanh(sv1 * inv_eps)
+            if fc2 != 0.0:
+                r2 -= fc2 * tanh(sv2 * inv_eps)
         det = d_min + a2sq * s2 * s2
         u1 = (a3 * r1 - m12 * r2) / det
         u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
-        kq1 += w * sv1
-        kq2 += w * sv2
-        kv1 += w * u1
-        kv2 += w * u2
-        sq1 = q1 + c * sv1
-        sq2 = q2 + c * sv2
-        sv1 = v1 + c * u1
-        sv2 = v2 + c * u2
-    s = dt / 6.0
-    return q1 + s * kq1, q2 + s * kq2, v1 + s * kv1, v2 + s * kv2
+        kq1 += 2.0 * sv1
+        kq2 += 2.0 * sv2
+        kv1 += 2.0 * u1
+        kv2 += 2.0 * u2
+        sq1 = q1 + h2 * sv1
+        sq2 = q2 + h2 * sv2
+        sv1 = v1 + h2 * u1
+        sv2 = v2 + h2 * u2
+        # stage 3 at t + dt/2 along k2
+        s1 = sin(sq1)
+        c1 = cos(sq1)
+        s2 = sin(sq2)
+        c2 = cos(sq2)
+        h = a2 * s2
+        a2c = a2 * c2
+        m12 = a3 + a2c
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * sv1
+        r2 = t2 - h * sv1 * sv1 - g2 - b2 * sv2
+        if coulomb:
+            if fc1 != 0.0:
+                r1 -= fc1 * tanh(sv1 * inv_eps)
+            if fc2 != 0.0:
+                r2 -= fc2 * tanh(sv2 * inv_eps)
+        det = d_min + a2sq * s2 * s2
+        u1 = (a3 * r1 - m12 * r2) / det
+        u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+        kq1 += 2.0 * sv1
+        kq2 += 2.0 * sv2
+        kv1 += 2.0 * u1
+        kv2 += 2.0 * u2
+        sq1 = q1 + dt * sv1
+        sq2 = q2 + dt * sv2
+        sv1 = v1 + dt * u1
+        sv2 = v2 + dt * u2
+        # stage 4 at t + dt along k3
+        s1 = sin(sq1)
+        c1 = cos(sq1)
+        s2 = sin(sq2)
+        c2 = cos(sq2)
+        h = a2 * s2
+        a2c = a2 * c2
+        m12 = a3 + a2c
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        r1 = t1 + h * sv2 * (sv1 + sv1 + sv2) - (gx1 * s1 - gy1 * c1) - g2 - b1 * sv1
+        r2 = t2 - h * sv1 * sv1 - g2 - b2 * sv2
+        if coulomb:
+            if fc1 != 0.0:
+                r1 -= fc1 * tanh(sv1 * inv_eps)
+            if fc2 != 0.0:
+                r2 -= fc2 * tanh(sv2 * inv_eps)
+        det = d_min + a2sq * s2 * s2
+        u1 = (a3 * r1 - m12 * r2) / det
+        u2 = ((a1 + a2c + a2c) * r2 - m12 * r1) / det
+        kq1 += sv1
+        kq2 += sv2
+        kv1 += u1
+        kv2 += u2
+        s = dt / 6.0
+        return q1 + s * kq1, q2 + s * kq2, v1 + s * kv1, v2 + s * kv2
+    return rk4
 
 
 def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
@@ -803,7 +930,7 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt
     if x - x != 0.0 or not dt > 0.0:
         _check_step_inputs(q1, q2, qd1, qd2, tau1, tau2, dt)
-    return _guarded(_symplectic, k, q1, q2, qd1, qd2, tau1, tau2, dt)
+    return _guarded(k.kernels['symplectic_euler'], q1, q2, qd1, qd2, tau1, tau2, dt)
 
 
 def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
@@ -857,11 +984,8 @@ def _symplectic(k: _Constants, q1, q2, qd1, qd2, tau1, tau2, dt):
             ((a1 + 2.0 * a2 * c2n) * new_p2 - m12n * new_p1) * inv_det_n)
 
 
-_KERNELS = {'rk4': _rk4, 'symplectic_euler': _symplectic}
-
-
 def _check_method(method) -> None:
-    if not isinstance(method, str) or method not in _KERNELS:
+    if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
 
 
@@ -887,22 +1011,148 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
         k = _invertible(p)
     flat, arrays = _parse3(('q', 'qd', 'tau'), q, qd, tau)
     if flat is not None:
-        out = _guarded(_KERNELS[method], k, *flat, dt)
+        out = _guarded(k.kernels[method], *flat, dt)
         return _array((out[0], out[1])), _array((out[2], out[3]))
     qa, va, ta = arrays
-    comps = (qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0], ta[..., 1])
-    # Overflow in a diverging step is detected below and reported; no RuntimeWarnings.
-    with np.errstate(over='ignore', invalid='ignore'):
-        if method == 'rk4':
-            n1, n2, w1, w2 = _rk4_arrays(k, *comps, dt)
-        else:
-            n1, n2, w1, w2 = _symplectic_arrays(k, *comps, dt)
-    q_next = _stack2(n1, n2)
-    qd_next = _stack2(w1, w2)
-    if not (np.isfinite(q_next).all() and np.isfinite(qd_next).all()):
+    if method == 'rk4' and qa.ndim == 2 and qa.shape[0] >= _BLOCK_MIN:
+        # Overflow in a diverging step is detected below and reported; no RuntimeWarnings.
+        with np.errstate(over='ignore', invalid='ignore'):
+            q_next, qd_next, finite = _rk4_blocked(k, qa, va, ta, dt)
+    else:
+        comps = (qa[..., 0], qa[..., 1], va[..., 0], va[..., 1], ta[..., 0], ta[..., 1])
+        with np.errstate(over='ignore', invalid='ignore'):
+            if method == 'rk4':
+                n1, n2, w1, w2 = _rk4_arrays(k, *comps, dt)
+            else:
+                n1, n2, w1, w2 = _symplectic_arrays(k, *comps, dt)
+        q_next = _stack2(n1, n2)
+        qd_next = _stack2(w1, w2)
+        finite = np.isfinite(q_next).all() and np.isfinite(qd_next).all()
+    if not finite:
         raise ValueError(f'the integration step diverged to non-finite values; dt = {dt!r} s is '
                          'too large for some state and torque of the batch')
     return q_next, qd_next
+
+
+#: Batches of (N, 2) with N >= _BLOCK_MIN arms are stepped in blocks of _BLOCK arms with
+#: preallocated work arrays: the ~35 temporaries of a block stay in the CPU cache instead of
+#: streaming N-sized temporaries through memory (the same operations in the same order as
+#: :func:`_rk4_arrays`, so the same numbers).
+_BLOCK = 8192
+_BLOCK_MIN = 1024
+#: Work arrays of :func:`_qdd_into` (their number).
+_QDD_WORK = 7
+
+
+def _rk4_blocked(k: _Constants, qa, va, ta, dt):
+    """:func:`_rk4_arrays` on (N, 2) arrays block by block; ``(q_next, qd_next, finite)``."""
+    n = qa.shape[0]
+    q_next = np.empty((n, 2))
+    qd_next = np.empty((n, 2))
+    size = min(n, _BLOCK)
+    # the 6 input components (contiguous copies: each is read many times); slopes a_i, b_i of
+    # the 4 stages; stage velocities x, y, z; stage positions p; qdd work
+    buffers = np.empty((6 + 8 + 6 + 2 + 1 + _QDD_WORK, size))
+    finite = True
+    for start in range(0, n, size):
+        stop = min(start + size, n)
+        work = buffers[:, :stop - start]
+        rows = slice(start, stop)
+        q1, q2, v1, v2, t1, t2 = work[:6]
+        np.copyto(q1, qa[rows, 0])
+        np.copyto(q2, qa[rows, 1])
+        np.copyto(v1, va[rows, 0])
+        np.copyto(v2, va[rows, 1])
+        np.copyto(t1, ta[rows, 0])
+        np.copyto(t2, ta[rows, 1])
+        _rk4_into(k, q1, q2, v1, v2, t1, t2, dt, q_next[rows, 0], q_next[rows, 1],
+                  qd_next[rows, 0], qd_next[rows, 1], work[6:])
+        if finite:
+            finite = bool(np.isfinite(q_next[rows]).all() and np.isfinite(qd_next[rows]).all())
+    return q_next, qd_next, finite
+
+
+def _rk4_into(k: _Constants, q1, q2, v1, v2, t1, t2, dt, n1, n2, w1, w2, work):
+    """:func:`_rk4_arrays` written into ``n1, n2, w1, w2`` using the rows of ``work``."""
+    a1, a2, a3, a4, b1, b2, b3, b4, x1, x2, y1, y2, z1, z2, p1, p2, t = work[:17]
+    qdd_work = work[17:]
+    mul, add = np.multiply, np.add
+    h2 = 0.5 * dt
+    _qdd_into(k, q1, q2, v1, v2, t1, t2, a1, b1, qdd_work)
+    add(v1, mul(h2, a1, out=x1), out=x1)
+    add(v2, mul(h2, b1, out=x2), out=x2)
+    add(q1, mul(h2, v1, out=p1), out=p1)
+    add(q2, mul(h2, v2, out=p2), out=p2)
+    _qdd_into(k, p1, p2, x1, x2, t1, t2, a2, b2, qdd_work)
+    add(v1, mul(h2, a2, out=y1), out=y1)
+    add(v2, mul(h2, b2, out=y2), out=y2)
+    add(q1, mul(h2, x1, out=p1), out=p1)
+    add(q2, mul(h2, x2, out=p2), out=p2)
+    _qdd_into(k, p1, p2, y1, y2, t1, t2, a3, b3, qdd_work)
+    add(v1, mul(dt, a3, out=z1), out=z1)
+    add(v2, mul(dt, b3, out=z2), out=z2)
+    add(q1, mul(dt, y1, out=p1), out=p1)
+    add(q2, mul(dt, y2, out=p2), out=p2)
+    _qdd_into(k, p1, p2, z1, z2, t1, t2, a4, b4, qdd_work)
+    s = dt / 6.0
+    # q + s (v + 2 (x + y) + z) and v + s (a1 + 2 (a2 + a3) + a4), operand order as there
+    for base, k1, k2, k3, k4, out in ((q1, v1, x1, y1, z1, n1), (q2, v2, x2, y2, z2, n2),
+                                      (v1, a1, a2, a3, a4, w1), (v2, b1, b2, b3, b4, w2)):
+        add(k2, k3, out=t)
+        mul(2.0, t, out=t)
+        add(k1, t, out=t)
+        add(t, k4, out=t)
+        mul(s, t, out=t)
+        add(base, t, out=out)
+
+
+def _qdd_into(k: _Constants, q1, q2, v1, v2, t1, t2, u1, u2, work) -> None:
+    """:func:`_qdd_arrays` written into ``u1, u2`` using the rows of ``work`` (the same
+    operations in the same order; products and sums of two operands commute exactly)."""
+    s1, c1, s2, c2, x, y, z = work
+    mul, add, sub = np.multiply, np.add, np.subtract
+    np.sin(q2, out=s2)
+    np.cos(q2, out=c2)
+    np.sin(q1, out=s1)
+    np.cos(q1, out=c1)
+    # g2 = kg2 (gx (s1 c2 + c1 s2) - gy (c1 c2 - s1 s2))            -> z
+    add(mul(s1, c2, out=x), mul(c1, s2, out=y), out=x)
+    mul(k.gx, x, out=x)
+    sub(mul(c1, c2, out=y), mul(s1, s2, out=z), out=y)
+    mul(k.gy, y, out=y)
+    mul(k.kg2, sub(x, y, out=x), out=z)
+    # r1 = t1 + h v2 (2 v1 + v2) - kg1 (gx s1 - gy c1) - g2 - f1   -> u1 (h = a2 s2)
+    mul(mul(mul(k.a2, s2, out=x), v2, out=x), add(mul(2.0, v1, out=y), v2, out=y), out=x)
+    add(t1, x, out=u1)
+    sub(mul(k.gx, s1, out=x), mul(k.gy, c1, out=y), out=x)
+    sub(u1, mul(k.kg1, x, out=x), out=u1)
+    sub(u1, z, out=u1)
+    sub(u1, _friction_into(k.b1, k.fc1, k.inv_eps, v1, x, y), out=u1)
+    # r2 = t2 - h v1 v1 - g2 - f2                                    -> u2
+    mul(mul(mul(k.a2, s2, out=x), v1, out=x), v1, out=x)
+    sub(t2, x, out=u2)
+    sub(u2, z, out=u2)
+    sub(u2, _friction_into(k.b2, k.fc2, k.inv_eps, v2, x, y), out=u2)
+    # det = d_min + a2sq s2 s2                                       -> s2
+    add(k.d_min, mul(mul(k.a2sq, s2, out=x), s2, out=x), out=s2)
+    # m12 = a3 + a2 c2 -> c1; (a1 + 2 a2 c2) -> c2
+    mul(k.a2, c2, out=c2)
+    add(k.a3, c2, out=c1)
+    add(k.a1, mul(2.0, c2, out=c2), out=c2)
+    # qdd1 = (a3 r1 - m12 r2) / det, qdd2 = ((a1 + 2 a2 c2) r2 - m12 r1) / det
+    sub(mul(k.a3, u1, out=x), mul(c1, u2, out=y), out=x)
+    sub(mul(c2, u2, out=y), mul(c1, u1, out=z), out=y)
+    np.divide(x, s2, out=u1)
+    np.divide(y, s2, out=u2)
+
+
+def _friction_into(b: float, fc: float, inv_eps: float, v, out, work):
+    """``b v (+ fc tanh(v inv_eps))`` into ``out`` (as :func:`_friction_arrays`)."""
+    np.multiply(b, v, out=out)
+    if fc != 0.0:
+        np.multiply(fc, np.tanh(np.multiply(v, inv_eps, out=work), out=work), out=work)
+        np.add(out, work, out=out)
+    return out
 
 
 def _rk4_arrays(k: _Constants, q1, q2, v1, v2, t1, t2, dt):
@@ -996,7 +1246,7 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
     if k is None or k.params is not p or k.singular is not None:
         k = _invertible(p)
     try:
-        kernel = _KERNELS[method]
+        kernel = k.kernels[method]
     except (KeyError, TypeError):
         _check_method(method)
         raise
@@ -1007,7 +1257,7 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
         m1, m2 = k.tau1_max, k.tau2_max
         tau1 = m1 if tau1 > m1 else (-m1 if tau1 < -m1 else tau1)
         tau2 = m2 if tau2 > m2 else (-m2 if tau2 < -m2 else tau2)
-    q1, q2, qd1, qd2 = _guarded(kernel, k, q1, q2, qd1, qd2, tau1, tau2, dt)
+    q1, q2, qd1, qd2 = _guarded(kernel, q1, q2, qd1, qd2, tau1, tau2, dt)
     if not limits:
         return q1, q2, qd1, qd2, False, False
     return _stops_scalar(k, q1, q2, qd1, qd2)

@@ -255,6 +255,10 @@ class DynamicsNode(Node):
         # state over it); its late answer must not advance the loop again, or every command
         # would from then on answer the state before the last one (one period more delay).
         self._skip_late_answer = False
+        # ... but only if the loop was live: the state before the timed-out one was answered by
+        # a command. Otherwise (start-up: the first state goes out before any controller exists;
+        # a dead controller) no late answer is coming, and skipping would stall every cycle.
+        self._advanced_by_command = False
         self._lockstep_timeouts = 0
         self._paused = False
         self._internal_errors = 0
@@ -438,12 +442,13 @@ class DynamicsNode(Node):
         if self._lockstep:
             if self._skip_late_answer:
                 # Held as the torque, but no advance. If it was in fact the answer to the new
-                # state, the lockstep timeout advances one timeout later: self-correcting, never
-                # a permanent shift.
+                # state (the late one was lost), the next timeout advances without arming the
+                # skip again: one timeout lost, never a permanent shift or a stall.
                 self._skip_late_answer = False
             elif self._paused:
                 self._answered = True
             else:
+                self._advanced_by_command = True
                 self._advance()
 
     def _on_lockstep_timeout(self) -> None:
@@ -452,7 +457,8 @@ class DynamicsNode(Node):
         if (self._lockstep and not self._paused
                 and _monotonic() - self._published_wall >= self._lockstep_timeout_s):
             self._lockstep_timeouts += 1
-            self._skip_late_answer = True
+            self._skip_late_answer = self._advanced_by_command
+            self._advanced_by_command = False
             self._advance()
 
     def _on_pace_timer(self) -> None:

@@ -94,9 +94,9 @@ from std_msgs.msg import Float64MultiArray
 
 from arm2r.control import (
     MinimumJerkPath,
-    clamp_effort,
+    _clip,
+    _pd_gravity_floats,
     impedance_torque,
-    pd_gravity_torque,
     wrench_torque,
 )
 from arm2r.model import ArmParams
@@ -284,6 +284,10 @@ class TorqueControllerNode(Node):
         self._stiffness = cfg.cartesian_stiffness
         self._damping = cfg.cartesian_damping
         self._max_effort = cfg.max_effort
+        # Plain floats for the per-cycle path (what the control laws take the pairs as).
+        self._kp_floats = (float(cfg.kp[0]), float(cfg.kp[1]))
+        self._kd_floats = (float(cfg.kd[0]), float(cfg.kd[1]))
+        self._max_effort_floats = (float(cfg.max_effort[0]), float(cfg.max_effort[1]))
         self._gravity_compensation = cfg.gravity_compensation
         self._target_timeout_ns = seconds_to_ns(cfg.target_timeout)
         self._q_limits = ((cfg.arm.q1_min, cfg.arm.q1_max), (cfg.arm.q2_min, cfg.arm.q2_max))
@@ -358,8 +362,10 @@ class TorqueControllerNode(Node):
             self._start_hold(q, t, -1 if restarted else now_ns)
         self._take_due_targets(now_ns)
 
-        tau = self._control_law(q, qd, now_ns, t)
-        tau1, tau2 = clamp_effort(tau, self._max_effort).tolist()
+        tau1, tau2 = self._control_law(q, qd, now_ns, t)
+        max1, max2 = self._max_effort_floats
+        tau1 = _clip(tau1, max1)
+        tau2 = _clip(tau2, max2)
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.internal_errors += 1
             self._diag_errors += 1
@@ -453,17 +459,21 @@ class TorqueControllerNode(Node):
                         f'{self._path.duration:.3f} s)')
 
     def _control_law(self, q: tuple[float, float], qd: tuple[float, float], now_ns: int,
-                     t: float):
+                     t: float) -> tuple[float, float]:
+        """The torque of the mode in force, not yet clamped (plain floats)."""
         p = self._arm
         mode = self._mode
+        kp1, kp2 = self._kp_floats
+        kd1, kd2 = self._kd_floats
         if mode == 'joint':
             path = self._path
             assert path is not None
-            q_ref, qd_ref, qdd_ref = path.sample(t)
-            return pd_gravity_torque(p, q, qd, q_ref, qd_ref, self._kp, self._kd, qdd_ref)
+            (r1, r2), (rd1, rd2), qdd_ref = path._sample_floats(t)
+            return _pd_gravity_floats(p, q[0], q[1], qd[0], qd[1], r1, r2, rd1, rd2, kp1, kp2,
+                                      kd1, kd2, (qdd_ref[0], qdd_ref[1]))
         if mode == 'wrench' and self._wrench is not None:
             if now_ns - self._wrench_ns <= self._target_timeout_ns:
-                return wrench_torque(p, q, self._wrench, self._gravity_compensation)
+                return wrench_torque(p, q, self._wrench, self._gravity_compensation).tolist()
             self.wrench_timeouts += 1
             self.get_logger().warning(
                 f'no wrench on {WRENCH_TOPIC} for {_format_s(now_ns - self._wrench_ns)} '
@@ -472,8 +482,10 @@ class TorqueControllerNode(Node):
             self._start_hold(q, t, now_ns)
         elif mode == 'cartesian' and self._pose is not None:
             return impedance_torque(p, q, qd, self._pose, self._stiffness, self._damping,
-                                    self._gravity_compensation)
-        return pd_gravity_torque(p, q, qd, self._hold_q, (0.0, 0.0), self._kp, self._kd)
+                                    self._gravity_compensation).tolist()
+        h1, h2 = self._hold_q
+        return _pd_gravity_floats(p, q[0], q[1], qd[0], qd[1], h1, h2, 0.0, 0.0, kp1, kp2, kd1,
+                                  kd2, None)
 
     # ----------------------------------------------------------------- targets
 

@@ -433,3 +433,30 @@ def test_every_accepted_target_is_released_once_never_early(events):
     released += s.due(now + 100 * S)
     assert sorted(released) == sorted(accepted)
     assert s.take_expired() == []
+
+
+def test_plain_float_pd_path_gives_the_same_bits_as_pd_gravity_torque():
+    # The controller's per-cycle path (_pd_gravity_floats, MinimumJerkPath._sample_floats) must
+    # publish exactly what pd_gravity_torque on the sampled arrays gives.
+    from arm2r.control import _pd_gravity_floats
+
+    rng = np.random.default_rng(21)
+    p = ArmParams(gravity=(1.5, -9.0), l1=0.9)
+    path = MinimumJerkPath((0.2, -0.4), (1.1, 0.3), max_joint_velocity=0.8, min_duration=0.3,
+                           t0=1.0, v0=(0.5, -0.2), a0=(1.0, 0.0))
+    for t in [0.5, 1.0, path.t_end, path.t_end + 1.0, *rng.uniform(1.0, path.t_end, 40)]:
+        q = tuple(float(v) for v in rng.normal(0.0, 2.0, 2))
+        qd = tuple(float(v) for v in rng.normal(0.0, 3.0, 2))
+        q_ref, qd_ref, qdd_ref = path.sample(t)
+        floats = path._sample_floats(t)
+        assert [list(map(float, f)) for f in floats] == [a.tolist() for a in (q_ref, qd_ref,
+                                                                               qdd_ref)]
+        expected = pd_gravity_torque(p, q, qd, q_ref, qd_ref, (100.0, 50.0), (25.0, 6.0),
+                                     qdd_ref).tolist()
+        got = _pd_gravity_floats(p, *q, *qd, *floats[0], *floats[1], 100.0, 50.0, 25.0, 6.0,
+                                 tuple(floats[2]))
+        assert np.array(got).tobytes() == np.array(expected).tobytes()
+        hold = pd_gravity_torque(p, q, qd, (0.3, 0.9), (0.0, 0.0), (100.0, 50.0),
+                                 (25.0, 6.0)).tolist()
+        got = _pd_gravity_floats(p, *q, *qd, 0.3, 0.9, 0.0, 0.0, 100.0, 50.0, 25.0, 6.0, None)
+        assert np.array(got).tobytes() == np.array(hold).tobytes()

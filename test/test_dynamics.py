@@ -591,3 +591,25 @@ def test_results_too_large_for_a_float_come_back_as_inf_but_steps_refuse():
         dyn.step_scalar(p, 0.1, 0.2, *huge, 0.0, 0.0, 1e-3)
     with pytest.raises(ValueError, match='diverged'):
         dyn.step(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0), 1e-3)
+
+
+@pytest.mark.parametrize('n', [dyn._BLOCK_MIN, dyn._BLOCK + 3])
+def test_blocked_batch_rk4_gives_the_same_bits_as_the_whole_batch_formula(n):
+    # Large (N, 2) batches are stepped block by block with work arrays; the numbers must be
+    # those of _rk4_arrays on the whole batch (the formula step uses for every other shape).
+    rng = np.random.default_rng(n)
+    p = ArmParams(b1=0.1, fc1=0.3, fc2=0.2, gravity=(1.0, -9.0))
+    q = rng.uniform(-4.0, 4.0, (n, 2))
+    qd = rng.normal(0.0, 5.0, (n, 2))
+    tau = rng.normal(0.0, 20.0, (n, 2))
+    k = dyn._constants(p)
+    comps = (q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau[:, 0], tau[:, 1])
+    n1, n2, w1, w2 = dyn._rk4_arrays(k, *comps, 0.002)
+    q_next, qd_next = dyn.step(p, q, qd, tau, 0.002)
+    assert q_next.tobytes() == np.stack((n1, n2), axis=-1).tobytes()
+    assert qd_next.tobytes() == np.stack((w1, w2), axis=-1).tobytes()
+    q_b, qd_b = dyn.step(p, q[0], qd, tau[:1], 0.002)  # broadcast inputs take the same path
+    n1, n2, w1, w2 = dyn._rk4_arrays(k, q[0, 0], q[0, 1], qd[:, 0], qd[:, 1], tau[0, 0],
+                                     tau[0, 1], 0.002)
+    assert q_b.tobytes() == np.stack((n1, n2), axis=-1).tobytes()
+    assert qd_b.tobytes() == np.stack((w1, w2), axis=-1).tobytes()

@@ -513,3 +513,21 @@ def test_second_process_over_dds(executor, ros_context):
             raise
     assert proc.returncode == 0, stderr
     assert 'Traceback' not in stderr
+
+
+def test_lockstep_loop_started_before_its_controller_does_not_stall(executor, ros_context):
+    """The first state goes out before the controller exists; its timeout must not make every
+    later answer count as 'late' (each cycle would then wait for the timeout: a stall)."""
+    from arm2r.torque_controller_node import TorqueControllerNode
+
+    dynamics = DynamicsNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=0.5)])
+    executor.add_node(dynamics)
+    controller = TorqueControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('use_sim_time', value=True)])
+    executor.add_node(controller)
+    # 300 periods: with a stall each one would wait 0.5 s (150 s); the spin budget is 60 s
+    assert spin_until(executor, lambda: dynamics.sim_time_ns >= 3 * 10**9, timeout=60.0)
+    # only the start-up state (and at most a rare scheduling hiccup) timed out
+    assert dynamics._lockstep_timeouts <= 3
+    assert controller.commands_published >= 299
