@@ -669,7 +669,9 @@ def apply_joint_limits(p: ArmParams, q, qd):
     adds energy (merely zeroing the component would, for some velocities, since M12 != 0). An
     inward ``qd_i`` is kept so the joint can leave the stop. Returns ``(q, qd, at_limit)`` with
     ``at_limit`` a bool array ``(2,)`` or ``(..., 2)``, True where the joint sits on a stop.
-    Infinite limits never engage. Units rad, rad/s.
+    Infinite limits never engage. Units rad, rad/s. This is the impact; resting contact (a
+    joint held on its stop by the torque) is handled by :func:`physics_step_scalar`, the
+    simulator's single-configuration step, which locks such a joint for the step.
 
     Example:
         >>> p = ArmParams(q2_min=-1.0, q2_max=1.0)
@@ -1236,6 +1238,14 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
     ``(q1, q2, qd1, qd2, at_limit1, at_limit2)``. This is the step :func:`simulate` repeats for
     one configuration, so a node built on it reproduces :func:`simulate` exactly.
 
+    Resting contact: a joint on its stop whose free acceleration pushes it outward (and whose
+    speed is below one step of that acceleration) is locked for the step, ``qd_i = 0``, and the
+    other joint moves with its own row, ``M_jj qdd_j = tau_j - g_j - f_j(qd_j)`` (the Coriolis
+    terms of that row vanish with ``qd_i = 0``), integrated with the same method. A free step
+    followed by an impact would instead hand the other joint a phantom velocity every step.
+    The batch path of :func:`simulate` (``step`` then :func:`apply_joint_limits`) models
+    impacts only.
+
     Example:
         >>> p = ArmParams(gravity=(0.0, 0.0), q1_max=0.1)
         >>> q1, q2, qd1, qd2, at1, at2 = physics_step_scalar(p, 0, 0, 1.0, 0, 0, 0, 0.5)
@@ -1257,10 +1267,84 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
         m1, m2 = k.tau1_max, k.tau2_max
         tau1 = m1 if tau1 > m1 else (-m1 if tau1 < -m1 else tau1)
         tau2 = m2 if tau2 > m2 else (-m2 if tau2 < -m2 else tau2)
+    if limits:
+        lock1, lock2 = _resting_on_stops(k, q1, q2, qd1, qd2, tau1, tau2, dt)
+        if lock1 and lock2:
+            return q1, q2, 0.0, 0.0, True, True
+        if lock1 or lock2:
+            q1, q2, qd1, qd2 = _locked_step(k, lock1, q1, q2, qd1, qd2, tau1, tau2, dt, method)
+            return _stops_scalar(k, q1, q2, qd1, qd2)
     q1, q2, qd1, qd2 = _guarded(kernel, q1, q2, qd1, qd2, tau1, tau2, dt)
     if not limits:
         return q1, q2, qd1, qd2, False, False
     return _stops_scalar(k, q1, q2, qd1, qd2)
+
+
+def _reduced_acceleration(k: _Constants, joint: int, q1, q2, v, tau) -> float:
+    """qdd of the free ``joint`` while the other one is locked at rest on its stop (rad/s^2).
+
+    With qd_other = 0 the Coriolis terms of the free joint's row vanish (``(C qd)_2 = h qd1^2``,
+    ``(C qd)_1 = -h (2 qd1 + qd2) qd2``), so its row of ``M qdd + C qd + g + f = tau`` with
+    ``qdd_other = 0`` reads ``M_jj qdd_j = tau_j - g_j - f_j(qd_j)``.
+    """
+    g1, g2 = _gravity_scalar(k, q1, q2)
+    if joint == 2:
+        friction = k.b2 * v + (k.fc2 * math.tanh(v * k.inv_eps) if k.fc2 else 0.0)
+        return (tau - g2 - friction) / k.a3
+    friction = k.b1 * v + (k.fc1 * math.tanh(v * k.inv_eps) if k.fc1 else 0.0)
+    return (tau - g1 - friction) / _mass_scalar(k, q2)[0]
+
+
+def _resting_on_stops(k: _Constants, q1, q2, v1, v2, tau1, tau2, dt) -> tuple[bool, bool]:
+    """Which joints rest on a stop (at the limit, pushed outward): they stay locked this step.
+
+    Without this a joint pressed on its stop would get an outward velocity from every free step
+    and have it taken away by the impact, which hands (M12/M_jj) of it to the other joint each
+    step: a phantom velocity the position does not have (reliability BUG-5). "At rest" allows
+    a residual speed below one step of the outward acceleration (``|qd_i| <= dt |qdd_i|``), the
+    chatter two joints pressed on their stops would otherwise trade; zeroing it only removes
+    energy.
+    """
+    lo1, hi1, lo2, hi2 = k.limits
+    d1 = -1.0 if q1 == lo1 else 1.0 if q1 == hi1 else 0.0
+    d2 = -1.0 if q2 == lo2 else 1.0 if q2 == hi2 else 0.0
+    if d1 == 0.0 and d2 == 0.0:
+        return False, False
+    a1, a2 = k.qdd(q1, q2, v1, v2, tau1, tau2)
+    lock1 = d1 * a1 > 0.0 and abs(v1) <= dt * abs(a1)
+    lock2 = d2 * a2 > 0.0 and abs(v2) <= dt * abs(a2)
+    # one locked joint changes the other's acceleration: re-check the other on its own stop
+    if lock1 and not lock2 and d2 != 0.0:
+        r2 = _reduced_acceleration(k, 2, q1, q2, v2, tau2)
+        lock2 = d2 * r2 > 0.0 and abs(v2) <= dt * abs(r2)
+    elif lock2 and not lock1 and d1 != 0.0:
+        r1 = _reduced_acceleration(k, 1, q1, q2, v1, tau1)
+        lock1 = d1 * r1 > 0.0 and abs(v1) <= dt * abs(r1)
+    return lock1, lock2
+
+
+def _locked_step(k: _Constants, lock1: bool, q1, q2, v1, v2, tau1, tau2, dt, method):
+    """One step of the free joint with the other locked at rest (RK4, or symplectic Euler)."""
+    joint = 2 if lock1 else 1
+    q, v, tau = (q2, v2, tau2) if lock1 else (q1, v1, tau1)
+
+    def acc(qj, vj):
+        return _reduced_acceleration(k, joint, q1 if lock1 else qj, qj if lock1 else q2, vj,
+                                     tau)
+
+    if method == 'rk4':
+        a1 = acc(q, v)
+        a2 = acc(q + 0.5 * dt * v, v + 0.5 * dt * a1)
+        a3 = acc(q + 0.5 * dt * (v + 0.5 * dt * a1), v + 0.5 * dt * a2)
+        a4 = acc(q + dt * (v + 0.5 * dt * a2), v + dt * a3)
+        q_new = q + dt * (v + dt / 6.0 * (a1 + a2 + a3))
+        v_new = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    else:
+        v_new = v + dt * acc(q, v)
+        q_new = q + dt * v_new
+    if not math.isfinite(q_new + v_new):
+        raise ValueError(f'the state diverged in a step of dt = {dt!r} s on a stop')
+    return (q1, q_new, 0.0, v_new) if lock1 else (q_new, q2, v_new, 0.0)
 
 
 TorqueInput = Callable[[float, np.ndarray, np.ndarray], object]
@@ -1271,7 +1355,9 @@ def simulate(p: ArmParams, q0, qd0, tau, dt: float, n_steps: int, method: str = 
     """Reference trajectory: ``n_steps`` physics steps of ``dt`` from ``(q0, qd0)``.
 
     Each step is ``saturate_effort`` (if ``saturate``), :func:`step` with ``method``, then
-    ``apply_joint_limits`` (if ``limits``) -- exactly the dynamics node's physics step.
+    ``apply_joint_limits`` (if ``limits``); one configuration runs
+    :func:`physics_step_scalar` (exactly the dynamics node's physics step, which also keeps a
+    joint resting on its stop locked), a batch the vectorised composition (impacts only).
     ``tau`` is a constant torque (shape ``(2,)`` or broadcastable to the batch) or a callable
     ``tau(t, q, qd)`` evaluated at the start of every step (``t = i dt``). Returns
     ``(q_traj, qd_traj)`` of shape ``(n_steps + 1, 2)`` (or ``(n_steps + 1, ..., 2)`` for a

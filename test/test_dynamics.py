@@ -438,16 +438,36 @@ def test_simulate_is_the_composition_saturate_step_limits():
     p = FREE.with_changes(tau1_max=3.0, q2_min=-0.2, q2_max=0.2, b1=0.1)
     tau = (10.0, -4.0)
     for method in dyn.METHODS:
-        q_traj, qd_traj = dyn.simulate(p, (0.1, 0.0), (0.0, 0.0), tau, 2e-3, 300, method)
-        assert q_traj.shape == (301, 2) and q_traj[0].tolist() == [0.1, 0.0]
+        # the batch path is exactly the composition (impacts only, no resting contact)
+        q_traj, qd_traj = dyn.simulate(p, [(0.1, 0.0)], [(0.0, 0.0)], tau, 2e-3, 300, method)
+        assert q_traj.shape == (301, 1, 2) and q_traj[0, 0].tolist() == [0.1, 0.0]
         q, qd = np.array([0.1, 0.0]), np.zeros(2)
         for i in range(300):
             t = dyn.saturate_effort(p, tau)
             q, qd = dyn.step(p, q, qd, t, 2e-3, method)
             q, qd, _ = dyn.apply_joint_limits(p, q, qd)
-            assert_close(q_traj[i + 1], q, atol=1e-12)
-            assert_close(qd_traj[i + 1], qd, atol=1e-11)
-        assert q_traj[:, 1].min() == -0.2  # the stop was hit and held
+            assert_close(q_traj[i + 1, 0], q, atol=1e-12)
+            assert_close(qd_traj[i + 1, 0], qd, atol=1e-11)
+        assert q_traj[:, 0, 1].min() == -0.2  # the stop was hit and held
+        # the single-configuration path (the simulator's) also holds the stop
+        q_one, _ = dyn.simulate(p, (0.1, 0.0), (0.0, 0.0), tau, 2e-3, 300, method)
+        assert q_one[:, 1].min() == -0.2 and q_one[-1, 1] == -0.2
+
+
+@pytest.mark.parametrize('method', dyn.METHODS)
+def test_a_joint_pressed_on_its_stop_rests_and_the_other_velocity_is_its_own(method):
+    # joint 1 pressed on q1_max by a steady torque, link 2 swinging under gravity: joint 1 must
+    # publish exactly zero velocity and joint 2's velocity must be the derivative of its
+    # position (before the fix an impact each step handed joint 2 a phantom velocity)
+    p = ArmParams(q1_max=1.0, b1=0.5, b2=0.5)
+    dt = 1e-3
+    q, qd = dyn.simulate(p, (1.0, -0.5), (0.0, 0.0), (40.0, 0.0), dt, 1500, method)
+    assert (q[:, 0] == 1.0).all() and (qd[:, 0] == 0.0).all()
+    finite_difference = np.diff(q[:, 1]) / dt
+    # symplectic Euler moves with the new velocity (q+ = q + dt qd+); RK4 ~ with the mean one
+    step_velocity = qd[1:, 1] if method == 'symplectic_euler' else 0.5 * (qd[1:, 1] + qd[:-1, 1])
+    assert np.abs(finite_difference - step_velocity).max() < 1e-3
+    assert np.abs(qd[:, 1]).max() > 0.1  # link 2 does move
 
 
 def test_simulate_with_a_torque_callable_and_a_batch():

@@ -394,12 +394,23 @@ def test_mode_and_rate_changes_at_runtime(executor, ros_context):
     assert all(b - a == 2 * 10**7 for a, b in itertools.pairwise(stamps))
 
 
-def test_diverging_physics_publishes_nothing_and_pauses(executor, ros_context):
-    # Absurd parameters on purpose: mm-sized links, MN m torques, dt = 0.1 s.
-    tiny = {'l1': 1e-3, 'l2': 1e-3, 'm1': 1e-3, 'm2': 1e-3, 'tau1_max': 1e6, 'tau2_max': 1e6,
-            'q1_min': -100.0, 'q1_max': 100.0, 'q2_min': -100.0, 'q2_max': 100.0}
-    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0, dt=0.1,
-                        publish_rate=10.0, **tiny)
+def test_diverging_physics_publishes_nothing_and_pauses(executor, ros_context, monkeypatch):
+    # The hard stops and the rest lock keep even absurd models finite now, so the divergence is
+    # injected: the core kernel raises (as it does for a non-finite state) from its 15th call.
+    from arm2r import dynamics as core
+
+    real_step = core.physics_step_scalar
+    calls = []
+
+    def diverging_step(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 15:
+            raise ValueError('the state diverged (injected by the test)')
+        return real_step(*args, **kwargs)
+
+    monkeypatch.setattr(core, 'physics_step_scalar', diverging_step)
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0, dt=0.01,
+                        publish_rate=10.0)
     assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
     probe.send((1e6, -1e6))
     spin_until(executor, lambda: False, timeout=0.1)
