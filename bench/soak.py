@@ -27,8 +27,9 @@ failed (a non-finite value, a rejection count that does not match, an internal e
 exception).
 
 Usage: .venv/bin/python bench/soak.py [--sim-seconds 3600] [--window 300] [--seed 1]
-       [--executor single|events] [--out out/soak.json]
-(``single`` is what the executables ship with: arm2r.ros_common.make_executor.)
+       [--executor shipped|single|events] [--out out/soak.json]
+(``shipped``, the default, is what the executables spin: arm2r.ros_common.make_executor(),
+EventsExecutor unless $ARM2R_EXECUTOR says otherwise.)
 """
 
 from __future__ import annotations
@@ -345,11 +346,8 @@ def build(context, executor_kind: str, seed: int):
                 exp['kinematics'] += 1
 
     driver = Driver()
-    if executor_kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor(context=context)
-    else:
-        executor = make_executor(context)
+    # 'shipped': what the executables spin (make_executor's default, $ARM2R_EXECUTOR)
+    executor = make_executor(context, None if executor_kind == 'shipped' else executor_kind)
     for node in (dynamics, kinematics, controller, driver):
         executor.add_node(node)
     return executor, (dynamics, kinematics, controller), driver
@@ -367,11 +365,13 @@ def run(args) -> int:
     nodes: tuple = ()
     driver = None
     rss_start = rss_kib()
+    executor_name = '?'
     start_ns = sim_end_ns = 0
     wall_start = time.monotonic()
     loop_wall = 0.0
     try:
         executor, nodes, driver = build(context, args.executor, args.seed)
+        executor_name = type(executor).__name__
         dynamics, kinematics, controller = nodes
         # Warm-up: discovery matched and the loop running.
         deadline = time.monotonic() + 30.0
@@ -386,8 +386,9 @@ def run(args) -> int:
         mark_wall, mark_ns = time.monotonic(), start_ns
         loop_start = time.monotonic()
         next_window = start_ns + window_ns
-        print(f'soak: {args.sim_seconds:.0f} s of sim time in lockstep, {args.executor} executor, '
-              f'seed {args.seed}; RSS at start {rss_start / 1024:.1f} MiB', flush=True)
+        print(f'soak: {args.sim_seconds:.0f} s of sim time in lockstep, {executor_name} '
+              f'({args.executor}), seed {args.seed}; RSS at start {rss_start / 1024:.1f} MiB',
+              flush=True)
         while dynamics.sim_time_ns < end_ns:
             executor.spin_once(timeout_sec=0.1)
             t = dynamics.sim_time_ns
@@ -466,7 +467,7 @@ def run(args) -> int:
             'sim_seconds': sim_done,
             'wall_seconds_loop': loop_wall,
             'wall_seconds_total': wall_total,
-            'executor': args.executor,
+            'executor': f'{executor_name} ({args.executor})',
             'seed': args.seed,
             'cycles': (sim_end_ns - start_ns) // PERIOD_NS,
             'cycles_per_wall_s': sim_done * 100 / loop_wall if loop_wall > 0 else None,
@@ -495,9 +496,9 @@ def run(args) -> int:
             'watchdog_trips': diag['dynamics'].get('watchdog_trips'),
             'sim_commands': commands,
             'sim_periods': periods,
-            # Periods integrated with no command (lockstep timeouts, plus the start): each one
-            # after the start shifts the loop by a period for good (BUG-4).
             'periods_without_command': periods - commands,
+            # Answers later than lockstep_timeout (wall): the period was integrated without them.
+            'lockstep_timeouts': diag['dynamics'].get('lockstep_timeouts'),
             'non_finite': driver.non_finite,
             'machine': {'python': sys.version.split()[0], 'platform': platform.platform(),
                         'cpus': os.cpu_count()},
@@ -525,7 +526,7 @@ def print_table(r: dict[str, Any]) -> None:
     rows = [
         ('simulated time', f'{r["sim_seconds"]:.0f} s ({r["cycles"]} lockstep cycles)'),
         ('wall time', f'{r["wall_seconds_loop"]:.0f} s loop, {r["wall_seconds_total"]:.0f} s '
-                      f'total ({r["executor"]} executor)'),
+                      f'total ({r["executor"]})'),
         ('speed', f'{r["cycles_per_wall_s"]:.0f} cycles/s = '
                   f'{r["cycles_per_wall_s"] / 100:.1f}x real time'),
         ('rate per 5 min window', f'median {r["rate_median"]:.0f} cycles/s, min '
@@ -550,8 +551,8 @@ def print_table(r: dict[str, Any]) -> None:
             **{k: (f'{v:.2g}' if isinstance(v, float) else v)
                for k, v in r['ik_tracking_error_m'].items()})),
         ('watchdog trips', str(r['watchdog_trips'])),
-        ('sim commands / periods', f'{r["sim_commands"]} / {r["sim_periods"]} '
-                                   f'({r["periods_without_command"]} periods without a command)'),
+        ('sim commands / periods', f'{r["sim_commands"]} / {r["sim_periods"]}; lockstep '
+                                   f'timeouts (late answers) {r["lockstep_timeouts"]}'),
     ]
     width = max(len(k) for k, _ in rows)
     print('\n' + '-' * 100)
@@ -565,7 +566,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--sim-seconds', type=float, default=3600.0)
     parser.add_argument('--window', type=float, default=300.0, help='sim seconds per window')
     parser.add_argument('--seed', type=int, default=1)
-    parser.add_argument('--executor', choices=('single', 'events'), default='single')
+    parser.add_argument('--executor', choices=('shipped', 'single', 'events'), default='shipped',
+                        help='shipped: arm2r.ros_common.make_executor() as the executables')
     parser.add_argument('--out', default=os.path.join(ROOT, 'out', 'soak.json'))
     args = parser.parse_args(argv)
     with private_domain() as env:

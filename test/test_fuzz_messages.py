@@ -1004,7 +1004,8 @@ def test_overflowing_joint_angles_do_not_crash_the_nodes(executor, ros_context, 
         wait(executor, lambda b=before: handled() + node.diagnostics.rejected_total == b + 1,
              lambda q=q: f'joint state {q} neither answered, nor counted, nor rejected')
         if k in (0, len(cases) - 1):  # an ordinary state, before and after: answered as usual
-            assert monitor.count(output[1]) == outputs + 1
+            wait(executor, lambda n=outputs: monitor.count(output[1]) == n + 1,
+                 lambda: 'an ordinary joint state got no answer')
     assert monitor.non_finite == []
 
 
