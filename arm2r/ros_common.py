@@ -297,6 +297,11 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except Exception:
+            # A signal that lands while a callback publishes shuts the context down under it
+            # (the publish then raises): that is a normal, quiet exit too.
+            if rclpy.ok():
+                raise
         return 0
     finally:
         for node in nodes:

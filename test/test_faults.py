@@ -529,3 +529,34 @@ def test_a_lost_answer_in_lockstep_costs_one_timeout_not_every_cycle(executor, r
          '100 cycles after the lost answer within 15 s (each one waiting for the 0.5 s '
          'lockstep timeout would take 50 s)')
     assert states == sorted(set(states))
+
+
+def test_a_signal_while_a_callback_publishes_is_a_quiet_exit_0(tmp_path):
+    """SIGINT/SIGTERM shut rclpy's context down at any moment, also in the middle of a callback
+    that is about to publish (a free-running simulator is inside one most of the time): the
+    publish then raises RCLError ("publisher's context is invalid"). run_node must treat that as
+    the normal end: exit 0, no traceback (BUG-6b: 2 of 30 signalled dynamics_node processes at
+    real_time_factor 10 exited 1 with that traceback). Reproduced deterministically here: the
+    callback shuts the context down itself, then publishes, as the signal handler would."""
+    script = tmp_path / 'node.py'
+    script.write_text(
+        'import sys\n'
+        'import rclpy\n'
+        'from rclpy.node import Node\n'
+        'from std_msgs.msg import Float64MultiArray\n'
+        'from arm2r.ros_common import run_node\n'
+        'class Busy(Node):\n'
+        '    def __init__(self):\n'
+        "        super().__init__('busy')\n"
+        "        self.pub = self.create_publisher(Float64MultiArray, 'x', 10)\n"
+        '        self.create_timer(0.01, self.tick)\n'
+        '    def tick(self):\n'
+        '        rclpy.shutdown()  # what the SIGINT handler does, between two lines of code\n'
+        '        self.pub.publish(Float64MultiArray(data=[1.0]))\n'
+        'sys.exit(run_node(Busy, sys.argv))\n')
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get('PYTHONPATH')])]))
+    result = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True,
+                            text=True, timeout=60, env=env)
+    assert 'Traceback' not in result.stderr, result.stderr[-2000:]
+    assert result.returncode == 0
