@@ -489,11 +489,6 @@ class DynamicsNode(Node):
         if self._timed_out:
             self._timed_out = False
         self._resets += 1
-        # In a live lockstep loop the state before this one is still being answered: skip that
-        # answer, as after a timeout (not when the loop is idle: no answer is coming then).
-        self._skip_late_answer = (self._lockstep and not self._answered
-                                  and self._advanced_by_command)
-        self._advanced_by_command = False
         self._publish(0.0, 0.0)
         response.success = True
         response.message = (
