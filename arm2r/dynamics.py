@@ -37,7 +37,7 @@ from collections.abc import Callable
 import numpy as np
 
 from arm2r.kinematics import _F64, _batch, _pair, _trig_arrays
-from arm2r.model import ArmParams
+from arm2r.model import ArmParams, DerivedConstants
 
 __all__ = [
     'METHODS', 'apply_joint_limits', 'coriolis_matrix', 'forward_dynamics',
@@ -108,21 +108,9 @@ class _Constants:
                 f'link 2 rotational inertia (I1={p.I1}, I2={p.I2}, r1={r1}, r2={r2})')
 
 
-_CACHE: dict[int, _Constants] = {}
-
-
-def _constants(p: ArmParams) -> _Constants:
-    # By identity, as in arm2r.kinematics: hashing ArmParams costs ~0.5 us per call.
-    k = _CACHE.get(id(p))
-    if k is not None and k.params is p:
-        return k
-    if not isinstance(p, ArmParams):
-        raise TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
-    if len(_CACHE) >= 64:
-        _CACHE.clear()
-    k = _Constants(p)
-    _CACHE[id(p)] = k
-    return k
+#: per-ArmParams constants (see arm2r.model.DerivedConstants); hot paths read _CACHE directly
+_constants = DerivedConstants(_Constants)
+_CACHE: dict[int, _Constants] = _constants.entries
 
 
 def _invertible(p: ArmParams) -> _Constants:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arm2r.model import ArmParams
+from arm2r.model import ArmParams, DerivedConstants
 
 __all__ = [
     'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
@@ -141,23 +141,9 @@ class _Constants:
         self.r2_lo = self.r2_min if self.r2_min > 0.0 else 5e-324
 
 
-_CACHE: dict[int, _Constants] = {}
-
-
-def _constants(p: ArmParams) -> _Constants:
-    # Keyed by id(p): hashing the 20-field dataclass costs ~0.5 us per call, a dict lookup by id
-    # ~0.05 us. The entry holds a reference to p, so the id cannot be reused while cached; the
-    # identity check guards against a stale entry anyway.
-    k = _CACHE.get(id(p))
-    if k is not None and k.params is p:
-        return k
-    if not isinstance(p, ArmParams):
-        raise TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
-    if len(_CACHE) >= 64:
-        _CACHE.clear()
-    k = _Constants(p)
-    _CACHE[id(p)] = k
-    return k
+#: per-ArmParams constants (see arm2r.model.DerivedConstants); hot paths read _CACHE directly
+_constants = DerivedConstants(_Constants)
+_CACHE: dict[int, _Constants] = _constants.entries
 
 
 # --------------------------------------------------------------------------- input parsing
