@@ -229,7 +229,9 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
     assert all(all_finite(s) for s in observer.states)
     stamps = [s[0] for s in observer.states]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-    assert restarted.stop() == 0 and sim.stop() == 0
+    for process in (restarted, sim):
+        code = process.stop()
+        assert code == 0, f'exit code {code} on SIGINT; its output:\n' + process.output()[-3000:]
     for p in (sim, restarted):
         assert 'Traceback' not in p.output(), p.output()[-3000:]
 
@@ -286,7 +288,9 @@ def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
 
     wait(executor, held, 20.0, 'the arm held by the controller')
     assert all(all(math.isfinite(v) for v in c) for c in observer.commands)
-    assert controller.stop() == 0 and new_sim.stop() == 0
+    for process in (controller, new_sim):
+        code = process.stop()
+        assert code == 0, f'exit code {code} on SIGINT; its output:\n' + process.output()[-3000:]
     for p in (controller, new_sim):
         assert 'Traceback' not in p.output(), p.output()[-3000:]
 
@@ -340,7 +344,9 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     assert log.count('not commanding until joint states resume') == pauses
     assert log.count('joint states resumed') == pauses
     assert all(all_finite(s) for s in observer.states)
-    assert controller.stop() == 0 and sim.stop() == 0
+    for process in (controller, sim):
+        code = process.stop()
+        assert code == 0, f'exit code {code} on SIGINT; its output:\n' + process.output()[-3000:]
     for p in (controller, sim):
         assert 'Traceback' not in p.output(), p.output()[-3000:]
 
