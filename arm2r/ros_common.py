@@ -19,6 +19,7 @@ import argparse
 import collections
 import re
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
@@ -263,6 +264,20 @@ def make_executor(context=None, kind: str | None = None):
     return SingleThreadedExecutor(context=context)
 
 
+#: How long an exception out of spin may precede the context's shutdown and still count as one.
+SHUTDOWN_GRACE_S = 2.0
+
+
+def _shuts_down_within(timeout_s: float) -> bool:
+    """True when the default context is, or within ``timeout_s`` becomes, shut down."""
+    deadline = time.monotonic() + timeout_s
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -> int:
     """Init rclpy, build the node(s), spin until SIGINT/shutdown; return the exit code.
 
@@ -299,8 +314,12 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
             pass
         except Exception:
             # A signal that lands while a callback publishes shuts the context down under it
-            # (the publish then raises): that is a normal, quiet exit too.
-            if rclpy.ok():
+            # (the publish then raises): that is a normal, quiet exit too. rclpy shuts the
+            # context down from its deferred signal-handler thread, so the exception can come
+            # before rclpy.ok() turns False: a RuntimeError 'Unable to convert call argument'
+            # out of EventsExecutor.spin_once on SIGINT (rclpy 7.1.6, seen in CI). Give the
+            # shutdown a moment to show before calling the exception a crash.
+            if not _shuts_down_within(SHUTDOWN_GRACE_S):
                 raise
         return 0
     finally:

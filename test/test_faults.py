@@ -566,3 +566,47 @@ def test_a_signal_while_a_callback_publishes_is_a_quiet_exit_0(tmp_path):
                             text=True, timeout=60, env=env)
     assert 'Traceback' not in result.stderr, result.stderr[-2000:]
     assert result.returncode == 0
+
+
+def _run_script(tmp_path, body: str) -> subprocess.CompletedProcess:
+    script = tmp_path / 'node.py'
+    script.write_text(body)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get('PYTHONPATH')])]))
+    return subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True,
+                          text=True, timeout=60, env=env)
+
+
+_RAISING_NODE = (
+    'import sys, threading\n'
+    'import rclpy\n'
+    'from rclpy.node import Node\n'
+    'from arm2r.ros_common import run_node\n'
+    'class Raising(Node):\n'
+    '    def __init__(self):\n'
+    "        super().__init__('raising')\n"
+    '        self.create_timer(0.01, self.tick)\n'
+    '    def tick(self):\n'
+    '{before}'
+    "        raise RuntimeError('Unable to convert call argument 0 to Python object')\n"
+    'sys.exit(run_node(Raising, sys.argv))\n')
+
+
+def test_an_exception_just_before_a_deferred_shutdown_is_a_quiet_exit_0(tmp_path):
+    """rclpy shuts the context down from its signal-handler thread, a moment after the signal:
+    an exception the signal causes inside spin_once can come while rclpy.ok() is still True
+    (CI, rclpy 7.1.6: a torque_controller_node exited 1 on SIGINT with RuntimeError 'Unable to
+    convert call argument' out of EventsExecutor.spin_once). Reproduced here: the callback
+    starts a shutdown 0.2 s away, then raises."""
+    result = _run_script(tmp_path, _RAISING_NODE.format(
+        before='        threading.Timer(0.2, rclpy.shutdown).start()\n'))
+    assert 'Traceback' not in result.stderr, result.stderr[-2000:]
+    assert result.returncode == 0
+
+
+def test_an_exception_with_no_shutdown_is_still_a_crash(tmp_path):
+    """The grace for a shutdown must not hide real errors: the same exception with no shutdown
+    coming is reported with its traceback and a non-zero exit."""
+    result = _run_script(tmp_path, _RAISING_NODE.format(before=''))
+    assert 'Unable to convert call argument' in result.stderr, result.stderr[-2000:]
+    assert result.returncode != 0
