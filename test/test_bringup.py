@@ -245,16 +245,23 @@ def test_bringup_process_driven_from_another_process(executor, ros_context):
         _move_and_measure(executor, operator, TARGET)
 
         reset = operator.create_client(Trigger, '/dynamics/reset')
-        assert _call(executor, reset, Trigger.Request()).success
+        seen = len(operator.states)
         before = operator.sim_now()
+        assert _call(executor, reset, Trigger.Request()).success
 
-        def back_at_start():
-            if operator.sim_now() <= before:
-                return False
-            q = dict(zip(operator.states[-1].name, operator.states[-1].position, strict=True))
-            return math.dist((q['joint1'], q['joint2']), Q0) < 0.05
+        # The reset publishes the initial state itself (the controller, still holding TARGET,
+        # moves the arm away again within a few periods): look for it among every state since.
+        def reset_state_seen():
+            for state in operator.states[seen:]:
+                q = dict(zip(state.name, state.position, strict=True))
+                qd = dict(zip(state.name, state.velocity, strict=True))
+                if (stamp_to_ns(state.header.stamp) > before
+                        and math.dist((q['joint1'], q['joint2']), Q0) < 1e-12
+                        and (qd['joint1'], qd['joint2']) == (0.0, 0.0)):
+                    return True
+            return False
 
-        _wait(executor, back_at_start, 10.0, 'the reset state')
+        _wait(executor, reset_state_seen, 10.0, 'the reset state')
         assert operator.clock == sorted(operator.clock)  # reset never turns time back
 
         set_params = operator.create_client(SetParameters, '/kinematics/set_parameters')
