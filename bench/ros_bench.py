@@ -3,17 +3,29 @@
 bench/run.py starts each case in a fresh process with its own ROS_DOMAIN_ID (so no run sees
 another) and reads the JSON line the case prints last. Cases:
 
-* ``pingpong-1proc`` / ``pingpong-2proc``: the bare rclpy two-hop loop with the message types
-  of the arm loop: a "sim" node publishes JointState on ``joint_states``; a "controller" node
-  answers each with a Float64MultiArray on ``effort_controller/commands``; the sim publishes the
-  next JointState from that callback (a 50 ms restart timer, reset on each publish, covers a
-  lost message as DynamicsNode's lockstep timeout does). Cycles/s. 2proc: controller in a child.
+* ``pingpong-1proc`` / ``pingpong-2proc`` / ``pingpong-3proc``: the bare rclpy two-hop loop
+  with the message types of the arm loop: a "sim" node publishes JointState on
+  ``joint_states``; a "controller" node answers each with a Float64MultiArray on
+  ``effort_controller/commands``; the sim publishes the next JointState from that callback (a
+  50 ms restart timer, reset on each publish, covers a lost message as DynamicsNode's lockstep
+  timeout does). Cycles/s and loop period percentiles. 2proc: controller in a child. 3proc:
+  controller in a child and a bare "fk" node in another child that answers each JointState
+  with one PoseStamped on ``~/end_effector_pose`` (stamp copied, no computation), the message
+  KinematicsNode publishes per joint state (it also publishes a TwistStamped per state and
+  ~/markers at <= 30 Hz, which the bare node does not): the anchor of ``lockstep-3proc``.
 * ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
   and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
 * ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false (it then
   has no /clock subscription: one message delivery less per cycle), to show that cost.
 * ``lockstep-2proc``: the same two nodes, each in its own child process; cycles/s from
   DynamicsNode's /diagnostics (publish_periods over the receive times of two reports).
+* ``lockstep-3proc``: the three bringup nodes (DynamicsNode in lockstep as above,
+  KinematicsNode, TorqueControllerNode; use_sim_time true for the last two, as
+  arm2r.bringup builds them), each in its own child process; cycles/s from /diagnostics as
+  for 2proc. The kinematics node is not on the loop's path (nothing waits for it) but it
+  shares the 2 cores and the joint_states delivery; its /diagnostics ``joint_states_processed``
+  over the same window is returned as ``kinematics_rate`` (it keeps up if that equals
+  ``rate``).
 * ``realtime-1khz``: DynamicsNode free-running (publish_rate 1000, real_time_factor 1) and
   TorqueControllerNode in one child process; this process records the wall receive time of each
   joint_states: achieved rate, p50/p99/max period.
@@ -27,6 +39,17 @@ another) and reads the JSON line the case prints last. Cases:
   bag as fast as it can vs a bare publish loop of the same bytes (first to last publish, best
   of 3); BagRecorder vs a bare raw subscriber under the same flood (best of 2). run.py uses
   ``bag-record`` only when bench/bench_bag.py is absent.
+
+Loop period (the ping-pong and lockstep cases: ``p50_s``, ``p99_s``, ``max_s``): the wall time
+between consecutive joint_states publications, one closed-loop cycle each, over the same window
+as the rate. Measured at the source in every case, the same way: :func:`publish_times` wraps
+the publish method of the sim's joint_states publisher (DynamicsNode's or BareSim's) to append
+``time.perf_counter()`` before each call (~0.2 us per cycle; the node's code, its messages and
+the node graph are unchanged). For a node in a child process the child does this and prints
+the times when it stops (perf_counter is CLOCK_MONOTONIC, one clock for all processes), and
+the case keeps those inside its window. Not a probe subscriber in another process: that would
+add one delivery per cycle to the loop it measures, and its own scheduling delays (a third or
+fourth process on 2 cores) to the periods, and the anchors would need the same probe.
 
 Executors: ``single`` (rclpy SingleThreadedExecutor) or ``events``
 (rclpy.experimental.EventsExecutor), used by every process of the case (the probe/client side
@@ -169,6 +192,28 @@ class BareController(Node):
         self._pub.publish(self._cmd)
 
 
+class BareFK(Node):
+    """Answers each JointState with one PoseStamped on ``~/end_effector_pose`` (stamp copied,
+    no kinematics): the message KinematicsNode publishes per joint state."""
+
+    def __init__(self, context: Context) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+
+        super().__init__('bare_fk', context=context)
+        self._pose = PoseStamped()
+        self._pose.header.frame_id = 'base_link'
+        self._pose.pose.orientation.w = 1.0
+        self._pub = self.create_publisher(PoseStamped, '~/end_effector_pose', RELIABLE10)
+        self.create_subscription(JointState, 'joint_states', self._on_state, RELIABLE10)
+
+    def _on_state(self, msg) -> None:
+        if len(msg.position) != 2:
+            return
+        self._pose.header.stamp = msg.header.stamp
+        self._pub.publish(self._pose)
+
+
 class BareIK(Node):
     """Answers the first JointState after a PoseStamped request with a JointState."""
 
@@ -221,10 +266,50 @@ LOCKSTEP = {'lockstep': True, 'publish_rate': 1000.0}
 REALTIME = {'lockstep': False, 'publish_rate': 1000.0, 'real_time_factor': 1.0}
 
 
+# --------------------------------------------------------------------------- loop period
+
+def publish_times(node: Node, topic: str = 'joint_states') -> list[float]:
+    """Record ``time.perf_counter()`` at each publish of ``node`` on ``topic``.
+
+    Wraps that publisher's ``publish`` (an instance attribute shadowing the method): one
+    clock read and one list append before each call, nothing else changes.
+    """
+    pubs = [p for p in node.publishers if p.topic_name.rsplit('/', 1)[-1] == topic]
+    if len(pubs) != 1:
+        raise RuntimeError(f'{node.get_name()}: {len(pubs)} publishers on {topic!r}, want 1')
+    (pub,) = pubs
+    times: list[float] = []
+    publish = pub.publish
+    append = times.append
+    clock = time.perf_counter
+
+    def timed(msg) -> None:
+        append(clock())
+        publish(msg)
+    pub.publish = timed
+    return times
+
+
+def period_stats(times: list[float], t0: float, t1: float) -> dict[str, float]:
+    """p50/p99/max of the intervals between consecutive ``times`` inside [t0, t1]."""
+    inside = [t for t in times if t0 <= t <= t1]
+    periods = sorted(b - a for a, b in zip(inside[:-1], inside[1:], strict=True))
+    if len(periods) < 10:
+        raise RuntimeError(f'only {len(inside)} joint_states publications in the window')
+    return {'p50_s': timing.percentile(periods, 0.50), 'p99_s': timing.percentile(periods, 0.99),
+            'max_s': periods[-1], 'periods': len(periods)}
+
+
 # --------------------------------------------------------------------------- children
 
-def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]]) -> int:
-    """Child process: build the named nodes, spin until SIGTERM, print 'ready' once built."""
+def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]],
+          timed: list[str] | None = None) -> int:
+    """Child process: build the named nodes, spin until SIGTERM, print 'ready' once built.
+
+    ``timed``: names of nodes (among ``names``) whose joint_states publish times are recorded
+    (:func:`publish_times`) and printed on exit as one JSON line
+    ``{"publish_times": {name: [perf_counter, ...]}}``.
+    """
     context = Context()
     rclpy.init(context=context)
     stop = threading.Event()
@@ -236,15 +321,21 @@ def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]]) -> 
             nodes.append(BareController(context))
         elif name == 'bare-ik':
             nodes.append(BareIK(context))
+        elif name == 'bare-fk':
+            nodes.append(BareFK(context))
         elif name.startswith('flood-'):
             nodes.append(Flood(context, int(name.split('-', 1)[1])))
         elif name == 'raw-counter':
             nodes.append(RawCounter(context))
         else:
             nodes.append(arm2r_node(name, context, overrides.get(name, {})))
+    times = {name: publish_times(node) for name, node in zip(names, nodes, strict=True)
+             if name in (timed or ())}
     spinner = Spinner(kind, nodes, context)
     print('ready', flush=True)
     spinner.spin_until(stop.is_set, timeout=3600.0)
+    if times:
+        print(json.dumps({'publish_times': times}), flush=True)
     spinner.stop()
     rclpy.try_shutdown(context=context)
     return 0
@@ -257,9 +348,11 @@ class Children:
         self.procs: list[subprocess.Popen] = []
 
     def start(self, kind: str, names: list[str],
-              overrides: dict[str, dict[str, Any]] | None = None) -> None:
+              overrides: dict[str, dict[str, Any]] | None = None,
+              timed: list[str] | None = None) -> None:
         cmd = [sys.executable, os.path.abspath(__file__), 'serve', '--executor', kind,
-               '--nodes', ','.join(names), '--overrides', json.dumps(overrides or {})]
+               '--nodes', ','.join(names), '--overrides', json.dumps(overrides or {}),
+               '--timed', ','.join(timed or ())]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
         self.procs.append(proc)
         line = proc.stdout.readline()
@@ -267,19 +360,29 @@ class Children:
             proc.wait(timeout=5)
             raise RuntimeError(f'child {names} failed to start (exit code {proc.returncode})')
 
+    def stop(self) -> dict[str, list[float]]:
+        """End every child (SIGTERM) and return the publish times they printed, by node."""
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        times: dict[str, list[float]] = {}
+        for proc in self.procs:
+            try:
+                out, _ = proc.communicate(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+            for line in (out or '').splitlines():
+                if line.startswith('{'):
+                    times.update(json.loads(line).get('publish_times', {}))
+        self.procs = []
+        return times
+
     def __enter__(self) -> Children:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        self.stop()
 
 
 # --------------------------------------------------------------------------- cases
@@ -288,9 +391,11 @@ class Children:
 START_TIMEOUT_S = 5.0
 
 
-def rate_of(spinner: Spinner, counter, warmup: float, duration: float) -> dict[str, float]:
+def rate_of(spinner: Spinner, counter, warmup: float, duration: float,
+            times: list[float] | None = None) -> dict[str, float]:
     """Cycles/s of a monotonic counter over ``duration``, from ``warmup`` s after its first
-    count (wall seconds)."""
+    count (wall seconds); with ``times`` (:func:`publish_times`), the loop period percentiles
+    over the same window too."""
     if not spinner.spin_until(lambda: counter() > 0, START_TIMEOUT_S):
         raise RuntimeError(f'the loop did not start within {START_TIMEOUT_S} s')
     spinner.spin_for(warmup)
@@ -298,21 +403,29 @@ def rate_of(spinner: Spinner, counter, warmup: float, duration: float) -> dict[s
     spinner.spin_for(duration)
     c1, t1 = counter(), time.perf_counter()
     rate = (c1 - c0) / (t1 - t0)
-    return {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'), 'cycles': c1 - c0}
+    result = {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'),
+              'cycles': c1 - c0}
+    if times is not None:
+        result.update(period_stats(times, t0, t1))
+    return result
 
 
-def case_pingpong(kind: str, duration: float, two_processes: bool) -> dict[str, Any]:
+def case_pingpong(kind: str, duration: float, processes: int) -> dict[str, Any]:
     context = Context()
     rclpy.init(context=context)
     with Children() as children:
         sim = BareSim(context)
+        times = publish_times(sim)
         nodes: list[Node] = [sim]
-        if two_processes:
+        if processes >= 3:
+            children.start(kind, ['bare-fk'])
+        if processes >= 2:
             children.start(kind, ['bare-controller'])
         else:
             nodes.append(BareController(context))
         spinner = Spinner(kind, nodes, context)
-        result = rate_of(spinner, lambda: sim.cycles, 0.5 if two_processes else 0.3, duration)
+        result = rate_of(spinner, lambda: sim.cycles, 0.5 if processes > 1 else 0.3, duration,
+                         times)
         spinner.stop()
     rclpy.try_shutdown(context=context)
     return result
@@ -325,22 +438,25 @@ def case_lockstep_1proc(kind: str, duration: float,
     dyn = arm2r_node('dynamics', context, LOCKSTEP)
     ctrl = arm2r_node('controller', context, controller or {})
     period = dyn.config.period_ns
+    times = publish_times(dyn)
     spinner = Spinner(kind, [dyn, ctrl], context)
-    result = rate_of(spinner, lambda: dyn.sim_time_ns // period, 0.3, duration)
+    result = rate_of(spinner, lambda: dyn.sim_time_ns // period, 0.3, duration, times)
     spinner.stop()
     rclpy.try_shutdown(context=context)
     return result
 
 
 class DiagnosticsProbe(Node):
-    """Records (receive time, value) of one key of /diagnostics (any status carrying it)."""
+    """Records (receive time, value) of one key of /diagnostics (any status carrying it), and
+    of the keys in ``also`` in ``others[key]``."""
 
-    def __init__(self, context: Context, key: str) -> None:
+    def __init__(self, context: Context, key: str, also: tuple[str, ...] = ()) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
         super().__init__('bench_diagnostics_probe', context=context)
         self.key = key
         self.samples: list[tuple[float, float]] = []
+        self.others: dict[str, list[tuple[float, float]]] = {k: [] for k in also}
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
     def _on_diag(self, msg) -> None:
@@ -349,16 +465,32 @@ class DiagnosticsProbe(Node):
             for kv in status.values:
                 if kv.key == self.key:
                     self.samples.append((now, float(kv.value)))
+                elif kv.key in self.others:
+                    self.others[kv.key].append((now, float(kv.value)))
 
 
-def case_lockstep_2proc(kind: str, duration: float) -> dict[str, Any]:
+def _rate_between(samples: list[tuple[float, float]], t0: float, t1: float) -> float | None:
+    """Increase per second of a /diagnostics counter between its first and last sample in
+    [t0, t1] (None with fewer than two)."""
+    inside = [s for s in samples if t0 <= s[0] <= t1]
+    if len(inside) < 2:
+        return None
+    (a, ca), (b, cb) = inside[0], inside[-1]
+    return (cb - ca) / (b - a)
+
+
+def case_lockstep_procs(kind: str, duration: float, names: list[str]) -> dict[str, Any]:
+    """The arm2r nodes ``names`` each in its own child, DynamicsNode in lockstep; cycles/s
+    from its /diagnostics publish_periods, loop period from its publish times (child side)."""
     context = Context()
     rclpy.init(context=context)
-    probe = DiagnosticsProbe(context, 'publish_periods')
+    also = ('joint_states_processed',) if 'kinematics' in names else ()
+    probe = DiagnosticsProbe(context, 'publish_periods', also)
     spinner = Spinner(kind, [probe], context)
     with Children() as children:
-        children.start(kind, ['dynamics'], {'dynamics': LOCKSTEP})
-        children.start(kind, ['controller'])
+        for name in names:
+            children.start(kind, [name], {'dynamics': LOCKSTEP} if name == 'dynamics' else {},
+                           timed=['dynamics'] if name == 'dynamics' else None)
         # Discovery, first cycles: wait for a report interval with more periods than the
         # lockstep timeout alone gives (20/s), i.e. the controller answering.
         def looping() -> bool:
@@ -374,14 +506,19 @@ def case_lockstep_2proc(kind: str, duration: float) -> dict[str, Any]:
             return len(window) >= 2 and window[-1][0] - window[0][0] >= duration
         spinner.spin_until(long_enough, duration + 2.5)
         window = probe.samples[start:]
+        times = children.stop().get('dynamics', [])
     spinner.stop()
     rclpy.try_shutdown(context=context)
     if len(window) < 2:
         raise RuntimeError('fewer than two /diagnostics reports from the dynamics node')
     (t0, c0), (t1, c1) = window[0], window[-1]
     rate = (c1 - c0) / (t1 - t0)
-    return {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'),
-            'cycles': c1 - c0}
+    result = {'rate': rate, 'cycle_s': 1.0 / rate if rate > 0 else float('inf'),
+              'cycles': c1 - c0, **period_stats(times, t0, t1)}
+    for key in also:
+        result['kinematics_rate' if key == 'joint_states_processed' else key] = \
+            _rate_between(probe.others[key], t0, t1)
+    return result
 
 
 class JointStateProbe(Node):
@@ -708,12 +845,16 @@ def _time_publishes(publisher) -> list[float]:
 
 
 CASES = {
-    'pingpong-1proc': lambda k, d: case_pingpong(k, d, two_processes=False),
-    'pingpong-2proc': lambda k, d: case_pingpong(k, d, two_processes=True),
+    'pingpong-1proc': lambda k, d: case_pingpong(k, d, processes=1),
+    'pingpong-2proc': lambda k, d: case_pingpong(k, d, processes=2),
+    'pingpong-3proc': lambda k, d: case_pingpong(k, d, processes=3),
     'lockstep-1proc': case_lockstep_1proc,
     # Diagnostic variant: the controller without use_sim_time (no /clock subscription).
     'lockstep-1proc-wallclock': lambda k, d: case_lockstep_1proc(k, d, {'use_sim_time': False}),
-    'lockstep-2proc': case_lockstep_2proc,
+    'lockstep-2proc': lambda k, d: case_lockstep_procs(k, d, ['dynamics', 'controller']),
+    # Kinematics first, so it has matched joint_states before the loop starts.
+    'lockstep-3proc': lambda k, d: case_lockstep_procs(
+        k, d, ['kinematics', 'dynamics', 'controller']),
     'realtime-1khz': case_realtime,
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
     'ik-bare': lambda k, d: case_ik(k, d, bare=True),
@@ -730,9 +871,13 @@ def main(argv: list[str] | None = None) -> int:
                         help='seconds measured (bag cases: number of messages)')
     parser.add_argument('--nodes', default='', help='serve: comma-separated node names')
     parser.add_argument('--overrides', default='{}', help='serve: JSON {node: {param: value}}')
+    parser.add_argument('--timed', default='',
+                        help='serve: comma-separated nodes whose joint_states publish times '
+                             'are printed on exit')
     args = parser.parse_args(argv)
     if args.case == 'serve':
-        return serve(args.executor, args.nodes.split(','), json.loads(args.overrides))
+        return serve(args.executor, args.nodes.split(','), json.loads(args.overrides),
+                     [n for n in args.timed.split(',') if n])
     try:
         result = CASES[args.case](args.executor, args.duration)
     except Exception as err:  # noqa: BLE001 - the harness reports it as a row

@@ -9,9 +9,9 @@ Sections (see bench/README.md for what each figure means):
   agreement  arm2r vs Pinocchio/MuJoCo on random states (bench/check_peers.py, fewer states)
   scalar     per-call FK, Jacobian, IK, forward dynamics (vs pin aba), RK4 step (vs mj_step)
   batch      batch RK4 rollout per arm-step (vs MuJoCo one arm), batch IK solutions/s
-  ros        lockstep loop (1 and 2 processes), 1 kHz real time, IK round trip, each vs the
-             bare rclpy ping-pong, for both executors; every case in its own process and
-             ROS_DOMAIN_ID
+  ros        lockstep loop (1, 2 and 3 processes: cycles/s, loop period p50/p99), 1 kHz real
+             time, IK round trip, each vs the bare rclpy ping-pong, for both executors; every
+             case in its own process and ROS_DOMAIN_ID
   bags       record and play throughput of JointState
 
 Usage: .venv/bin/python bench/run.py [--sections scalar,batch,...] [--quick] [--out FILE]
@@ -104,7 +104,14 @@ def _run_case_once(case: str, executor: str, duration: float) -> dict[str, Any]:
 
 
 ROS_CASES = ('pingpong-1proc', 'lockstep-1proc', 'lockstep-1proc-wallclock', 'pingpong-2proc',
-             'lockstep-2proc', 'realtime-1khz', 'ik-bare', 'ik-roundtrip')
+             'lockstep-2proc', 'pingpong-3proc', 'lockstep-3proc', 'realtime-1khz', 'ik-bare',
+             'ik-roundtrip')
+#: Lockstep case -> (its ping-pong anchor case, words for the row names, anchor name).
+LOOP_CASES = {
+    'lockstep-1proc': ('pingpong-1proc', 'one process', 'bare ping-pong, 1 process'),
+    'lockstep-2proc': ('pingpong-2proc', 'two processes', 'bare ping-pong, 2 processes'),
+    'lockstep-3proc': ('pingpong-3proc', 'three processes', 'bare ping-pong, 3 processes'),
+}
 #: The figure deciding which round of a case is kept, and whether larger is better.
 ROUND_KEY = {'realtime-1khz': ('p99_s', False), 'ik-bare': ('p50_s', False),
              'ik-roundtrip': ('p50_s', False)}
@@ -140,6 +147,23 @@ def ros_rows(duration: float, raw: dict[str, Any], rounds: int = 2) -> list[Row]
         def err(*cases: str, r=r) -> str:
             return '; '.join(f'{c}: {r[c]["error"]}' for c in cases if 'error' in r[c])
 
+        def period_rows(case: str, r=r, sec=sec) -> list[Row]:
+            anchor, words, anchor_name = LOOP_CASES[case]
+            out = []
+            for q in ('p50', 'p99'):
+                note = ''
+                if q == 'p99':
+                    note = err(case, anchor) or (
+                        f'max {r[case]["max_s"] * 1e3:.2f} ms (anchor '
+                        f'{r[anchor]["max_s"] * 1e3:.2f} ms); period = wall time between '
+                        'consecutive joint_states publishes, recorded at the publisher'
+                        if 'max_s' in r[case] and 'max_s' in r[anchor] else '')
+                out.append(Row(
+                    sec, f'lockstep loop, {words}: loop period {q}', 's',
+                    ours=value(case, f'{q}_s'), anchor=value(anchor, f'{q}_s'),
+                    anchor_name=anchor_name, note=note))
+            return out
+
         rows.append(Row(
             sec, 'lockstep loop, one process: cycles/s', '1/s',
             ours=value('lockstep-1proc', 'rate'), anchor=value('pingpong-1proc', 'rate'),
@@ -158,11 +182,24 @@ def ros_rows(duration: float, raw: dict[str, Any], rounds: int = 2) -> list[Row]
             note=err('lockstep-1proc-wallclock') or (
                 'diagnostic, not the shipped config: the difference to the row above is '
                 "what the controller's use_sim_time (/clock subscription) costs per cycle")))
+        rows.extend(period_rows('lockstep-1proc'))
         rows.append(Row(
             sec, 'lockstep loop, two processes: cycles/s', '1/s',
             ours=value('lockstep-2proc', 'rate'), anchor=value('pingpong-2proc', 'rate'),
             anchor_name='bare ping-pong, 2 processes', better='higher',
             note=err('lockstep-2proc', 'pingpong-2proc')))
+        rows.extend(period_rows('lockstep-2proc'))
+        kin_rate = value('lockstep-3proc', 'kinematics_rate')
+        rows.append(Row(
+            sec, 'lockstep loop, three processes: cycles/s', '1/s',
+            ours=value('lockstep-3proc', 'rate'), anchor=value('pingpong-3proc', 'rate'),
+            anchor_name='bare ping-pong, 3 processes', better='higher',
+            note=err('lockstep-3proc', 'pingpong-3proc') or (
+                'dynamics, kinematics, controller each in a process; anchor: bare sim + bare '
+                'controller + a bare node answering each JointState with one PoseStamped'
+                + (f'; kinematics processed {kin_rate:,.0f} joint_states/s'
+                   if kin_rate is not None else ''))))
+        rows.extend(period_rows('lockstep-3proc'))
         rt = r['realtime-1khz']
         rows.append(Row(
             sec, '1 kHz real time: achieved joint_states rate', '1/s', ours=rt.get('rate'),

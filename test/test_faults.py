@@ -160,8 +160,8 @@ def processes(tmp_path):
         process.stop()
 
 
-def start_sim(processes, ns: str) -> Process:
-    return processes('arm2r.dynamics_node', ns)
+def start_sim(processes, ns: str, *params: str) -> Process:
+    return processes('arm2r.dynamics_node', ns, *params)
 
 
 def start_controller(processes, ns: str) -> Process:
@@ -301,7 +301,11 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     ns = f'/faults_pause_{os.getpid()}_{next(_namespaces)}'
     observer = Observer(ros_context, ns)
     executor.add_node(observer)
-    sim = start_sim(processes, ns)
+    # The free-running simulator keeps real time while the controller answers: with the default
+    # 0.5 s command_timeout, a controller process starved for half a second by a loaded machine
+    # (seen once in a test loop next to a benchmark) rightly trips the watchdog. This test is
+    # about the pause; 5 s still catches a controller that does not come back after one.
+    sim = start_sim(processes, ns, 'command_timeout:=5.0')
     controller = start_controller(processes, ns)
     wait(executor, lambda: len(observer.states) > 20 and observer.states[-1][3] != (0.0, 0.0)
          and observer.target_pub.get_subscription_count() >= 1, STARTUP_S, 'the loop running')
@@ -336,7 +340,8 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     stamps = [s[0] for s in observer.states]
     steps = {b - a for a, b in zip(stamps[:-1], stamps[1:], strict=True)}
     assert steps == {PERIOD_NS}, f'sim time steps {sorted(steps)[:5]} (gap or jump)'
-    assert all(s[3] != (0.0, 0.0) for s in observer.states[start:]), 'the watchdog fired'
+    zero = [s[0] / S for s in observer.states[start:] if s[3] == (0.0, 0.0)]
+    assert not zero, f'the watchdog fired: zero torque at sim {zero[:5]} s'
     assert 'applying zero torque' not in sim.output()[sim_mark:]
     print(f'{pauses} pauses of ~0.9 s with 500 targets each: {len(observer.states)} states, '
           f'stamps step exactly {PERIOD_NS / 1e6:.0f} ms throughout, arm at {final}')
