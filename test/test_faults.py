@@ -194,14 +194,24 @@ def test_killed_controller_zeroes_torque_after_command_timeout_and_a_new_one_res
     wait(executor, lambda: any(s[3] == (0.0, 0.0) and s[0] > kill_ns for s in observer.states),
          10.0, 'zero torque after the controller died')
     zero_ns = next(s[0] for s in observer.states if s[3] == (0.0, 0.0) and s[0] > kill_ns)
-    # The last command was answered at about kill_ns (the controller answers every state within
-    # a period or two); the watchdog must release it command_timeout after that, within the
-    # period resolution plus the delivery lag of a few periods, and not before.
-    assert COMMAND_TIMEOUT_NS - 3 * PERIOD_NS <= zero_ns - kill_ns \
-        <= COMMAND_TIMEOUT_NS + 5 * PERIOD_NS, (zero_ns - kill_ns) / S
-    # Until then the last command is held: one constant non-zero effort.
-    held = {s[3] for s in observer.states if kill_ns + 3 * PERIOD_NS <= s[0] < zero_ns}
-    assert len(held) == 1 and held != {(0.0, 0.0)}, held
+    # The applied effort changes every period while the controller answers a moving arm; the
+    # last command is then held until the watchdog releases it. The held run starts at the first
+    # state integrated with the last command and must last exactly command_timeout of sim time
+    # (the watchdog runs on sim time, the command's receive time is a state stamp): this does
+    # not depend on how far behind this observer or the controller ran on a loaded machine.
+    before_zero = [s for s in observer.states if s[0] < zero_ns]
+    last = before_zero[-1][3]
+    run = 0
+    while run < len(before_zero) and before_zero[-1 - run][3] == last:
+        run += 1
+    first_held_ns = before_zero[-run][0]
+    assert last != (0.0, 0.0)
+    assert zero_ns - first_held_ns == COMMAND_TIMEOUT_NS, (
+        f'last command held for {(zero_ns - first_held_ns) / S} s of sim time, '
+        f'command_timeout {COMMAND_TIMEOUT_NS / S} s')
+    # ... and that last command was one the controller sent until it was killed.
+    assert first_held_ns >= kill_ns - 25 * PERIOD_NS, (kill_ns - first_held_ns) / S
+    held = {last}
     print(f'controller killed at sim {kill_ns / S:.2f} s, moving at '
           f'{max(abs(v) for v in observer.states[-1][2]):.2f} rad/s; last command {held} held, '
           f'zero torque from sim {zero_ns / S:.2f} s ({(zero_ns - kill_ns) / S:.2f} s later)')
