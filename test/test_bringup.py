@@ -27,7 +27,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from arm2r import bringup
 from arm2r.ros_common import stamp_to_ns
@@ -141,6 +141,63 @@ def test_lockstep_ik_request_moves_the_arm_there(executor, ros_context):
     start = operator.sim_now()
     _wait(executor, lambda: operator.sim_now() - start > NS // 2, 30.0, 'sim time')
     assert distance_to(operator.states[-1], TARGET) < 1e-3
+
+
+def _record_answers(controller) -> dict[int, tuple[float, float]]:
+    """Wrap the controller's command publisher: {stamp of the joint state answered: command}."""
+    answers: dict[int, tuple[float, float]] = {}
+    publish = controller._command_pub.publish
+
+    def recording(msg) -> None:
+        answers[controller._now_ns] = (msg.data[0], msg.data[1])
+        publish(msg)
+
+    controller._command_pub.publish = recording
+    return answers
+
+
+def _misaligned(states: list[JointState], answers, period_ns: int) -> list[int]:
+    """Stamps of states whose applied effort is not the answer to the state one period before
+    (an aligned lockstep loop integrates each period with the answer to its first state)."""
+    bad = []
+    for state in states:
+        stamp = stamp_to_ns(state.header.stamp)
+        answer = answers.get(stamp - period_ns)
+        if answer is None or tuple(state.effort) != answer:
+            bad.append(stamp)
+    return bad
+
+
+def test_lockstep_pause_reset_resume_keeps_the_loop_aligned(executor, ros_context):
+    """The README's advice for a reset in lockstep (pause, reset, resume): every period after the
+    resume is integrated with the controller's answer to the state that starts it, as before the
+    reset: no period of extra loop delay (which a reset in a running loop can add: the answer
+    to the replaced state then advances the loop too)."""
+    dynamics, _kinematics, controller = _build(executor, ros_context, lockstep=True)
+    period = dynamics.config.period_ns
+    answers = _record_answers(controller)
+    operator = Operator(ros_context)
+    executor.add_node(operator)
+    _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
+    operator.request(*TARGET)  # moving: every answer differs from the one before
+    start = len(operator.states)
+    _wait(executor, lambda: operator.sim_now() >= NS, 30.0, '1 s of sim time')
+    running = operator.states[start + 1:]
+    assert len(running) > 20 and not _misaligned(running, answers, period)
+
+    pause = operator.create_client(SetBool, '/dynamics/pause')
+    reset = operator.create_client(Trigger, '/dynamics/reset')
+    assert _call(executor, pause, SetBool.Request(data=True)).success
+    assert _call(executor, reset, Trigger.Request()).success
+    spin_until(executor, lambda: False, 0.2)  # every answer in flight arrives while paused
+    seen = len(operator.states)
+    assert _call(executor, pause, SetBool.Request(data=False)).success
+    _wait(executor, lambda: len(operator.states) > seen + 100, 30.0, '100 states after resume')
+    resumed = operator.states[seen + 1:]
+    assert not _misaligned(resumed, answers, period)
+    # (the first state after the resume, too: integrated with the answer to the reset state)
+    first = operator.states[seen]
+    assert tuple(first.effort) == answers[stamp_to_ns(first.header.stamp) - period]
 
 
 def test_namespaced_bringup_uses_the_same_relative_wiring(executor, ros_context):
