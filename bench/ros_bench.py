@@ -44,7 +44,7 @@ Loop period (the ping-pong and lockstep cases: ``p50_s``, ``p99_s``, ``max_s``):
 between consecutive joint_states publications, one closed-loop cycle each, over the same window
 as the rate. Measured at the source in every case, the same way: :func:`publish_times` wraps
 the publish method of the sim's joint_states publisher (DynamicsNode's or BareSim's) to append
-``time.perf_counter()`` before each call (~0.2 us per cycle; the node's code, its messages and
+``time.perf_counter()`` before each call (~0.1 us per cycle; the node's code, its messages and
 the node graph are unchanged). For a node in a child process the child does this and prints
 the times when it stops (perf_counter is CLOCK_MONOTONIC, one clock for all processes), and
 the case keeps those inside its window. Not a probe subscriber in another process: that would

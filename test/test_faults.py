@@ -334,7 +334,11 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
         # Load while paused: a burst of 500 targets, the last one wins at the next state.
         for j in range(500):
             observer.target(*targets[(k + 1 + j) % len(targets)])
-        spin_until(executor, lambda: False, 0.8)  # longer than the controller's state_timeout
+        # Paused until the controller has noticed (its 0.5 s state_timeout; under load its
+        # check can come later than that, so wait for the warning, not a fixed time).
+        wait(executor, lambda n=k + 1: controller.output()[controller_mark:].count(
+            'not commanding until joint states resume') == n, 15.0,
+            f'the controller warning of stale joint states in pause {k + 1}')
         assert len(observer.states) == frozen, 'joint states while paused'
         pause(executor, observer, False)
         wait(executor, lambda f=frozen: len(observer.states) > f + 5, 10.0, 'states again')
