@@ -501,9 +501,11 @@ def case_lockstep_procs(kind: str, duration: float, names: list[str]) -> dict[st
             raise RuntimeError('the lockstep loop did not start (controller not answering)')
         start = len(probe.samples)
 
+        # The reports come every 1 s of wall time; two of them ``duration`` apart often
+        # arrive a few us less than that apart, which cost a whole extra report interval.
         def long_enough() -> bool:
             window = probe.samples[start:]
-            return len(window) >= 2 and window[-1][0] - window[0][0] >= duration
+            return len(window) >= 2 and window[-1][0] - window[0][0] >= duration - 0.25
         spinner.spin_until(long_enough, duration + 2.5)
         window = probe.samples[start:]
         times = children.stop().get('dynamics', [])

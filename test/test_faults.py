@@ -137,6 +137,17 @@ def pause(executor, observer: Observer, paused: bool) -> None:
     assert future.result().success
 
 
+def quiet(executor, observer: Observer, for_s: float = 0.3, timeout: float = 10.0) -> None:
+    """Spin until no joint state has arrived for ``for_s`` wall seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        count = len(observer.states)
+        spin_until(executor, lambda c=count: len(observer.states) != c, for_s)
+        if len(observer.states) == count:
+            return
+    raise AssertionError(f'joint states still arriving after {timeout} s')
+
+
 def resting(states, n: int = 30) -> bool:
     """The last ``n`` joint states all have |qd| < 0.02 rad/s."""
     return len(states) >= n and all(max(abs(v) for v in s[2]) < 0.02 for s in states[-n:])
@@ -328,7 +339,7 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
         observer.target(*targets[k % len(targets)])
         spin_until(executor, lambda: False, 0.3)  # moving
         pause(executor, observer, True)
-        spin_until(executor, lambda: False, 0.1)  # states already in flight
+        quiet(executor, observer)  # the states already in flight, however far behind this is
         frozen = len(observer.states)
         paused_stamps.append(observer.states[-1][0])
         # Load while paused: a burst of 500 targets, the last one wins at the next state.
