@@ -3,9 +3,13 @@
 Interfaces (relative names, so ``--ros-args -r __ns:=/left_arm`` moves them):
 
 * sub ``effort_controller/commands`` (std_msgs/Float64MultiArray, ``data = [tau1, tau2]`` N m,
-  the ros2_control JointGroupEffortController convention; ``layout`` is ignored). A command is
-  rejected (counted by reason in /diagnostics, throttled warning) unless it has exactly two finite
-  values; a rejected command changes nothing, in lockstep it does not count as an answer either.
+  the ros2_control JointGroupEffortController convention). ``layout`` is ignored but for one
+  optional tag: ``layout.dim[0].label = 'answers_joint_state_ns:<stamp ns>'``
+  (:data:`arm2r.ros_common.ANSWER_LABEL`, written by TorqueControllerNode) names the joint state
+  the command answers, which lockstep uses. A command is rejected (counted by reason in
+  /diagnostics, throttled warning) unless it has exactly two finite values (and, if tagged, a
+  well-formed tag); a rejected command changes nothing, in lockstep it does not count as an
+  answer either.
   Huge finite values are accepted and saturated to ``tau_max``.
 * pub ``joint_states`` (sensor_msgs/JointState, RELIABLE, depth 10): ``name = joint_names``,
   position (rad, relative angles), velocity (rad/s), effort = the torque actually applied over the
@@ -46,6 +50,13 @@ Design decisions:
   integrated anyway with the held torque, so the
   simulation never deadlocks on a dead or slow controller (and free fall works with no
   controller). Sim time still advances exactly one publish period per joint state.
+  Which command answers the state: a tagged one (see the command topic above) answers the
+  state whose stamp it names, so a late answer (after the timeout went on without it) or an
+  answer to the state a ~/reset replaced is held as the torque but advances nothing, and the
+  loop stays aligned however loaded the machine is. An untagged command (``ros2 topic pub``,
+  another controller) answers the state last published, with one guess: after a timeout (if
+  the state before was answered) the next untagged command is taken for the late answer and
+  skipped; a lost answer then costs one timeout, two late answers in a row shift the loop.
 * **Command watchdog** (sim time, resolution one publish period): at the start of each period, if
   the last valid command (or the start / last reset, when there was none) is ``command_timeout``
   or more old, the torque is zero. Entering that state logs one warning (one per episode) and
@@ -99,7 +110,13 @@ from std_srvs.srv import SetBool, Trigger
 from arm2r import dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
-from arm2r.ros_common import NodeDiagnostics, ParameterBinding, parse_cli, run_node
+from arm2r.ros_common import (
+    NodeDiagnostics,
+    ParameterBinding,
+    answered_stamp,
+    parse_cli,
+    run_node,
+)
 
 _monotonic = time.monotonic
 NS_PER_S = 1_000_000_000
@@ -260,6 +277,7 @@ class DynamicsNode(Node):
         # a dead controller) no late answer is coming, and skipping would stall every cycle.
         self._advanced_by_command = False
         self._lockstep_timeouts = 0
+        self._late_answers = 0  # lockstep: tagged commands answering a superseded state
         self._paused = False
         self._internal_errors = 0
         self._resets = 0
@@ -430,6 +448,10 @@ class DynamicsNode(Node):
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
+        answers = answered_stamp(msg.layout.dim) if msg.layout.dim else None
+        if answers.__class__ is str:
+            self.diagnostics.reject(COMMAND_TOPIC, answers)
+            return
         self._cmd1 = tau1
         self._cmd2 = tau2
         self._cmd_ns = self._t_ns
@@ -440,7 +462,18 @@ class DynamicsNode(Node):
             self.get_logger().info(
                 f'watchdog: commands resumed at t = {_format_s(self._t_ns)}')
         if self._lockstep:
-            if self._skip_late_answer:
+            if answers is not None:
+                # Tagged (ros_common.ANSWER_LABEL): no guessing. Held as the torque either way,
+                # but only the answer to the state last published advances.
+                self._skip_late_answer = False
+                if answers != self._t_ns:
+                    self._late_answers += 1
+                elif self._paused:
+                    self._answered = True
+                else:
+                    self._advanced_by_command = True
+                    self._advance()
+            elif self._skip_late_answer:
                 # Held as the torque, but no advance. If it was in fact the answer to the new
                 # state (the late one was lost), the next timeout advances without arming the
                 # skip again: one timeout lost, never a permanent shift or a stall.
@@ -550,6 +583,7 @@ class DynamicsNode(Node):
             'watchdog': watchdog,
             'watchdog_trips': self._watchdog_trips,
             'lockstep_timeouts': self._lockstep_timeouts,
+            'late_answers': self._late_answers,
             'commands': self._commands,
             'rejected_commands': self.diagnostics.rejected_total,
             'resets': self._resets,

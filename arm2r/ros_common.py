@@ -264,6 +264,49 @@ def make_executor(context=None, kind: str | None = None):
     return SingleThreadedExecutor(context=context)
 
 
+#: Lockstep correlation tag of an effort command (std_msgs/Float64MultiArray): the label of
+#: ``layout.dim[0]`` is ``ANSWER_LABEL + str(stamp_ns)``, the header stamp (integer ns) of the
+#: joint state the command answers (``size = stride = 2``: it still describes the two efforts).
+#: TorqueControllerNode always writes it; DynamicsNode in lockstep then advances only on the
+#: answer to the state it last published, so a late answer, or one to the state a ~/reset
+#: replaced, never advances it (no guessing). Consumers that ignore ``layout`` (ros2_control's
+#: forward command controllers) are unaffected; untagged commands are still accepted.
+ANSWER_LABEL = 'answers_joint_state_ns:'
+
+
+def answer_label(stamp_ns: int) -> str:
+    """The ``layout.dim[0].label`` of a command answering the joint state stamped ``stamp_ns``.
+
+    Example:
+        >>> answer_label(1_230_000_000)
+        'answers_joint_state_ns:1230000000'
+    """
+    return f'{ANSWER_LABEL}{stamp_ns}'
+
+
+def answered_stamp(dims: Sequence[Any]) -> int | str | None:
+    """The stamp (ns) a command's layout says it answers; None when untagged (no dims, or a
+    first label without :data:`ANSWER_LABEL`); an error text when the tag is malformed.
+
+    Example:
+        >>> from std_msgs.msg import MultiArrayDimension
+        >>> answered_stamp([MultiArrayDimension(label=answer_label(42), size=2, stride=2)])
+        42
+        >>> answered_stamp([MultiArrayDimension(label='joints')]) is None
+        True
+    """
+    if not dims:
+        return None
+    label = dims[0].label
+    if not label.startswith(ANSWER_LABEL):
+        return None
+    digits = label[len(ANSWER_LABEL):]
+    if not (digits.isdigit() and digits.isascii() and len(digits) <= 20):
+        return (f'malformed answer tag: layout.dim[0].label {label[:60]!r} must be '
+                f'{ANSWER_LABEL!r} followed by a joint state stamp in ns')
+    return int(digits)
+
+
 #: How long an exception out of spin may precede the context's shutdown and still count as one.
 SHUTDOWN_GRACE_S = 2.0
 

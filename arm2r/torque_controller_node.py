@@ -8,7 +8,9 @@ Interfaces (relative names, so ``--ros-args -r __ns:=/left_arm`` and remapping w
   one command, computed in the callback; an invalid one is rejected (counted, throttled warning)
   and answered by nothing.
 * pub ``effort_controller/commands`` (std_msgs/Float64MultiArray, ``data = [tau1, tau2]`` N m,
-  the ros2_control JointGroupEffortController convention), clamped to ``max_effort``. A
+  the ros2_control JointGroupEffortController convention), clamped to ``max_effort``, with
+  ``layout.dim = [{label: 'answers_joint_state_ns:<stamp>', size: 2, stride: 2}]`` naming the
+  joint state answered (:data:`arm2r.ros_common.ANSWER_LABEL`; lockstep uses it). A
   non-finite result is never published (counted as an internal error, /diagnostics ERROR).
 * sub ``~/target_wrench`` (geometry_msgs/WrenchStamped): force.x, force.y (N) in ``base_link``;
   force.z and every torque component must be exactly zero, frame_id ``base_link`` or empty.
@@ -90,7 +92,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from arm2r.control import (
     MinimumJerkPath,
@@ -101,7 +103,14 @@ from arm2r.control import (
 )
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
-from arm2r.ros_common import NodeDiagnostics, ParameterBinding, parse_cli, run_node, stamp_to_ns
+from arm2r.ros_common import (
+    ANSWER_LABEL,
+    NodeDiagnostics,
+    ParameterBinding,
+    parse_cli,
+    run_node,
+    stamp_to_ns,
+)
 from arm2r.schedule import NS_PER_S, TargetSchedule, seconds_to_ns
 
 MODES = ('wrench', 'joint', 'cartesian')
@@ -256,6 +265,10 @@ class TorqueControllerNode(Node):
 
         self._command = Float64MultiArray()
         self._command.data = [0.0, 0.0]
+        # Tagged with the stamp of the joint state each command answers (ros_common.ANSWER_LABEL)
+        # so a lockstep simulator never takes a late answer for the current one.
+        self._answer_dim = MultiArrayDimension(label=ANSWER_LABEL + '0', size=2, stride=2)
+        self._command.layout.dim = [self._answer_dim]
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         deep = QoSProfile(depth=MAX_PENDING, reliability=ReliabilityPolicy.RELIABLE)
         self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10)
@@ -376,6 +389,7 @@ class TorqueControllerNode(Node):
         data = self._command.data
         data[0] = tau1
         data[1] = tau2
+        self._answer_dim.label = ANSWER_LABEL + str(now_ns)
         self._command_pub.publish(self._command)
         self.commands_published += 1
         self._cost_s += time.perf_counter() - start

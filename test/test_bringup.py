@@ -200,6 +200,29 @@ def test_lockstep_pause_reset_resume_keeps_the_loop_aligned(executor, ros_contex
     assert tuple(first.effort) == answers[stamp_to_ns(first.header.stamp) - period]
 
 
+def test_lockstep_reset_in_a_running_loop_keeps_it_aligned(executor, ros_context):
+    """A ~/reset while the loop runs publishes the reset state over an unanswered one; the
+    controller's answer to that replaced state is tagged with its stamp, so it does not advance
+    the simulator: every period after the reset is integrated with the answer to its own first
+    state (an untagged answer would shift the loop by one period for good)."""
+    dynamics, _kinematics, controller = _build(executor, ros_context, lockstep=True)
+    period = dynamics.config.period_ns
+    answers = _record_answers(controller)
+    operator = Operator(ros_context)
+    executor.add_node(operator)
+    _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
+    operator.request(*TARGET)
+    reset = operator.create_client(Trigger, '/dynamics/reset')
+    for _ in range(3):
+        _wait(executor, reset.service_is_ready, 10.0, 'the reset service')
+        future = reset.call_async(Trigger.Request())
+        _wait(executor, future.done, 10.0, 'the reset')
+        seen = len(operator.states)
+        _wait(executor, lambda s=seen: len(operator.states) > s + 100, 30.0, '100 more states')
+        assert not _misaligned(operator.states[seen + 1:], answers, period)
+    assert dynamics._resets == 3
+
+
 def test_namespaced_bringup_uses_the_same_relative_wiring(executor, ros_context):
     nodes = _build(executor, ros_context, lockstep=True, namespace='/left_arm')
     assert [n.get_fully_qualified_name() for n in nodes] == [

@@ -26,12 +26,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.dynamics import simulate
 from arm2r.dynamics_node import DynamicsConfig, DynamicsNode
 from arm2r.model import ArmParams
+from arm2r.ros_common import ANSWER_LABEL, answer_label
 
 NS = 1_000_000_000
 Q0 = (0.3, 0.9)  # the documented default initial_positions
@@ -72,6 +73,10 @@ class Probe(Node):
         self.clock.append(msg.clock.sec * NS + msg.clock.nanosec)
 
     def send(self, values) -> None:
+        """Publish a command: a list of floats, or a ready Float64MultiArray."""
+        if isinstance(values, Float64MultiArray):
+            self.cmd_pub.publish(values)
+            return
         msg = Float64MultiArray()
         msg.data = [float(v) for v in values]
         self.cmd_pub.publish(msg)
@@ -298,6 +303,54 @@ def test_bad_commands_are_rejected_counted_and_change_nothing(executor, ros_cont
     assert values['mode'] == 'lockstep' and values['watchdog'] == 'ok'
     assert int(values['physics_steps']) >= 10 * n
     assert float(values['sim_time']) >= n * 0.01 and 'real_time_factor' in values
+
+
+def _tagged(values, label: str) -> Float64MultiArray:
+    msg = Float64MultiArray(data=[float(v) for v in values])
+    msg.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2)]
+    return msg
+
+
+def test_answer_tags_decide_which_command_advances_the_lockstep(executor, ros_context):
+    """Tagged commands (ros_common.ANSWER_LABEL): only the answer to the state last published
+    advances; one naming another stamp is held as the torque but advances nothing (counted as a
+    late answer); a malformed tag is rejected like a NaN (counted, changes nothing); a first
+    label that is no tag ('joints') leaves the command untagged."""
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    t0 = 10**7  # the reset state
+    malformed = [ANSWER_LABEL, ANSWER_LABEL + 'abc', ANSWER_LABEL + '-5', ANSWER_LABEL + '1e9',
+                 ANSWER_LABEL + '\u0661\u0662', ANSWER_LABEL + '9' * 21]
+
+    def answer(stamp):
+        msgs = [_tagged((99.0, 99.0), label) for label in malformed]
+        msgs.append(_tagged((7.0, 7.0), answer_label(stamp - 10**7)))  # the state before
+        msgs.append(_tagged((3.0, -1.0), answer_label(stamp)))
+        return msgs if stamp >= t0 else []
+
+    probe.answer = answer
+    assert call(executor, probe.srv['reset'], Trigger.Request()).success
+    n = 20
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t0 + n * 10**7)
+    after = [s for s in probe.states if s[0] >= t0]
+    # one advance per state (the tagged answer to it), every state on the grid
+    assert [s[0] for s in after] == list(range(t0, after[-1][0] + 1, 10**7))
+    assert all(s[3] == (3.0, -1.0) for s in after[1:])
+    q_ref, qd_ref = reference(ArmParams(), (3.0, -1.0), n)
+    assert_matches(after, t0, q_ref, qd_ref)
+    rejections = node.diagnostics.rejections
+    answered = len(after) - 1
+    assert set(rejections) == {'effort_controller/commands: malformed answer tag'}
+    assert rejections['effort_controller/commands: malformed answer tag'] >= \
+        len(malformed) * answered
+    assert node._late_answers >= answered
+
+    # A first label that is not a tag: an ordinary (untagged) command, which advances.
+    probe.answer = None
+    spin_until(executor, lambda: False, 0.1)  # the answers still in flight
+    before = len(probe.states)
+    probe.cmd_pub.publish(_tagged((1.0, 1.0), 'joints'))
+    assert spin_until(executor, lambda: len(probe.states) > before)
+    assert probe.states[-1][3] == (1.0, 1.0)
 
 
 def test_hard_stop_at_q2_limit(executor, ros_context):

@@ -432,7 +432,9 @@ def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor,
     started.append(True)
     future = reset.call_async(Trigger.Request())  # publishes a state: the loop starts
     wait(executor, future.done, 10.0, 'the reset')
-    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.05)])[0].successful
+    # 0.2 s, not the default 0.05 s: the intended hiccups need any timeout, and a loaded machine
+    # rarely delays an answer that long (an unintended late answer is one more hiccup).
+    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.2)])[0].successful
     wait(executor, lambda: len(states) > late_k + 80, 30.0, 'the loop running past the hiccup')
     assert late_k in answered and any(k == late_k + 1 for k, _ in states)
     effort = dict(states)
@@ -449,6 +451,72 @@ def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor,
         f'to the state before them (first at k = {shifted[0]}: effort {effort[shifted[0]][0]:.3f},'
         f' the answer to k-1 was {answered[shifted[0] - 1]:.3f}, to k-2 '
         f'{answered.get(shifted[0] - 2, float("nan")):.3f}; longest run {longest})')
+
+
+def test_tagged_answers_late_twice_in_a_row_do_not_shift_the_loop(executor, ros_context):
+    """The same stand-in controller, but tagging each answer with the stamp of the state it
+    answers (what TorqueControllerNode does, ros_common.ANSWER_LABEL) and late twice in a row
+    (a loaded machine), which the untagged guess cannot tell from a lost answer. With the tag
+    the late answers are held but advance nothing: every later period is integrated with the
+    answer to its own first state, and the simulator counts the two late answers."""
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import MultiArrayDimension
+
+    from arm2r.dynamics_node import DynamicsNode
+    from arm2r.ros_common import answer_label
+
+    ns = f'/faults_late2_{os.getpid()}_{next(_namespaces)}'
+    dynamics = DynamicsNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=60.0),
+        Parameter('gravity', value=[0.0, 0.0])])
+    peer = Node(f'late2_controller_{next(_namespaces)}', context=ros_context)
+    states: list[tuple[int, tuple]] = []
+    answered: dict[int, float] = {}
+    late = (30, 31)
+    started = []
+    pub = peer.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', RELIABLE)
+
+    def answer(k: int) -> None:
+        answered[k] = k * 1e-3
+        msg = Float64MultiArray(data=[k * 1e-3, 0.0])
+        msg.layout.dim = [MultiArrayDimension(label=answer_label(k * PERIOD_NS), size=2,
+                                              stride=2)]
+        pub.publish(msg)
+
+    def on_state(msg: JointState) -> None:
+        k = (msg.header.stamp.sec * S + msg.header.stamp.nanosec) // PERIOD_NS
+        if not started:
+            return
+        states.append((k, tuple(msg.effort)))
+        if k in late:
+            return  # answered only after the simulator went on without it
+        if k == late[-1] + 1:
+            for j in late:
+                answer(j)
+        answer(k)
+
+    peer.create_subscription(JointState, f'{ns}/joint_states', on_state, RELIABLE)
+    executor.add_node(peer)
+    executor.add_node(dynamics)
+    wait(executor, lambda: pub.get_subscription_count() >= 1, 10.0, 'matching')
+    reset = peer.create_client(Trigger, f'{ns}/dynamics/reset')
+    wait(executor, reset.service_is_ready, 10.0, 'the reset service')
+    started.append(True)
+    future = reset.call_async(Trigger.Request())
+    wait(executor, future.done, 10.0, 'the reset')
+    # 0.2 s, not the default 0.05 s: the intended hiccups need any timeout, and a loaded machine
+    # rarely delays an answer that long (an unintended late answer is one more hiccup).
+    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.2)])[0].successful
+    wait(executor, lambda: len(states) > late[-1] + 80, 30.0, 'the loop running past the hiccups')
+    effort = dict(states)
+    after = [k for k in range(late[-1] + 2, late[-1] + 80) if k in effort]
+    shifted = [k for k in after if effort[k][0] != answered.get(k - 1)]
+    # (An unintended timeout on a loaded machine misaligns one state, then the tag realigns.)
+    isolated = all(k - 1 not in shifted for k in shifted)
+    assert len(after) >= 70 and isolated and len(shifted) <= 3, (
+        f'{len(shifted)} of {len(after)} states after the late answers do not carry the answer '
+        f'to the state before them: {shifted[:10]}')
+    assert dynamics._lockstep_timeouts >= 2 and dynamics._late_answers >= len(late)
 
 
 # --------------------------------------------------------------------------- damaged bags

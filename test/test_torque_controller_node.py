@@ -82,8 +82,14 @@ class Rig:
         self.pose_pub = self.peer.create_publisher(
             PoseStamped, 'torque_controller/target_pose', reliable)
         self.commands: list[list[float]] = []
+        self.labels: list[list[tuple[str, int, int]]] = []  # layout.dim of each command
+
+        def on_command(m: Float64MultiArray) -> None:
+            self.commands.append(list(m.data))
+            self.labels.append([(d.label, d.size, d.stride) for d in m.layout.dim])
+
         self.peer.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                      lambda m: self.commands.append(list(m.data)), reliable)
+                                      on_command, reliable)
         self.diagnostics: list[DiagnosticStatus] = []
         self.peer.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         executor.add_node(self.controller)
@@ -181,6 +187,9 @@ def test_one_command_per_joint_state(rig_factory):
     spin_until(rig.executor, lambda: False, timeout=0.2)  # nothing else may arrive
     assert len(rig.commands) == 40
     assert rig.controller.commands_published == rig.controller.states_processed == 40
+    # each names the joint state it answers (the lockstep correlation tag)
+    assert rig.labels == [[(f'answers_joint_state_ns:{k * 10_000_000}', 2, 2)]
+                          for k in range(40)]
 
 
 def test_joint_mode_holds_the_first_position(rig_factory):
