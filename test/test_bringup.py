@@ -143,13 +143,16 @@ def test_lockstep_ik_request_moves_the_arm_there(executor, ros_context):
     assert distance_to(operator.states[-1], TARGET) < 1e-3
 
 
-def _record_answers(controller) -> dict[int, tuple[float, float]]:
-    """Wrap the controller's command publisher: {stamp of the joint state answered: command}."""
+def _record_answers(controller, tagged: bool = True) -> dict[int, tuple[float, float]]:
+    """Wrap the controller's command publisher: {stamp of the joint state answered: command}.
+    ``tagged=False`` strips the answer tag (an untagged controller, as another one would be)."""
     answers: dict[int, tuple[float, float]] = {}
     publish = controller._command_pub.publish
 
     def recording(msg) -> None:
         answers[controller._now_ns] = (msg.data[0], msg.data[1])
+        if not tagged:
+            msg.layout.dim = []
         publish(msg)
 
     controller._command_pub.publish = recording
@@ -168,14 +171,12 @@ def _misaligned(states: list[JointState], answers, period_ns: int) -> list[int]:
     return bad
 
 
-def test_lockstep_pause_reset_resume_keeps_the_loop_aligned(executor, ros_context):
-    """The README's advice for a reset in lockstep (pause, reset, resume): every period after the
-    resume is integrated with the controller's answer to the state that starts it, as before the
-    reset: no period of extra loop delay (which a reset in a running loop can add: the answer
-    to the replaced state then advances the loop too)."""
+def _aligned_running_loop(executor, ros_context, tagged: bool):
+    """Bringup in lockstep, the arm moving to TARGET, checked aligned over 0.5 s of sim time:
+    returns the simulator, the operator, the recorded answers and the publish period."""
     dynamics, _kinematics, controller = _build(executor, ros_context, lockstep=True)
     period = dynamics.config.period_ns
-    answers = _record_answers(controller)
+    answers = _record_answers(controller, tagged)
     operator = Operator(ros_context)
     executor.add_node(operator)
     _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
@@ -184,7 +185,15 @@ def test_lockstep_pause_reset_resume_keeps_the_loop_aligned(executor, ros_contex
     _wait(executor, lambda: operator.sim_now() >= NS, 30.0, '1 s of sim time')
     running = operator.states[start + 1:]
     assert len(running) > 20 and not _misaligned(running, answers, period)
+    return dynamics, operator, answers, period
 
+
+def test_lockstep_pause_reset_resume_keeps_an_untagged_loop_aligned(executor, ros_context):
+    """The README's advice for a reset in lockstep with an untagged controller (pause, reset,
+    resume): every period after the resume is integrated with the controller's answer to the
+    state that starts it, as before the reset: no period of extra loop delay (which a reset in a
+    running untagged loop adds: the answer to the replaced state then advances the loop too)."""
+    _dynamics, operator, answers, period = _aligned_running_loop(executor, ros_context, False)
     pause = operator.create_client(SetBool, '/dynamics/pause')
     reset = operator.create_client(Trigger, '/dynamics/reset')
     assert _call(executor, pause, SetBool.Request(data=True)).success
@@ -205,13 +214,7 @@ def test_lockstep_reset_in_a_running_loop_keeps_it_aligned(executor, ros_context
     controller's answer to that replaced state is tagged with its stamp, so it does not advance
     the simulator: every period after the reset is integrated with the answer to its own first
     state (an untagged answer would shift the loop by one period for good)."""
-    dynamics, _kinematics, controller = _build(executor, ros_context, lockstep=True)
-    period = dynamics.config.period_ns
-    answers = _record_answers(controller)
-    operator = Operator(ros_context)
-    executor.add_node(operator)
-    _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
-    operator.request(*TARGET)
+    dynamics, operator, answers, period = _aligned_running_loop(executor, ros_context, True)
     reset = operator.create_client(Trigger, '/dynamics/reset')
     for _ in range(3):
         _wait(executor, reset.service_is_ready, 10.0, 'the reset service')

@@ -383,44 +383,49 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
 
 # --------------------------------------------------------------------------- a late answer
 
-def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor, ros_context):
-    """Lockstep advances on "the command that answers the last joint state" (NODES.md). When an
-    answer is late (a GC pause, a busy CPU: longer than lockstep_timeout), the simulator
-    advances without it; the late answer must not then advance it once more, or every later
-    command is applied one period late, for ever (BUG-4: after two such hiccups the default
-    controller oscillates at full torque). Here a stand-in controller answers state k with the
-    torque (k mN m, 0) and is late once; from then on the effort applied over the period after
-    state k must still be the answer to state k."""
+def _late_answer_loop(executor, ros_context, late: tuple[int, ...], tagged: bool):
+    """A lockstep simulator (no gravity) and a stand-in controller that answers state k with the
+    torque (k mN m, 0), except the states in ``late``: those are answered only when the state
+    after the last of them arrives (the simulator went on without them, after its timeout).
+    ``tagged``: each answer names its state (ros_common.ANSWER_LABEL), as TorqueControllerNode's
+    do. Returns the simulator, the received {k: effort} and the {k: answer} sent, once the loop
+    ran 80 states past the hiccups."""
     from rclpy.parameter import Parameter
+    from std_msgs.msg import MultiArrayDimension
 
     from arm2r.dynamics_node import DynamicsNode
+    from arm2r.ros_common import answer_label
 
     ns = f'/faults_late_{os.getpid()}_{next(_namespaces)}'
     # Nothing advances before the loop is closed (a timeout no start-up reaches); the loop
-    # starts with the state ~/reset publishes; then the ordinary 50 ms timeout.
+    # starts with the state ~/reset publishes.
     dynamics = DynamicsNode(context=ros_context, namespace=ns, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=60.0),
         Parameter('gravity', value=[0.0, 0.0])])
     peer = Node(f'late_controller_{next(_namespaces)}', context=ros_context)
-    states: list[tuple[int, tuple]] = []
+    effort: dict[int, tuple] = {}
     answered: dict[int, float] = {}
-    late_k = 30
     started = []
     pub = peer.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', RELIABLE)
 
     def answer(k: int) -> None:
         answered[k] = k * 1e-3
-        pub.publish(Float64MultiArray(data=[k * 1e-3, 0.0]))
+        msg = Float64MultiArray(data=[k * 1e-3, 0.0])
+        if tagged:
+            msg.layout.dim = [MultiArrayDimension(label=answer_label(k * PERIOD_NS), size=2,
+                                                  stride=2)]
+        pub.publish(msg)
 
     def on_state(msg: JointState) -> None:
         k = (msg.header.stamp.sec * S + msg.header.stamp.nanosec) // PERIOD_NS
         if not started:
             return  # the start-up state: superseded by the reset's
-        states.append((k, tuple(msg.effort)))
-        if k == late_k:
-            return  # late: answered only after the simulator went on without it
-        if k == late_k + 1 and late_k not in answered:
-            answer(late_k)
+        effort[k] = tuple(msg.effort)
+        if k in late:
+            return
+        if k == late[-1] + 1:
+            for j in late:
+                answer(j)
         answer(k)
 
     peer.create_subscription(JointState, f'{ns}/joint_states', on_state, RELIABLE)
@@ -435,11 +440,29 @@ def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor,
     # 0.2 s, not the default 0.05 s: the intended hiccups need any timeout, and a loaded machine
     # rarely delays an answer that long (an unintended late answer is one more hiccup).
     assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.2)])[0].successful
-    wait(executor, lambda: len(states) > late_k + 80, 30.0, 'the loop running past the hiccup')
-    assert late_k in answered and any(k == late_k + 1 for k, _ in states)
-    effort = dict(states)
-    after = [k for k in range(late_k + 3, late_k + 80) if k in effort and k - 1 in answered]
-    shifted = [k for k in after if effort[k][0] != answered[k - 1]]
+    wait(executor, lambda: len(effort) > late[-1] + 80, 30.0, 'the loop running past the hiccups')
+    assert all(k in answered for k in late) and late[-1] + 1 in effort
+    return dynamics, effort, answered
+
+
+def _misaligned_after(effort, answered, first: int) -> tuple[list[int], list[int]]:
+    """The states from ``first`` on, and those among them not integrated with the answer to the
+    state before them."""
+    after = [k for k in range(first, first + 77) if k in effort and k - 1 in answered]
+    return after, [k for k in after if effort[k][0] != answered[k - 1]]
+
+
+def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor, ros_context):
+    """Lockstep advances on "the command that answers the last joint state" (NODES.md). When an
+    answer is late (a GC pause, a busy CPU: longer than lockstep_timeout), the simulator
+    advances without it; the late answer must not then advance it once more, or every later
+    command is applied one period late, for ever (BUG-4: after two such hiccups the default
+    controller oscillates at full torque). Here an untagged stand-in controller (the guess after
+    a timeout) is late once; from then on the effort applied over the period after state k must
+    still be the answer to state k."""
+    late_k = 30
+    _dynamics, effort, answered = _late_answer_loop(executor, ros_context, (late_k,), False)
+    after, shifted = _misaligned_after(effort, answered, late_k + 3)
     # A hiccup may misalign a state or two (this machine may add some of its own: each one
     # self-corrects); a shift that stays misaligns every state from then on.
     longest, run = 0, 0
@@ -454,63 +477,14 @@ def test_a_late_answer_in_lockstep_does_not_shift_the_loop_by_a_period(executor,
 
 
 def test_tagged_answers_late_twice_in_a_row_do_not_shift_the_loop(executor, ros_context):
-    """The same stand-in controller, but tagging each answer with the stamp of the state it
-    answers (what TorqueControllerNode does, ros_common.ANSWER_LABEL) and late twice in a row
-    (a loaded machine), which the untagged guess cannot tell from a lost answer. With the tag
-    the late answers are held but advance nothing: every later period is integrated with the
-    answer to its own first state, and the simulator counts the two late answers."""
-    from rclpy.parameter import Parameter
-    from std_msgs.msg import MultiArrayDimension
-
-    from arm2r.dynamics_node import DynamicsNode
-    from arm2r.ros_common import answer_label
-
-    ns = f'/faults_late2_{os.getpid()}_{next(_namespaces)}'
-    dynamics = DynamicsNode(context=ros_context, namespace=ns, parameter_overrides=[
-        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=60.0),
-        Parameter('gravity', value=[0.0, 0.0])])
-    peer = Node(f'late2_controller_{next(_namespaces)}', context=ros_context)
-    states: list[tuple[int, tuple]] = []
-    answered: dict[int, float] = {}
+    """The same, with answers tagged with the stamp of the state they answer (what
+    TorqueControllerNode does) and late twice in a row (a loaded machine), which the untagged
+    guess cannot tell from a lost answer. The late answers are held but advance nothing: every
+    later period is integrated with the answer to its own first state, and the simulator counts
+    the late answers."""
     late = (30, 31)
-    started = []
-    pub = peer.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', RELIABLE)
-
-    def answer(k: int) -> None:
-        answered[k] = k * 1e-3
-        msg = Float64MultiArray(data=[k * 1e-3, 0.0])
-        msg.layout.dim = [MultiArrayDimension(label=answer_label(k * PERIOD_NS), size=2,
-                                              stride=2)]
-        pub.publish(msg)
-
-    def on_state(msg: JointState) -> None:
-        k = (msg.header.stamp.sec * S + msg.header.stamp.nanosec) // PERIOD_NS
-        if not started:
-            return
-        states.append((k, tuple(msg.effort)))
-        if k in late:
-            return  # answered only after the simulator went on without it
-        if k == late[-1] + 1:
-            for j in late:
-                answer(j)
-        answer(k)
-
-    peer.create_subscription(JointState, f'{ns}/joint_states', on_state, RELIABLE)
-    executor.add_node(peer)
-    executor.add_node(dynamics)
-    wait(executor, lambda: pub.get_subscription_count() >= 1, 10.0, 'matching')
-    reset = peer.create_client(Trigger, f'{ns}/dynamics/reset')
-    wait(executor, reset.service_is_ready, 10.0, 'the reset service')
-    started.append(True)
-    future = reset.call_async(Trigger.Request())
-    wait(executor, future.done, 10.0, 'the reset')
-    # 0.2 s, not the default 0.05 s: the intended hiccups need any timeout, and a loaded machine
-    # rarely delays an answer that long (an unintended late answer is one more hiccup).
-    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=0.2)])[0].successful
-    wait(executor, lambda: len(states) > late[-1] + 80, 30.0, 'the loop running past the hiccups')
-    effort = dict(states)
-    after = [k for k in range(late[-1] + 2, late[-1] + 80) if k in effort]
-    shifted = [k for k in after if effort[k][0] != answered.get(k - 1)]
+    dynamics, effort, answered = _late_answer_loop(executor, ros_context, late, True)
+    after, shifted = _misaligned_after(effort, answered, late[-1] + 2)
     # (An unintended timeout on a loaded machine misaligns one state, then the tag realigns.)
     isolated = all(k - 1 not in shifted for k in shifted)
     assert len(after) >= 70 and isolated and len(shifted) <= 3, (
