@@ -173,13 +173,19 @@ def _misaligned(states: list[JointState], answers, period_ns: int) -> list[int]:
 
 def _aligned_running_loop(executor, ros_context, tagged: bool):
     """Bringup in lockstep, the arm moving to TARGET, checked aligned over 0.5 s of sim time:
-    returns the simulator, the operator, the recorded answers and the publish period."""
+    returns the simulator, the operator, the recorded answers and the publish period.
+
+    Once the loop runs, lockstep_timeout 5 s: on a loaded machine the default 50 ms can run out
+    before an answer (seen once in a test loop), and the period it integrates without its answer
+    is a misalignment the checks count; no timeout is part of what is tested here. (At start-up
+    the default is kept: the first state goes out before the controller exists.)"""
     dynamics, _kinematics, controller = _build(executor, ros_context, lockstep=True)
     period = dynamics.config.period_ns
     answers = _record_answers(controller, tagged)
     operator = Operator(ros_context)
     executor.add_node(operator)
     _wait(executor, lambda: operator.sim_now() >= NS // 2, 30.0, '0.5 s of sim time')
+    assert dynamics.set_parameters([Parameter('lockstep_timeout', value=5.0)])[0].successful
     operator.request(*TARGET)  # moving: every answer differs from the one before
     start = len(operator.states)
     _wait(executor, lambda: operator.sim_now() >= NS, 30.0, '1 s of sim time')
