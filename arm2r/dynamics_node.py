@@ -325,6 +325,7 @@ class DynamicsNode(Node):
         self._timeout_ns = round(cfg.command_timeout * NS_PER_S)
         self._method = cfg.integrator
         self._lockstep = cfg.lockstep
+        self._lockstep_timeout_ns = round(cfg.lockstep_timeout * NS_PER_S)
         # 1 % slack: the timer's own rounding must not make a real timeout look early
         self._lockstep_timeout_s = cfg.lockstep_timeout * 0.99
 
@@ -345,7 +346,7 @@ class DynamicsNode(Node):
         self._pace_timer.cancel()
         self._lockstep_timer.cancel()
         if cfg.lockstep:
-            self._lockstep_timer.timer_period_ns = round(cfg.lockstep_timeout * NS_PER_S)
+            self._lockstep_timer.timer_period_ns = self._lockstep_timeout_ns
             if not self._paused:
                 self._lockstep_timer.reset()
         else:
@@ -430,7 +431,9 @@ class DynamicsNode(Node):
         self._js_pub.publish(js)
         self._answered = False
         if self._lockstep and not self._paused:
-            self._lockstep_timer.reset()
+            # The lockstep timeout runs from here, but the timer is not reset per cycle: a
+            # reset costs ~20 us of a ~100 us cycle on the EventsExecutor (measured). Instead
+            # _on_lockstep_timeout re-arms it for what is left of the timeout since this time.
             self._published_wall = _monotonic()
 
     # ----------------------------------------------------------------- callbacks
@@ -485,14 +488,26 @@ class DynamicsNode(Node):
                 self._advance()
 
     def _on_lockstep_timeout(self) -> None:
-        # A timer event queued before the last reset() (the EventsExecutor's timer thread does
-        # that when the loop runs close to the timeout) is not a timeout: check the wall time.
-        if (self._lockstep and not self._paused
-                and _monotonic() - self._published_wall >= self._lockstep_timeout_s):
+        if not self._lockstep or self._paused:
+            return  # an event queued before the timer was cancelled
+        # The timer runs from its last (re-)arm, not from the last joint state (see _publish),
+        # and an event can be queued before a re-arm: it is a timeout only if that state is
+        # lockstep_timeout old (wall time).
+        if _monotonic() - self._published_wall >= self._lockstep_timeout_s:
             self._lockstep_timeouts += 1
             self._skip_late_answer = self._advanced_by_command
             self._advanced_by_command = False
             self._advance()
+            if self._paused:
+                return  # the period failed (_fail paused the simulation and its timers)
+        # Fire again when lockstep_timeout has passed since the last joint state, as a reset at
+        # each publication did (what is left is > 1 % of the timeout, or this was a timeout;
+        # at least 1 ns, whatever the clocks say). Costs a re-arm per timeout, not per cycle.
+        timer = self._lockstep_timer
+        left_ns = self._lockstep_timeout_ns - round((_monotonic() - self._published_wall)
+                                                    * NS_PER_S)
+        timer.timer_period_ns = max(left_ns, 1)
+        timer.reset()
 
     def _on_pace_timer(self) -> None:
         if self._lockstep or self._paused:

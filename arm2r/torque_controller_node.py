@@ -113,6 +113,8 @@ from arm2r.ros_common import (
 )
 from arm2r.schedule import NS_PER_S, TargetSchedule, seconds_to_ns
 
+_monotonic = time.monotonic
+_perf_counter = time.perf_counter
 MODES = ('wrench', 'joint', 'cartesian')
 COMMAND_TOPIC = 'effort_controller/commands'
 STATE_TOPIC = 'joint_states'
@@ -333,18 +335,25 @@ class TorqueControllerNode(Node):
         return names.index(expected[0]), names.index(expected[1])
 
     def _on_joint_state(self, msg: JointState) -> None:
-        start = time.perf_counter()
-        order = self._match_names(msg.name)
-        if isinstance(order, str):
-            self.diagnostics.reject(STATE_TOPIC, order)
-            return
+        start = _perf_counter()
+        names = msg.name
+        expected = self._joint_names
+        # The fast path of _match_names inline (names in order, as the simulator sends them):
+        # saves its call, ~0.2 us of this callback's ~4 us of Python per joint state.
+        if len(names) == 2 and names[0] == expected[0] and names[1] == expected[1]:
+            i, j = 0, 1
+        else:
+            order = self._match_names(names)
+            if isinstance(order, str):
+                self.diagnostics.reject(STATE_TOPIC, order)
+                return
+            i, j = order
         position, velocity = msg.position, msg.velocity
         if len(position) != 2 or len(velocity) != 2:
             self.diagnostics.reject(
                 STATE_TOPIC, f'{len(position)} positions and {len(velocity)} velocities for 2 '
                 'joints (both are needed)')
             return
-        i, j = order
         q1, q2, qd1, qd2 = position[i], position[j], velocity[i], velocity[j]
         if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(qd1)
                 and math.isfinite(qd2)):
@@ -354,7 +363,7 @@ class TorqueControllerNode(Node):
             return
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
-        self._last_state_wall = time.monotonic()
+        self._last_state_wall = _monotonic()
         if self._stale:
             self._stale = False
             self.get_logger().info(f'joint states resumed at t = {_format_s(now_ns)}')
@@ -392,7 +401,7 @@ class TorqueControllerNode(Node):
         self._answer_dim.label = ANSWER_LABEL + str(now_ns)
         self._command_pub.publish(self._command)
         self.commands_published += 1
-        self._cost_s += time.perf_counter() - start
+        self._cost_s += _perf_counter() - start
         self._cost_n += 1
 
     def _time_went_back(self, now_ns: int) -> None:

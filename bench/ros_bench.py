@@ -3,16 +3,16 @@
 bench/run.py starts each case in a fresh process with its own ROS_DOMAIN_ID (so no run sees
 another) and reads the JSON line the case prints last. Cases:
 
-* ``pingpong-1proc`` / ``pingpong-2proc`` / ``pingpong-3proc``: the bare rclpy two-hop loop
-  with the message types of the arm loop: a "sim" node publishes JointState on
-  ``joint_states``; a "controller" node answers each with a Float64MultiArray on
-  ``effort_controller/commands``; the sim publishes the next JointState from that callback (a
-  50 ms restart timer, reset on each publish, covers a lost message as DynamicsNode's lockstep
-  timeout does). Cycles/s and loop period percentiles. 2proc: controller in a child. 3proc:
-  controller in a child and a bare "fk" node in another child that answers each JointState
-  with one PoseStamped on ``~/end_effector_pose`` (stamp copied, no computation), the message
-  KinematicsNode publishes per joint state (it also publishes a TwistStamped per state and
-  ~/markers at <= 30 Hz, which the bare node does not): the anchor of ``lockstep-3proc``.
+* ``pingpong-1proc`` / ``pingpong-2proc`` / ``pingpong-3proc``: the bare rclpy two-hop loop with
+  the message types of the arm loop: a "sim" node publishes JointState on ``joint_states``; a
+  "controller" node answers each with a Float64MultiArray on ``effort_controller/commands``; the
+  sim publishes the next JointState from that callback (a periodic 50 ms check restarts the loop
+  after a lost message, the mechanism of DynamicsNode's lockstep timeout: no timer reset per
+  cycle). Cycles/s and loop period percentiles. 2proc: controller in a child. 3proc: controller in
+  a child and a bare "fk" node in another child that answers each JointState with one PoseStamped
+  on ``~/end_effector_pose`` (stamp copied, no computation), the message KinematicsNode publishes
+  per joint state (it also publishes a TwistStamped per state and ~/markers at <= 30 Hz, which the
+  bare node does not): the anchor of ``lockstep-3proc``.
 * ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
   and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
 * ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false (it then
@@ -156,7 +156,10 @@ class BareSim(Node):
         self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                  self._on_command, 10)
         from rclpy.clock import Clock, ClockType
-        self._restart = self.create_timer(RESTART_S, self._publish,
+        # A periodic check, not a timer reset per publish (a reset costs ~20 us per cycle on the
+        # EventsExecutor): the same mechanism as DynamicsNode's lockstep timeout.
+        self._published = time.monotonic()
+        self._restart = self.create_timer(RESTART_S, self._on_restart,
                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_command(self, msg) -> None:
@@ -165,12 +168,16 @@ class BareSim(Node):
         self.cycles += 1
         self._publish()
 
+    def _on_restart(self) -> None:
+        if time.monotonic() - self._published >= 0.99 * RESTART_S:
+            self._publish()
+
     def _publish(self) -> None:
         self._t_ns += 1_000_000
         stamp = self._js.header.stamp
         stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
         self._pub.publish(self._js)
-        self._restart.reset()
+        self._published = time.monotonic()
 
 
 class BareController(Node):
