@@ -1026,23 +1026,26 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
 
 #: Batches of (N, 2) with N >= _BLOCK_MIN arms are stepped in blocks of _BLOCK arms with
 #: preallocated work arrays: the ~35 temporaries of a block stay in the CPU cache instead of
-#: streaming N-sized temporaries through memory (the same operations in the same order as
-#: :func:`_rk4_arrays`, so the same numbers).
+#: streaming N-sized temporaries through memory (the operations of :func:`_rk4_arrays`, in the
+#: same order, but for the sines and cosines of the stage positions, see :func:`_shift_into`).
 _BLOCK = 8192
 _BLOCK_MIN = 1024
 #: Work arrays of :func:`_qdd_into` (their number).
-_QDD_WORK = 7
+_QDD_WORK = 6
+#: Largest stage offset |d| (rad) for which :func:`_shift_into` replaces sin/cos of q + d.
+#: Its Taylor series stop after d^5 (sin) and d^6 (cos): the first terms left out are below
+#: 5e-17 for |d| <= 1/64, under half an ulp of the result.
+_SMALL_SHIFT = 1.0 / 64.0
 
 
 def _rk4_blocked(k: _Constants, qa, va, ta, dt):
-    """:func:`_rk4_arrays` on (N, 2) arrays block by block; ``(q_next, qd_next, finite)``."""
     n = qa.shape[0]
     q_next = np.empty((n, 2))
     qd_next = np.empty((n, 2))
     size = min(n, _BLOCK)
-    # the 6 input components (contiguous copies: each is read many times); slopes a_i, b_i of
-    # the 4 stages; stage velocities x, y, z; stage positions p; qdd work
-    buffers = np.empty((6 + 8 + 6 + 2 + 1 + _QDD_WORK, size))
+    # the 6 input components (contiguous copies: each is read many times); the rest is the
+    # work of _rk4_into
+    buffers = np.empty((6 + _RK4_WORK + _QDD_WORK, size))
     finite = True
     for start in range(0, n, size):
         stop = min(start + size, n)
@@ -1062,28 +1065,50 @@ def _rk4_blocked(k: _Constants, qa, va, ta, dt):
     return q_next, qd_next, finite
 
 
+#: Work arrays of :func:`_rk4_into` before those of :func:`_qdd_into`: slopes a_i, b_i of the
+#: 4 stages; stage velocities x, y, z; sin/cos of q (4) and of a stage position (4); stage
+#: offsets (2); one more.
+_RK4_WORK = 8 + 6 + 4 + 4 + 2 + 1
+
+
 def _rk4_into(k: _Constants, q1, q2, v1, v2, t1, t2, dt, n1, n2, w1, w2, work):
-    """:func:`_rk4_arrays` written into ``n1, n2, w1, w2`` using the rows of ``work``."""
-    a1, a2, a3, a4, b1, b2, b3, b4, x1, x2, y1, y2, z1, z2, p1, p2, t = work[:17]
-    qdd_work = work[17:]
+    """:func:`_rk4_arrays` written into ``n1, n2, w1, w2`` using the rows of ``work``.
+
+    The stages evaluate the dynamics at q + d (d = dt/2 v, dt/2 x, dt y): sin and cos of those
+    come from sin q, cos q by the angle-addition formula (:func:`_shift_into`) when every
+    |d| of the block is at most ``_SMALL_SHIFT``, else from np.sin/np.cos of q + d as in
+    :func:`_rk4_arrays`. 12 of the 16 sin/cos per arm-step are then a dozen multiply-adds
+    (np.sin costs ~8 ns an element here, a multiply ~0.3 ns); the results agree with
+    :func:`_rk4_arrays` to a few ulp instead of bit for bit.
+    """
+    (a1, a2, a3, a4, b1, b2, b3, b4, x1, x2, y1, y2, z1, z2,
+     sq1, cq1, sq2, cq2, s1, c1, s2, c2, d1, d2, t) = work[:_RK4_WORK]
+    qdd_work = work[_RK4_WORK:]
     mul, add = np.multiply, np.add
     h2 = 0.5 * dt
-    _qdd_into(k, q1, q2, v1, v2, t1, t2, a1, b1, qdd_work)
+    np.sin(q1, out=sq1)
+    np.cos(q1, out=cq1)
+    np.sin(q2, out=sq2)
+    np.cos(q2, out=cq2)
+    _qdd_into(k, sq1, cq1, sq2, cq2, v1, v2, t1, t2, a1, b1, qdd_work)
     add(v1, mul(h2, a1, out=x1), out=x1)
     add(v2, mul(h2, b1, out=x2), out=x2)
-    add(q1, mul(h2, v1, out=p1), out=p1)
-    add(q2, mul(h2, v2, out=p2), out=p2)
-    _qdd_into(k, p1, p2, x1, x2, t1, t2, a2, b2, qdd_work)
+    # stage 2 at q + h2 v, velocity x
+    _stage_trig(q1, q2, mul(h2, v1, out=d1), mul(h2, v2, out=d2), sq1, cq1, sq2, cq2,
+                s1, c1, s2, c2, t, qdd_work)
+    _qdd_into(k, s1, c1, s2, c2, x1, x2, t1, t2, a2, b2, qdd_work)
     add(v1, mul(h2, a2, out=y1), out=y1)
     add(v2, mul(h2, b2, out=y2), out=y2)
-    add(q1, mul(h2, x1, out=p1), out=p1)
-    add(q2, mul(h2, x2, out=p2), out=p2)
-    _qdd_into(k, p1, p2, y1, y2, t1, t2, a3, b3, qdd_work)
+    # stage 3 at q + h2 x, velocity y
+    _stage_trig(q1, q2, mul(h2, x1, out=d1), mul(h2, x2, out=d2), sq1, cq1, sq2, cq2,
+                s1, c1, s2, c2, t, qdd_work)
+    _qdd_into(k, s1, c1, s2, c2, y1, y2, t1, t2, a3, b3, qdd_work)
     add(v1, mul(dt, a3, out=z1), out=z1)
     add(v2, mul(dt, b3, out=z2), out=z2)
-    add(q1, mul(dt, y1, out=p1), out=p1)
-    add(q2, mul(dt, y2, out=p2), out=p2)
-    _qdd_into(k, p1, p2, z1, z2, t1, t2, a4, b4, qdd_work)
+    # stage 4 at q + dt y, velocity z
+    _stage_trig(q1, q2, mul(dt, y1, out=d1), mul(dt, y2, out=d2), sq1, cq1, sq2, cq2,
+                s1, c1, s2, c2, t, qdd_work)
+    _qdd_into(k, s1, c1, s2, c2, z1, z2, t1, t2, a4, b4, qdd_work)
     s = dt / 6.0
     # q + s (v + 2 (x + y) + z) and v + s (a1 + 2 (a2 + a3) + a4), operand order as there
     for base, k1, k2, k3, k4, out in ((q1, v1, x1, y1, z1, n1), (q2, v2, x2, y2, z2, n2),
@@ -1096,15 +1121,54 @@ def _rk4_into(k: _Constants, q1, q2, v1, v2, t1, t2, dt, n1, n2, w1, w2, work):
         add(base, t, out=out)
 
 
-def _qdd_into(k: _Constants, q1, q2, v1, v2, t1, t2, u1, u2, work) -> None:
-    """:func:`_qdd_arrays` written into ``u1, u2`` using the rows of ``work`` (the same
-    operations in the same order; products and sums of two operands commute exactly)."""
-    s1, c1, s2, c2, x, y, z = work
+def _stage_trig(q1, q2, d1, d2, sq1, cq1, sq2, cq2, s1, c1, s2, c2, t, work) -> None:
+    """sin/cos of q1 + d1 and q2 + d2 into s1, c1, s2, c2 (see :func:`_rk4_into`)."""
+    small = _SMALL_SHIFT
+    if (d1.max() <= small and d1.min() >= -small and d2.max() <= small
+            and d2.min() >= -small):  # (False for a NaN: then np.sin, which keeps it)
+        _shift_into(sq1, cq1, d1, s1, c1, t, work[0])
+        _shift_into(sq2, cq2, d2, s2, c2, t, work[0])
+        return
+    np.add(q1, d1, out=t)
+    np.sin(t, out=s1)
+    np.cos(t, out=c1)
+    np.add(q2, d2, out=t)
+    np.sin(t, out=s2)
+    np.cos(t, out=c2)
+
+
+def _shift_into(s, c, d, s_out, c_out, u, w) -> None:
+    """``sin(q + d), cos(q + d)`` into ``s_out, c_out`` from ``s = sin q, c = cos q``, for
+    ``|d| <= _SMALL_SHIFT``: ``sin(q + d) = s cos d + c sin d``, ``cos(q + d) = c cos d -
+    s sin d``, with ``sin d = d - d^3/6 + d^5/120`` and ``cos d = 1 - d^2/2 + d^4/24 - d^6/720``.
+    ``u, w`` are work arrays."""
     mul, add, sub = np.multiply, np.add, np.subtract
-    np.sin(q2, out=s2)
-    np.cos(q2, out=c2)
-    np.sin(q1, out=s1)
-    np.cos(q1, out=c1)
+    mul(d, d, out=u)                      # u = d^2
+    mul(u, -1.0 / 120.0, out=w)
+    add(w, 1.0 / 6.0, out=w)
+    mul(w, u, out=w)
+    mul(w, d, out=w)
+    sub(d, w, out=w)                      # w = sin d
+    mul(u, -1.0 / 720.0, out=c_out)
+    add(c_out, 1.0 / 24.0, out=c_out)
+    mul(c_out, u, out=c_out)
+    sub(0.5, c_out, out=c_out)
+    mul(c_out, u, out=c_out)
+    sub(1.0, c_out, out=u)                # u = cos d
+    mul(s, u, out=s_out)
+    mul(c, w, out=c_out)
+    add(s_out, c_out, out=s_out)          # s cos d + c sin d
+    mul(c, u, out=c_out)
+    mul(s, w, out=u)
+    sub(c_out, u, out=c_out)              # c cos d - s sin d
+
+
+def _qdd_into(k: _Constants, s1, c1, s2, c2, v1, v2, t1, t2, u1, u2, work) -> None:
+    """:func:`_qdd_arrays` written into ``u1, u2`` from the sines and cosines of q1, q2 (not
+    changed), using the rows of ``work`` (the same operations in the same order; products and
+    sums of two operands commute exactly)."""
+    x, y, z, det, m12, m22 = work
+    mul, add, sub = np.multiply, np.add, np.subtract
     # g2 = kg2 (gx (s1 c2 + c1 s2) - gy (c1 c2 - s1 s2))            -> z
     add(mul(s1, c2, out=x), mul(c1, s2, out=y), out=x)
     mul(k.gx, x, out=x)
@@ -1123,17 +1187,17 @@ def _qdd_into(k: _Constants, q1, q2, v1, v2, t1, t2, u1, u2, work) -> None:
     sub(t2, x, out=u2)
     sub(u2, z, out=u2)
     sub(u2, _friction_into(k.b2, k.fc2, k.inv_eps, v2, x, y), out=u2)
-    # det = d_min + a2sq s2 s2                                       -> s2
-    add(k.d_min, mul(mul(k.a2sq, s2, out=x), s2, out=x), out=s2)
-    # m12 = a3 + a2 c2 -> c1; (a1 + 2 a2 c2) -> c2
-    mul(k.a2, c2, out=c2)
-    add(k.a3, c2, out=c1)
-    add(k.a1, mul(2.0, c2, out=c2), out=c2)
+    # det = d_min + a2sq s2 s2
+    add(k.d_min, mul(mul(k.a2sq, s2, out=x), s2, out=x), out=det)
+    # m12 = a3 + a2 c2; m22 = a1 + 2 a2 c2
+    mul(k.a2, c2, out=m22)
+    add(k.a3, m22, out=m12)
+    add(k.a1, mul(2.0, m22, out=m22), out=m22)
     # qdd1 = (a3 r1 - m12 r2) / det, qdd2 = ((a1 + 2 a2 c2) r2 - m12 r1) / det
-    sub(mul(k.a3, u1, out=x), mul(c1, u2, out=y), out=x)
-    sub(mul(c2, u2, out=y), mul(c1, u1, out=z), out=y)
-    np.divide(x, s2, out=u1)
-    np.divide(y, s2, out=u2)
+    sub(mul(k.a3, u1, out=x), mul(m12, u2, out=y), out=x)
+    sub(mul(m22, u2, out=y), mul(m12, u1, out=z), out=y)
+    np.divide(x, det, out=u1)
+    np.divide(y, det, out=u2)
 
 
 def _friction_into(b: float, fc: float, inv_eps: float, v, out, work):

@@ -614,22 +614,45 @@ def test_results_too_large_for_a_float_come_back_as_inf_but_steps_refuse():
 
 
 @pytest.mark.parametrize('n', [dyn._BLOCK_MIN, dyn._BLOCK + 3])
-def test_blocked_batch_rk4_gives_the_same_bits_as_the_whole_batch_formula(n):
-    # Large (N, 2) batches are stepped block by block with work arrays; the numbers must be
-    # those of _rk4_arrays on the whole batch (the formula step uses for every other shape).
+@pytest.mark.parametrize('speed', [2.0, 50.0])
+def test_blocked_batch_rk4_agrees_with_the_whole_batch_formula(n, speed):
+    # Large (N, 2) batches are stepped block by block with work arrays. With small stage
+    # offsets (|dt v| <= 1/64: speed 2) the stage sines come from the angle-addition formula,
+    # a few 1e-16 from _rk4_arrays' np.sin(q + d); with larger ones (speed 50: every block has
+    # some) np.sin(q + d) itself, so the same bits.
     rng = np.random.default_rng(n)
     p = ArmParams(b1=0.1, fc1=0.3, fc2=0.2, gravity=(1.0, -9.0))
     q = rng.uniform(-4.0, 4.0, (n, 2))
-    qd = rng.normal(0.0, 5.0, (n, 2))
+    qd = rng.normal(0.0, speed, (n, 2))
     tau = rng.normal(0.0, 20.0, (n, 2))
     k = dyn._constants(p)
     comps = (q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau[:, 0], tau[:, 1])
     n1, n2, w1, w2 = dyn._rk4_arrays(k, *comps, 0.002)
     q_next, qd_next = dyn.step(p, q, qd, tau, 0.002)
-    assert q_next.tobytes() == np.stack((n1, n2), axis=-1).tobytes()
-    assert qd_next.tobytes() == np.stack((w1, w2), axis=-1).tobytes()
+    q_ref, qd_ref = np.stack((n1, n2), axis=-1), np.stack((w1, w2), axis=-1)
+    if speed > 10.0:
+        assert q_next.tobytes() == q_ref.tobytes() and qd_next.tobytes() == qd_ref.tobytes()
+    else:
+        assert q_next.tobytes() != q_ref.tobytes()  # (the formula path was taken)
+        np.testing.assert_allclose(q_next, q_ref, rtol=0, atol=4e-16 * np.abs(q_ref).max())
+        np.testing.assert_allclose(qd_next, qd_ref, rtol=0, atol=4e-15 * np.abs(qd_ref).max())
     q_b, qd_b = dyn.step(p, q[0], qd, tau[:1], 0.002)  # broadcast inputs take the same path
     n1, n2, w1, w2 = dyn._rk4_arrays(k, q[0, 0], q[0, 1], qd[:, 0], qd[:, 1], tau[0, 0],
                                      tau[0, 1], 0.002)
-    assert q_b.tobytes() == np.stack((n1, n2), axis=-1).tobytes()
-    assert qd_b.tobytes() == np.stack((w1, w2), axis=-1).tobytes()
+    np.testing.assert_allclose(q_b, np.stack((n1, n2), axis=-1), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(qd_b, np.stack((w1, w2), axis=-1), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=500, deadline=None)
+@given(q=st.floats(-100.0, 100.0), d=st.floats(-dyn._SMALL_SHIFT, dyn._SMALL_SHIFT))
+def test_shifted_sine_and_cosine_are_as_exact_as_numpy_of_the_sum(q, d):
+    # sin/cos(q + d) by angle addition (the blocked RK4's stage positions) against the exact
+    # value of the real sum, in extended precision: within 2 ulp of 1 (np.sin of the rounded
+    # sum q + d is off by up to |cos| ulp(q) / 2 more: 7e-15 at q = 100).
+    s_out, c_out, u, w = (np.empty(1) for _ in range(4))
+    qa, da = np.array([q]), np.array([d])
+    dyn._shift_into(np.sin(qa), np.cos(qa), da, s_out, c_out, u, w)
+    exact = np.longdouble(q) + np.longdouble(d)
+    tol = 2.0 * np.spacing(1.0)
+    assert abs(np.longdouble(s_out[0]) - np.sin(exact)) <= tol
+    assert abs(np.longdouble(c_out[0]) - np.cos(exact)) <= tol
