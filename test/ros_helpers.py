@@ -18,3 +18,26 @@ def spin_until(executor, predicate: Callable[[], bool], timeout: float = 5.0) ->
             return False
         executor.spin_once(timeout_sec=0.01)
     return True
+
+
+def call_service(executor, client, request, timeout: float = 20.0, resend_s: float = 2.0):
+    """Call a service and spin until its response; None if none came within ``timeout``.
+
+    For idempotent requests only (reset, pause, get/set parameters): a request with no
+    response after ``resend_s`` is sent again. DDS may report a server as ready
+    (service_is_ready) before the server has matched this client's response reader, and a
+    response sent in that window is lost for good (seen once in CI: a ~/reset of a node in
+    another process that never answered in 20 s; the race is described in
+    ros2/rmw_cyclonedds#74 and #187, the same discovery order applies to Fast DDS).
+    """
+    deadline = time.monotonic() + timeout
+    if not spin_until(executor, client.service_is_ready, timeout):
+        return None
+    while True:
+        future = client.call_async(request)
+        left = deadline - time.monotonic()
+        if spin_until(executor, future.done, max(0.0, min(resend_s, left))):
+            return future.result()
+        client.remove_pending_request(future)
+        if time.monotonic() >= deadline:
+            return None

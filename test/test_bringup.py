@@ -24,7 +24,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import spin_until
+from ros_helpers import call_service, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -310,10 +310,9 @@ def test_invalid_start_up_parameter_is_one_line_exit_1():
 
 
 def _call(executor, client, request, timeout: float = 10.0):
-    _wait(executor, client.service_is_ready, timeout, f'service {client.srv_name}')
-    future = client.call_async(request)
-    _wait(executor, future.done, timeout, f'the answer of {client.srv_name}')
-    return future.result()
+    result = call_service(executor, client, request, timeout)
+    assert result is not None, f'no response from {client.srv_name} within {timeout} s'
+    return result
 
 
 def test_bringup_process_driven_from_another_process(executor, ros_context):

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Log
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import spin_until
+from ros_helpers import call_service, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -83,10 +83,9 @@ class Probe(Node):
 
 
 def call(executor, client, request, timeout: float = 5.0):
-    assert spin_until(executor, client.service_is_ready, timeout), 'service not available'
-    future = client.call_async(request)
-    assert spin_until(executor, future.done, timeout), 'no service response'
-    return future.result()
+    result = call_service(executor, client, request, timeout)
+    assert result is not None, f'no response from {client.srv_name} within {timeout} s'
+    return result
 
 
 def setup(executor, ros_context, **params):
@@ -553,20 +552,19 @@ def test_second_process_over_dds(executor, ros_context):
         assert spin_until(executor, lambda: probe.clock[-1] >= probe.states[-1][0])
         # /clock and joint_states match independently: compare from the first clock seen
         assert {t for t in stamps_of(probe.states) if t >= probe.clock[0]} <= set(probe.clock)
-        params = AsyncParameterClient(probe, f'{namespace}/dynamics')
-        assert params.wait_for_services(timeout_sec=10.0)
-        future = params.get_parameters(['b1', 'real_time_factor'])
-        assert spin_until(executor, future.done)
+        get = probe.create_client(GetParameters, f'{namespace}/dynamics/get_parameters')
+        set_ = probe.create_client(SetParameters, f'{namespace}/dynamics/set_parameters')
+        values = call(executor, get, GetParameters.Request(names=['b1', 'real_time_factor']),
+                      timeout=20.0).values
         # b1 from the YAML's /** section (default 0.0), real_time_factor from -p
-        assert [v.double_value for v in future.result().values] == [0.05, 2.0]
-        future = params.set_parameters([Parameter('b1', value=0.2),
-                                        Parameter('dt', value=-1.0)])
-        assert spin_until(executor, future.done)
-        ok, bad = future.result().results
+        assert [v.double_value for v in values] == [0.05, 2.0]
+        ok, bad = call(executor, set_, SetParameters.Request(parameters=[
+            Parameter('b1', value=0.2).to_parameter_msg(),
+            Parameter('dt', value=-1.0).to_parameter_msg()]), timeout=20.0).results
         assert ok.successful and not bad.successful and bad.reason
-        future = params.get_parameters(['b1', 'dt'])
-        assert spin_until(executor, future.done)
-        assert [v.double_value for v in future.result().values] == [0.2, 0.001]
+        values = call(executor, get, GetParameters.Request(names=['b1', 'dt']),
+                      timeout=20.0).values
+        assert [v.double_value for v in values] == [0.2, 0.001]
     finally:
         proc.send_signal(signal.SIGINT)
         try:

@@ -33,7 +33,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import spin_until
+from ros_helpers import call_service, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -131,10 +131,8 @@ def wait(executor, predicate, timeout: float, what: str) -> None:
 
 
 def pause(executor, observer: Observer, paused: bool) -> None:
-    wait(executor, observer.pause_client.service_is_ready, 15.0, 'the pause service')
-    future = observer.pause_client.call_async(SetBool.Request(data=paused))
-    wait(executor, future.done, 10.0, 'the pause response')
-    assert future.result().success
+    result = call_service(executor, observer.pause_client, SetBool.Request(data=paused), 25.0)
+    assert result is not None and result.success, 'the pause response'
 
 
 def quiet(executor, observer: Observer, for_s: float = 0.3, timeout: float = 10.0) -> None:
