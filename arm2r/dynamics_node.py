@@ -452,7 +452,7 @@ class DynamicsNode(Node):
             self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
         answers = answered_stamp(msg.layout.dim) if msg.layout.dim else None
-        if answers.__class__ is str:
+        if isinstance(answers, str):
             self.diagnostics.reject(COMMAND_TOPIC, answers)
             return
         self._cmd1 = tau1
