@@ -1039,6 +1039,7 @@ _SMALL_SHIFT = 1.0 / 64.0
 
 
 def _rk4_blocked(k: _Constants, qa, va, ta, dt):
+    """:func:`_rk4_arrays` on (N, 2) arrays block by block; ``(q_next, qd_next, finite)``."""
     n = qa.shape[0]
     q_next = np.empty((n, 2))
     qd_next = np.empty((n, 2))

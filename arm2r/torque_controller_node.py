@@ -104,9 +104,9 @@ from arm2r.control import (
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.ros_common import (
-    ANSWER_LABEL,
     NodeDiagnostics,
     ParameterBinding,
+    answer_label,
     parse_cli,
     run_node,
     stamp_to_ns,
@@ -269,7 +269,7 @@ class TorqueControllerNode(Node):
         self._command.data = [0.0, 0.0]
         # Tagged with the stamp of the joint state each command answers (ros_common.ANSWER_LABEL)
         # so a lockstep simulator never takes a late answer for the current one.
-        self._answer_dim = MultiArrayDimension(label=ANSWER_LABEL + '0', size=2, stride=2)
+        self._answer_dim = MultiArrayDimension(label=answer_label(0), size=2, stride=2)
         self._command.layout.dim = [self._answer_dim]
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         deep = QoSProfile(depth=MAX_PENDING, reliability=ReliabilityPolicy.RELIABLE)
@@ -398,7 +398,7 @@ class TorqueControllerNode(Node):
         data = self._command.data
         data[0] = tau1
         data[1] = tau2
-        self._answer_dim.label = ANSWER_LABEL + str(now_ns)
+        self._answer_dim.label = answer_label(now_ns)
         self._command_pub.publish(self._command)
         self.commands_published += 1
         self._cost_s += _perf_counter() - start

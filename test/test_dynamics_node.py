@@ -593,3 +593,13 @@ def test_lockstep_loop_started_before_its_controller_does_not_stall(executor, ro
     # only the start-up state (and at most a rare scheduling hiccup) timed out
     assert dynamics._lockstep_timeouts <= 3
     assert controller.commands_published >= 299
+
+
+def test_ros_common_docstring_examples_hold():
+    """The examples in ros_common (the answer tag helpers among them) run as written."""
+    import doctest
+
+    from arm2r import ros_common
+
+    result = doctest.testmod(ros_common)
+    assert result.attempted >= 4 and result.failed == 0
