@@ -27,11 +27,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'dynamics_node = arm2r.dynamics_node:main',
-            'kinematics_node = arm2r.kinematics_node:main',
-            'torque_controller_node = arm2r.torque_controller_node:main',
-            'bringup = arm2r.bringup:main',
-            'bag = arm2r.bag_tool:main',
+            'dynamics_node = arm2r.ros.dynamics_node:main',
+            'kinematics_node = arm2r.ros.kinematics_node:main',
+            'torque_controller_node = arm2r.ros.torque_controller_node:main',
+            'bringup = arm2r.ros.bringup:main',
+            'bag = arm2r.bag.tool:main',
             'demo = arm2r.demo:main',
         ],
     },

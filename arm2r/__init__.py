@@ -2,7 +2,7 @@
 
 Core modules (numpy only, never rclpy): :mod:`arm2r.model`, :mod:`arm2r.kinematics`,
 :mod:`arm2r.dynamics`, :mod:`arm2r.control`, :mod:`arm2r.bag`.
-Node modules (rclpy): ``*_node.py``, :mod:`arm2r.bringup`, :mod:`arm2r.bag_tool`,
+Node modules (rclpy): ``*_node.py``, :mod:`arm2r.ros.bringup`, :mod:`arm2r.bag.tool`,
 :mod:`arm2r.demo`.
 """
 

@@ -1,10 +1,10 @@
 """The main job (``make demo``): the simulated arm driven through a scripted scenario.
 
 ``python -m arm2r.demo`` (``ros2 run arm2r demo``) runs, in one process with one executor, the
-three nodes of :func:`arm2r.bringup.build_nodes` on the default configuration, an in-process bag
-recorder (:class:`arm2r.bag_tool.BagRecorder`) writing the whole run to ``<output>/demo.mcap``,
-and a driver node that plays the scenario of :func:`demo_steps` through the nodes' ROS
-interfaces only:
+three nodes of :func:`arm2r.ros.bringup.build_nodes` on the default configuration, an
+in-process bag recorder (:class:`arm2r.bag.tool.BagRecorder`) writing the whole run to
+``<output>/demo.mcap``, and a driver node that plays the scenario of :func:`demo_steps` through
+the nodes' ROS interfaces only:
 
 * ``kinematics/ik_request`` (geometry_msgs/PoseStamped): Cartesian targets reached through IK
   in the controller's ``joint`` mode (the IK answer is wired to the controller's joint target by
@@ -24,7 +24,7 @@ the printed numbers are the same on every run), isolated from other processes
 free at real-time speed, visible to other processes, so the arm can be watched in RViz or
 Foxglove (the kinematics node's ``kinematics/markers``).
 
-At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag_tool.plot_bag`)
+At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag.tool.plot_bag`)
 and prints a table: per step reached / refused (with the reason) / held / pushed, the final
 end-effector error in mm and the settling time (from the moment the target takes effect until
 the error stays below 1 mm), the energy balance of the run (:func:`energy_balance`), the wall
@@ -208,7 +208,7 @@ def step_inputs(step: Step, start_ns: int) -> list[tuple[int, str, Any]]:
     """The stamped messages a step sends: [(stamp_ns, topic, message)], in stamp order."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
-    from arm2r.ros_common import ns_to_stamp
+    from arm2r.ros.common import ns_to_stamp
 
     def pose(x: float, y: float, at_ns: int) -> PoseStamped:
         msg = PoseStamped()
@@ -899,10 +899,10 @@ def format_report(report: DemoReport, real_time: bool) -> str:
 def run_demo(output: Path, real_time: bool = False, context=None,
              ros_args: Sequence[str] = (), steps: Sequence[Step] | None = None) -> DemoReport:
     """Run the demo scenario (an rclpy context must be initialised); return the report."""
-    from arm2r.bag_tool import BagRecorder, plot_bag
-    from arm2r.bringup import build_nodes
+    from arm2r.bag.tool import BagRecorder, plot_bag
+    from arm2r.ros.bringup import build_nodes
     from arm2r.kinematics import forward_kinematics
-    from arm2r.ros_common import make_executor
+    from arm2r.ros.common import make_executor
 
     wall_start = time.monotonic()
     output.mkdir(parents=True, exist_ok=True)
@@ -984,8 +984,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
 
-    from arm2r.bringup import ros_arguments
-    from arm2r.ros_common import parse_cli
+    from arm2r.ros.bringup import ros_arguments
+    from arm2r.ros.common import parse_cli
 
     wall_start = time.monotonic()
     options, ros_argv = parse_cli('demo', DESCRIPTION, argv, add_arguments=_add_arguments)

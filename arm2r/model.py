@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
+from typing import TypeVar
 
 _NAN = float('nan')
+DerivedT = TypeVar('DerivedT')
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,20 @@ class ArmParams:
     def reach_min(self) -> float:
         """Inner workspace radius |l1 - l2| (m)."""
         return abs(self.l1 - self.l2)
+
+    def derived(self, build: Callable[[ArmParams], DerivedT]) -> DerivedT:
+        """The data ``build(self)`` derives from these parameters, made once and kept with them.
+
+        Pinocchio's Model / Data split: each core module derives what its formulas need (e.g.
+        the mass-matrix coefficients) with its own ``build``, on first use; the result lives in
+        this (immutable) object, so it is never stale and never outlives it.
+        """
+        try:
+            return self.__dict__['_derived'][build]
+        except KeyError:
+            made = self.__dict__.setdefault('_derived', {})
+            value = made[build] = build(self)
+            return value
 
     def with_changes(self, **changes: float) -> ArmParams:
         """Return a validated copy with some fields changed (``dataclasses.replace``).

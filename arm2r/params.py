@@ -1,7 +1,7 @@
 """Parameter specifications: names, defaults, ranges and units, ROS-free.
 
 Every node declares its ROS parameters from a tuple of :class:`ParamSpec` (in
-:mod:`arm2r.ros_common`) and validates them in one place: the node's config dataclass, built by
+:mod:`arm2r.ros.common`) and validates them in one place: the node's config dataclass, built by
 :func:`check_values` and the dataclass's own cross-field checks. The same specs give the
 ``--help`` text and the parameter table of the README.
 

@@ -1,8 +1,8 @@
 """Scenario bags (``make bags``): small, deterministic recordings of the real nodes.
 
 ``python -m arm2r.scenarios --out bags [NAME ...]`` records, for each scenario of
-:data:`SCENARIOS`, the nodes of :func:`arm2r.bringup.build_nodes` (or the simulator alone) in
-lockstep with the in-process :class:`arm2r.bag_tool.BagRecorder`, to ``<out>/<name>.mcap``:
+:data:`SCENARIOS`, the nodes of :func:`arm2r.ros.bringup.build_nodes` (or the simulator alone) in
+lockstep with the in-process :class:`arm2r.bag.tool.BagRecorder`, to ``<out>/<name>.mcap``:
 
 * ``free_fall``: the simulator alone, no controller: the arm starts horizontal at rest and falls
   (lockstep with a 1 ms lockstep timeout, so the loop runs without commands: zero torque).
@@ -175,13 +175,13 @@ def node_parameters(node) -> dict[str, Any]:
 def build_scenario_nodes(scenario: Scenario, context=None, overrides=None) -> list:
     """The nodes of a scenario, built with ``overrides`` (default: the scenario's own).
 
-    Closed-loop scenarios use :func:`arm2r.bringup.build_nodes`; the simulator-alone one a
-    :class:`~arm2r.dynamics_node.DynamicsNode` on the same package config file.
+    Closed-loop scenarios use :func:`arm2r.ros.bringup.build_nodes`; the simulator-alone one a
+    :class:`~arm2r.ros.dynamics_node.DynamicsNode` on the same package config file.
     """
     from rclpy.parameter import Parameter
 
-    from arm2r.bringup import build_nodes, config_file
-    from arm2r.dynamics_node import DynamicsNode
+    from arm2r.ros.bringup import build_nodes, config_file
+    from arm2r.ros.dynamics_node import DynamicsNode
 
     overrides = scenario.node_overrides() if overrides is None else overrides
     if 'kinematics' in scenario.nodes:
@@ -231,8 +231,8 @@ def scenario_metadata(scenario: Scenario, nodes: Sequence) -> dict[str, str]:
 def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recording:
     """Record ``scenario`` to ``path`` (overwritten); an rclpy context must be initialised."""
     from arm2r.bag import bag_summary
-    from arm2r.bag_tool import BagRecorder
-    from arm2r.ros_common import make_executor
+    from arm2r.bag.tool import BagRecorder
+    from arm2r.ros.common import make_executor
 
     wall_start = time.monotonic()
     path = Path(path)

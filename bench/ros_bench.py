@@ -21,7 +21,7 @@ another) and reads the JSON line the case prints last. Cases:
   DynamicsNode's /diagnostics (publish_periods over the receive times of two reports).
 * ``lockstep-3proc``: the three bringup nodes (DynamicsNode in lockstep as above,
   KinematicsNode, TorqueControllerNode; use_sim_time true for the last two, as
-  arm2r.bringup builds them), each in its own child process; cycles/s from /diagnostics as
+  arm2r.ros.bringup builds them), each in its own child process; cycles/s from /diagnostics as
   for 2proc. The kinematics node is not on the loop's path (nothing waits for it) but it
   shares the 2 cores and the joint_states delivery; its /diagnostics ``joint_states_processed``
   over the same window is returned as ``kinematics_rate`` (it keeps up if that equals
@@ -256,14 +256,14 @@ def _overrides(values: dict[str, Any]) -> list[Parameter]:
 
 def arm2r_node(name: str, context: Context, overrides: dict[str, Any]) -> Node:
     if name == 'dynamics':
-        from arm2r.dynamics_node import DynamicsNode
+        from arm2r.ros.dynamics_node import DynamicsNode
         return DynamicsNode(context=context, parameter_overrides=_overrides(overrides))
     if name == 'controller':
-        from arm2r.torque_controller_node import TorqueControllerNode
+        from arm2r.ros.torque_controller_node import TorqueControllerNode
         values = {'use_sim_time': True, **overrides}
         return TorqueControllerNode(context=context, parameter_overrides=_overrides(values))
     if name == 'kinematics':
-        from arm2r.kinematics_node import KinematicsNode
+        from arm2r.ros.kinematics_node import KinematicsNode
         values = {'use_sim_time': True, **overrides}
         return KinematicsNode(context=context, parameter_overrides=_overrides(values))
     raise ValueError(f'unknown node {name!r}')
@@ -738,7 +738,7 @@ def _receive_rate(spinner: Spinner, counter, n: int) -> dict[str, float]:
 def case_bag_record(kind: str, n: int) -> dict[str, Any]:
     import tempfile
 
-    from arm2r.bag_tool import BagRecorder
+    from arm2r.bag.tool import BagRecorder
 
     context = Context()
     rclpy.init(context=context)
@@ -783,7 +783,7 @@ def case_bag_play(kind: str, n: int) -> dict[str, Any]:
     from sensor_msgs.msg import JointState
 
     from arm2r.bag import BagWriter
-    from arm2r.bag_tool import BagPlayer
+    from arm2r.bag.tool import BagPlayer
 
     context = Context()
     rclpy.init(context=context)

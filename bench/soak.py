@@ -1,7 +1,7 @@
 """Soak (`make soak`): one hour of SIMULATED time of the whole arm, in lockstep, in one process.
 
-The three bringup nodes (:func:`arm2r.bringup.build_nodes`, lockstep) run in one executor with a
-driver node that plays a busy operator, deterministic from ``--seed`` and driven by sim time:
+The three bringup nodes (:func:`arm2r.ros.bringup.build_nodes`, lockstep) run in one executor with
+a driver node that plays a busy operator, deterministic from ``--seed`` and driven by sim time:
 every few sim seconds a new action, drawn at random:
 
 * IK requests on ``kinematics/ik_request``: reachable targets (the answer is the controller's
@@ -28,7 +28,7 @@ exception).
 
 Usage: .venv/bin/python bench/soak.py [--sim-seconds 3600] [--window 300] [--seed 1]
        [--executor shipped|single|events] [--out out/soak.json]
-(``shipped``, the default, is what the executables spin: arm2r.ros_common.make_executor(),
+(``shipped``, the default, is what the executables spin: arm2r.ros.common.make_executor(),
 EventsExecutor unless $ARM2R_EXECUTOR says otherwise.)
 """
 
@@ -87,8 +87,8 @@ def build(context, executor_kind: str, seed: int):
     from std_srvs.srv import SetBool
     from visualization_msgs.msg import MarkerArray
 
-    from arm2r import bringup
-    from arm2r.ros_common import make_executor
+    from arm2r.ros import bringup
+    from arm2r.ros.common import make_executor
 
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     dynamics, kinematics, controller = bringup.build_nodes(context=context, lockstep=True)
@@ -567,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--window', type=float, default=300.0, help='sim seconds per window')
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--executor', choices=('shipped', 'single', 'events'), default='shipped',
-                        help='shipped: arm2r.ros_common.make_executor() as the executables')
+                        help='shipped: arm2r.ros.common.make_executor() as the executables')
     parser.add_argument('--out', default=os.path.join(ROOT, 'out', 'soak.json'))
     args = parser.parse_args(argv)
     with private_domain() as env:

@@ -1,12 +1,12 @@
 """Launch the simulated 2R arm: dynamics, kinematics, torque controller, robot_state_publisher.
 
 For a full ROS 2 Jazzy install (launch, launch_ros and robot_state_publisher are not on PyPI;
-``python -m arm2r.bringup`` runs the same three nodes in one process without them)::
+``python -m arm2r.ros.bringup`` runs the same three nodes in one process without them)::
 
     ros2 launch arm2r arm2r.launch.py
     ros2 launch arm2r arm2r.launch.py namespace:=left_arm lockstep:=true
 
-Wiring, as in arm2r.bringup: every node reads config/arm2r.yaml; the dynamics node is the clock
+Wiring, as in arm2r.ros.bringup: every node reads config/arm2r.yaml; the dynamics node is the clock
 (it publishes /clock and never uses sim time), the others run on sim time; the IK answer
 ``kinematics/ik_solution`` drives the controller's joint target ``~/target_joints`` (a relative
 name, so it stays inside the namespace); robot_state_publisher turns ``joint_states`` into TF

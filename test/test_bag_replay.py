@@ -67,8 +67,8 @@ def _call(executor, node, srv_type, name, request):
 def _build_nodes(metadata: dict, context):
     from rclpy.parameter import Parameter
 
-    from arm2r.bringup import build_nodes
-    from arm2r.dynamics_node import DynamicsNode
+    from arm2r.ros.bringup import build_nodes
+    from arm2r.ros.dynamics_node import DynamicsNode
 
     parameters = metadata['parameters']
     if metadata['nodes'] == ['dynamics']:
@@ -92,7 +92,7 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
     from sensor_msgs.msg import JointState
     from std_srvs.srv import SetBool, Trigger
 
-    from arm2r.bag_tool import message_class
+    from arm2r.bag.tool import message_class
 
     path = shipped_bags[bag_name]
     metadata = _metadata(path)
@@ -153,7 +153,7 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
 
 
 def test_bag_play_publishes_the_bag_into_this_process(shipped_bags, ros_context, executor):
-    """``python -m arm2r.bag_tool play`` (a subprocess) delivers the recorded bytes here."""
+    """``python -m arm2r.bag.tool play`` (a subprocess) delivers the recorded bytes here."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -170,7 +170,7 @@ def test_bag_play_publishes_the_bag_into_this_process(shipped_bags, ros_context,
     for topic, cls in ((topics[0], PoseStamped), (topics[1], JointState)):
         listener.create_subscription(cls, topic, received[topic].append, deep, raw=True)
     process = subprocess.Popen(
-        [sys.executable, '-m', 'arm2r.bag_tool', 'play', str(path), '--topics', *topics,
+        [sys.executable, '-m', 'arm2r.bag.tool', 'play', str(path), '--topics', *topics,
          '--rate', '2', '--delay', '5', '--quiet'],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

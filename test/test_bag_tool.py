@@ -23,7 +23,7 @@ from ros_helpers import spin_until
 from arm2r.bag import BagError, BagWriter, bag_summary, read_messages, type_hash
 
 ROOT = Path(__file__).resolve().parents[1]
-TOOL = [sys.executable, '-m', 'arm2r.bag_tool']
+TOOL = [sys.executable, '-m', 'arm2r.bag.tool']
 
 
 def _joint_state(i: int):
@@ -118,7 +118,7 @@ def test_in_process_recording_reads_back_in_rosbags_with_the_published_values(
     from rosbags.highlevel import AnyReader
     from sensor_msgs.msg import JointState
 
-    from arm2r.bag_tool import BagRecorder
+    from arm2r.bag.tool import BagRecorder
 
     topic = '/bag_test/in_process'
     node = Node('bag_test_publisher', context=ros_context)
@@ -164,7 +164,7 @@ def test_recorder_records_every_new_topic_but_the_excluded_ones(tmp_path, ros_co
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from arm2r.bag_tool import BagRecorder
+    from arm2r.bag.tool import BagRecorder
 
     node = Node('bag_test_graph', context=ros_context)
     executor.add_node(node)
@@ -201,7 +201,7 @@ def test_recorder_with_sim_time_logs_the_clock_time(tmp_path, ros_context, execu
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
-    from arm2r.bag_tool import BagRecorder
+    from arm2r.bag.tool import BagRecorder
 
     node = Node('bag_test_sim_clock', context=ros_context)
     executor.add_node(node)
@@ -358,7 +358,7 @@ def test_play_process_delivers_the_bag_bytes_in_order_with_the_recorded_spacing(
 
 def test_player_skips_topics_of_unknown_types_and_refuses_when_nothing_is_left(
         tmp_path, ros_context):
-    from arm2r.bag_tool import BagPlayer
+    from arm2r.bag.tool import BagPlayer
 
     mixed = tmp_path / 'mixed.mcap'
     with BagWriter(mixed) as bag:
@@ -389,7 +389,7 @@ def test_player_skips_topics_of_unknown_types_and_refuses_when_nothing_is_left(
 
 
 def test_player_loops_and_starts_at_the_offset(tmp_path, ros_context):
-    from arm2r.bag_tool import BagPlayer
+    from arm2r.bag.tool import BagPlayer
 
     bag = tmp_path / 'loop.mcap'
     _joint_bag(bag, 10, 10_000_000)  # 10 joint states over 0.09 s, 1 chatter at t0
@@ -415,7 +415,7 @@ def test_player_loops_and_starts_at_the_offset(tmp_path, ros_context):
 
 
 def test_info_prints_the_summary(tmp_path, capsys):
-    from arm2r.bag_tool import main
+    from arm2r.bag.tool import main
 
     bag = tmp_path / 'info.mcap'
     _joint_bag(bag, 21, 50_000_000)
@@ -450,7 +450,7 @@ def test_info_on_truncated_and_missing_files_warns_in_one_line_and_exits_1(tmp_p
 
 
 def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
-    from arm2r.bag_tool import main
+    from arm2r.bag.tool import main
 
     bag = tmp_path / 'ok.mcap'
     _joint_bag(bag, 30, 10_000_000)
@@ -489,7 +489,7 @@ def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
 
 
 def test_plot_writes_a_png_with_the_forward_kinematics_or_the_pose_path(tmp_path):
-    from arm2r.bag_tool import planar_2r_tip, plot_bag
+    from arm2r.bag.tool import planar_2r_tip, plot_bag
 
     bag = tmp_path / 'fk.mcap'
     _joint_bag(bag, 50, 20_000_000)
@@ -521,7 +521,7 @@ def test_playback_qos_follows_the_recorded_publishers():
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
     from arm2r.bag import QosRecord, qos_profiles_yaml
-    from arm2r.bag_tool import playback_qos
+    from arm2r.bag.tool import playback_qos
 
     latched = playback_qos(qos_profiles_yaml([
         QosRecord(reliability='best_effort', durability='transient_local')] * 2))
@@ -541,7 +541,7 @@ def test_playback_qos_follows_the_recorded_publishers():
 def test_subscription_qos_is_compatible_with_every_offer():
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from arm2r.bag_tool import subscription_qos
+    from arm2r.bag.tool import subscription_qos
 
     reliable = QoSProfile(depth=1)
     best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -554,7 +554,7 @@ def test_subscription_qos_is_compatible_with_every_offer():
 
 
 def test_ros_arguments_are_split_from_the_tool_arguments():
-    from arm2r.bag_tool import split_ros_args
+    from arm2r.bag.tool import split_ros_args
 
     assert split_ros_args(['play', 'x.mcap', '--remap', 'a:=b']) == (
         ['play', 'x.mcap', '--remap', 'a:=b'], [])

@@ -29,8 +29,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from arm2r import bringup
-from arm2r.ros_common import stamp_to_ns
+from arm2r.ros import bringup
+from arm2r.ros.common import stamp_to_ns
 
 REPO = Path(__file__).resolve().parents[1]
 L1, L2 = 1.0, 0.8  # config/arm2r.yaml
@@ -290,7 +290,7 @@ def test_config_file_and_ros_arguments():
 # ----------------------------------------------------------------------------- executable
 
 def _bringup_cmd(*args: str) -> list[str]:
-    return [sys.executable, '-m', 'arm2r.bringup', *args]
+    return [sys.executable, '-m', 'arm2r.ros.bringup', *args]
 
 
 def test_help_exits_0():
@@ -385,7 +385,7 @@ LAUNCH_FILE = REPO / 'launch' / 'arm2r.launch.py'
 
 def _console_scripts() -> dict[str, str]:
     text = (REPO / 'setup.py').read_text()
-    return dict(re.findall(r"'(\w+) = (arm2r\.\w+):main'", text))
+    return dict(re.findall(r"'(\w+) = (arm2r\.[\w.]+):main'", text))
 
 
 def test_launch_file_compiles(tmp_path):

@@ -23,7 +23,7 @@ VENV_BIN = Path(sys.executable).parent
 
 def _console_scripts() -> list[str]:
     text = (REPO / 'setup.py').read_text()
-    return re.findall(r"'(\w+) = arm2r\.\w+:main'", text)
+    return re.findall(r"'(\w+) = arm2r\.[\w.]+:main'", text)
 
 
 @pytest.fixture(scope='module')

@@ -30,9 +30,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.dynamics import simulate
-from arm2r.dynamics_node import DynamicsConfig, DynamicsNode
+from arm2r.ros.dynamics_node import DynamicsConfig, DynamicsNode
 from arm2r.model import ArmParams
-from arm2r.ros_common import ANSWER_LABEL, answer_label
+from arm2r.ros.common import ANSWER_LABEL, answer_label
 
 NS = 1_000_000_000
 Q0 = (0.3, 0.9)  # the documented default initial_positions
@@ -518,7 +518,7 @@ def _run(args, timeout=30.0):
     ('dt:=-1.0', 'dt'), ('publish_rate:=300.0', 'whole number'),
     ('initial_positions:=[0.0,5.0]', 'outside its limits')])
 def test_invalid_start_up_parameter_exits_1_with_one_line(param, message):
-    code = ('import sys; from arm2r.dynamics_node import main; '
+    code = ('import sys; from arm2r.ros.dynamics_node import main; '
             f'sys.exit(main(["dynamics_node", "--ros-args", "-p", "{param}"]))')
     result = _run(['-c', code])
     assert result.returncode == 1
@@ -528,7 +528,7 @@ def test_invalid_start_up_parameter_exits_1_with_one_line(param, message):
 
 
 def test_help_exits_0_and_lists_parameters():
-    result = _run(['-m', 'arm2r.dynamics_node', '--help'])
+    result = _run(['-m', 'arm2r.ros.dynamics_node', '--help'])
     assert result.returncode == 0, result.stderr
     assert 'usage' in result.stdout
     for name in ('publish_rate', 'lockstep_timeout', 'command_timeout', 'integrator', 'l1'):
@@ -538,7 +538,7 @@ def test_help_exits_0_and_lists_parameters():
 def test_second_process_over_dds(executor, ros_context):
     namespace = f'/dyn_xproc_{os.getpid()}'
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'arm2r.dynamics_node', '--ros-args', '-r', f'__ns:={namespace}',
+        [sys.executable, '-m', 'arm2r.ros.dynamics_node', '--ros-args', '-r', f'__ns:={namespace}',
          '--params-file', os.path.join(REPO, 'config', 'arm2r.yaml'),
          '-p', 'real_time_factor:=2.0'],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -580,7 +580,7 @@ def test_second_process_over_dds(executor, ros_context):
 def test_lockstep_loop_started_before_its_controller_does_not_stall(executor, ros_context):
     """The first state goes out before the controller exists; its timeout must not make every
     later answer count as 'late' (each cycle would then wait for the timeout: a stall)."""
-    from arm2r.torque_controller_node import TorqueControllerNode
+    from arm2r.ros.torque_controller_node import TorqueControllerNode
 
     dynamics = DynamicsNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=0.5)])
@@ -599,7 +599,7 @@ def test_ros_common_docstring_examples_hold():
     """The examples in ros_common (the answer tag helpers among them) run as written."""
     import doctest
 
-    from arm2r import ros_common
+    from arm2r.ros import common as ros_common
 
     result = doctest.testmod(ros_common)
     assert result.attempted >= 4 and result.failed == 0

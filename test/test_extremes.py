@@ -32,8 +32,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from arm2r.dynamics_node import DynamicsNode
-from arm2r.torque_controller_node import TorqueControllerNode
+from arm2r.ros.dynamics_node import DynamicsNode
+from arm2r.ros.torque_controller_node import TorqueControllerNode
 
 S = 1_000_000_000
 PI = math.pi

@@ -170,11 +170,11 @@ def processes(tmp_path):
 
 
 def start_sim(processes, ns: str, *params: str) -> Process:
-    return processes('arm2r.dynamics_node', ns, *params)
+    return processes('arm2r.ros.dynamics_node', ns, *params)
 
 
 def start_controller(processes, ns: str) -> Process:
-    return processes('arm2r.torque_controller_node', ns, 'use_sim_time:=true')
+    return processes('arm2r.ros.torque_controller_node', ns, 'use_sim_time:=true')
 
 
 # --------------------------------------------------------------------------- controller dies
@@ -391,8 +391,8 @@ def _late_answer_loop(executor, ros_context, late: tuple[int, ...], tagged: bool
     from rclpy.parameter import Parameter
     from std_msgs.msg import MultiArrayDimension
 
-    from arm2r.dynamics_node import DynamicsNode
-    from arm2r.ros_common import answer_label
+    from arm2r.ros.dynamics_node import DynamicsNode
+    from arm2r.ros.common import answer_label
 
     ns = f'/faults_late_{os.getpid()}_{next(_namespaces)}'
     # Nothing advances before the loop is closed (a timeout no start-up reaches); the loop
@@ -532,7 +532,7 @@ def test_play_of_a_damaged_bag_publishes_the_readable_messages_and_says_so(
                              RELIABLE, raw=True)
     executor.add_node(node)
     process = subprocess.Popen(
-        [sys.executable, '-m', 'arm2r.bag_tool', 'play', str(damaged), '--delay', '10'],
+        [sys.executable, '-m', 'arm2r.bag.tool', 'play', str(damaged), '--delay', '10'],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait(executor, lambda: process.poll() is not None, 60.0, 'bag play to finish')
@@ -570,7 +570,7 @@ def test_a_lost_answer_in_lockstep_costs_one_timeout_not_every_cycle(executor, r
     fix: a soak with an intermediate version of it crawled at 0.2x real time)."""
     from rclpy.parameter import Parameter
 
-    from arm2r.dynamics_node import DynamicsNode
+    from arm2r.ros.dynamics_node import DynamicsNode
 
     ns = f'/faults_lost_{os.getpid()}_{next(_namespaces)}'
     dynamics = DynamicsNode(context=ros_context, namespace=ns, parameter_overrides=[
@@ -620,7 +620,7 @@ def test_a_signal_while_a_callback_publishes_is_a_quiet_exit_0(tmp_path):
         'import rclpy\n'
         'from rclpy.node import Node\n'
         'from std_msgs.msg import Float64MultiArray\n'
-        'from arm2r.ros_common import run_node\n'
+        'from arm2r.ros.common import run_node\n'
         'class Busy(Node):\n'
         '    def __init__(self):\n'
         "        super().__init__('busy')\n"
@@ -651,7 +651,7 @@ _RAISING_NODE = (
     'import sys, threading\n'
     'import rclpy\n'
     'from rclpy.node import Node\n'
-    'from arm2r.ros_common import run_node\n'
+    'from arm2r.ros.common import run_node\n'
     'class Raising(Node):\n'
     '    def __init__(self):\n'
     "        super().__init__('raising')\n"

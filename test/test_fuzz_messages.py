@@ -58,9 +58,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from arm2r.dynamics_node import DynamicsNode
-from arm2r.kinematics_node import KinematicsNode
-from arm2r.torque_controller_node import TorqueControllerNode
+from arm2r.ros.dynamics_node import DynamicsNode
+from arm2r.ros.kinematics_node import KinematicsNode
+from arm2r.ros.torque_controller_node import TorqueControllerNode
 
 S = 1_000_000_000
 MS = 1_000_000

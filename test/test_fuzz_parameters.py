@@ -40,10 +40,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from arm2r import dynamics_node, kinematics_node, torque_controller_node
-from arm2r.dynamics_node import DynamicsNode
-from arm2r.kinematics_node import KinematicsNode
-from arm2r.torque_controller_node import TorqueControllerNode
+from arm2r.ros import dynamics_node, kinematics_node, torque_controller_node
+from arm2r.ros.dynamics_node import DynamicsNode
+from arm2r.ros.kinematics_node import KinematicsNode
+from arm2r.ros.torque_controller_node import TorqueControllerNode
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 NAN, INF = float('nan'), float('inf')

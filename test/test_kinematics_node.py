@@ -23,8 +23,8 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from arm2r.kinematics_node import KinematicsNode, equivalent_within_limits
-from arm2r.ros_common import ns_to_stamp, stamp_to_ns
+from arm2r.ros.kinematics_node import KinematicsNode, equivalent_within_limits
+from arm2r.ros.common import ns_to_stamp, stamp_to_ns
 
 L1, L2 = 1.0, 0.8
 NS = 1_000_000_000
@@ -513,7 +513,7 @@ def test_diagnostics_count_unsolved_requests_by_reason(rig, executor, ros_contex
 # ----------------------------------------------------------------------------- executable
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'arm2r.kinematics_node', *args],
+    return subprocess.run([sys.executable, '-m', 'arm2r.ros.kinematics_node', *args],
                           capture_output=True, text=True, timeout=60, cwd=REPO)
 
 

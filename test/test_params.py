@@ -7,7 +7,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_value
-from arm2r.ros_common import ParameterBinding
+from arm2r.ros.common import ParameterBinding
 
 SPECS = (
     ParamSpec('rate', 100.0, 'loop rate', 'Hz', 1.0, 1000.0),

@@ -23,8 +23,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from arm2r.model import ArmParams
-from arm2r.ros_common import ns_to_stamp
-from arm2r.torque_controller_node import ControllerConfig, TorqueControllerNode
+from arm2r.ros.common import ns_to_stamp
+from arm2r.ros.torque_controller_node import ControllerConfig, TorqueControllerNode
 
 S = 1_000_000_000
 ARM = ArmParams()  # the node's default arm model: l1 = 1, l2 = 0.8, m1 = 1, m2 = 0.8, rods
@@ -534,7 +534,7 @@ def test_time_going_back_drops_pending_targets_and_holds(rig_factory):
 # --------------------------------------------------------------------------- executable
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'arm2r.torque_controller_node', *args],
+    return subprocess.run([sys.executable, '-m', 'arm2r.ros.torque_controller_node', *args],
                           capture_output=True, text=True, timeout=60)
 
 
@@ -567,7 +567,7 @@ class Loop:
     def __init__(self, executor, context, dynamics_params: dict, controller_params: dict):
         from std_srvs.srv import Trigger
 
-        from arm2r.dynamics_node import DynamicsNode
+        from arm2r.ros.dynamics_node import DynamicsNode
 
         ns = f'/tc_loop_{next(_namespaces)}'
         self.executor = executor

@@ -41,7 +41,7 @@ def _table(title: str, specs) -> list[str]:
 
 
 def block() -> str:
-    from arm2r import dynamics_node, kinematics_node, torque_controller_node
+    from arm2r.ros import dynamics_node, kinematics_node, torque_controller_node
     from arm2r.params import ARM_PARAMETERS
 
     lines = [BEGIN, '']

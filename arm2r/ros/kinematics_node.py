@@ -59,7 +59,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from arm2r import kinematics as kin
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
-from arm2r.ros_common import (
+from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
     parse_cli,

@@ -44,7 +44,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from arm2r.ros_common import make_executor
+from arm2r.ros.common import make_executor
 from arm2r.bag import (
     DEFAULT_CHUNK_SIZE,
     DEFAULT_FLUSH_INTERVAL,

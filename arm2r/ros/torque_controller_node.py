@@ -10,7 +10,7 @@ Interfaces (relative names, so ``--ros-args -r __ns:=/left_arm`` and remapping w
 * pub ``effort_controller/commands`` (std_msgs/Float64MultiArray, ``data = [tau1, tau2]`` N m,
   the ros2_control JointGroupEffortController convention), clamped to ``max_effort``, with
   ``layout.dim = [{label: 'answers_joint_state_ns:<stamp>', size: 2, stride: 2}]`` naming the
-  joint state answered (:data:`arm2r.ros_common.ANSWER_LABEL`; lockstep uses it). A
+  joint state answered (:data:`arm2r.ros.common.ANSWER_LABEL`; lockstep uses it). A
   non-finite result is never published (counted as an internal error, /diagnostics ERROR).
 * sub ``~/target_wrench`` (geometry_msgs/WrenchStamped): force.x, force.y (N) in ``base_link``;
   force.z and every torque component must be exactly zero, frame_id ``base_link`` or empty.
@@ -103,7 +103,7 @@ from arm2r.control import (
 )
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
-from arm2r.ros_common import (
+from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
     answer_label,

@@ -1,7 +1,7 @@
 """Bringup: the simulator, the kinematics node and the torque controller in one process.
 
-``python -m arm2r.bringup`` (or ``ros2 run arm2r bringup``) builds the three nodes, spins them in
-one executor (:func:`arm2r.ros_common.make_executor`) and wires them like this (all names
+``python -m arm2r.ros.bringup`` (or ``ros2 run arm2r bringup``) builds the three nodes, spins
+them in one executor (:func:`arm2r.ros.common.make_executor`) and wires them like this (all names
 relative, so ``--ros-args -r __ns:=/left_arm`` moves the whole arm):
 
 * ``dynamics`` publishes ``joint_states`` and ``/clock`` and never runs on sim time (it is the
@@ -28,7 +28,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from arm2r.ros_common import parse_cli, run_node
+from arm2r.ros.common import parse_cli, run_node
 
 PACKAGE = 'arm2r'
 CONFIG_NAME = 'arm2r.yaml'
@@ -42,7 +42,7 @@ def config_file() -> Path:
 
     Raises ``FileNotFoundError`` naming both places when neither exists.
     """
-    checkout = Path(__file__).resolve().parents[1]
+    checkout = Path(__file__).resolve().parents[2]
     candidate = checkout / 'config' / CONFIG_NAME
     if candidate.is_file() and (checkout / 'package.xml').is_file():
         return candidate
@@ -97,9 +97,9 @@ def build_nodes(context=None, overrides: Mapping[str, Mapping[str, Any]] | None 
     """
     from rclpy.exceptions import ParameterException
 
-    from arm2r.dynamics_node import DynamicsNode
-    from arm2r.kinematics_node import KinematicsNode
-    from arm2r.torque_controller_node import TorqueControllerNode
+    from arm2r.ros.dynamics_node import DynamicsNode
+    from arm2r.ros.kinematics_node import KinematicsNode
+    from arm2r.ros.torque_controller_node import TorqueControllerNode
 
     overrides = dict(overrides or {})
     unknown = set(overrides) - set(NODE_NAMES) - {'/**'}

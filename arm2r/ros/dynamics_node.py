@@ -5,7 +5,7 @@ Interfaces (relative names, so ``--ros-args -r __ns:=/left_arm`` moves them):
 * sub ``effort_controller/commands`` (std_msgs/Float64MultiArray, ``data = [tau1, tau2]`` N m,
   the ros2_control JointGroupEffortController convention). ``layout`` is ignored but for one
   optional tag: ``layout.dim[0].label = 'answers_joint_state_ns:<stamp ns>'``
-  (:data:`arm2r.ros_common.ANSWER_LABEL`, written by TorqueControllerNode) names the joint state
+  (:data:`arm2r.ros.common.ANSWER_LABEL`, written by TorqueControllerNode) names the joint state
   the command answers, which lockstep uses. A command is rejected (counted by reason in
   /diagnostics, throttled warning) unless it has exactly two finite values (and, if tagged, a
   well-formed tag); a rejected command changes nothing, in lockstep it does not count as an
@@ -110,7 +110,7 @@ from std_srvs.srv import SetBool, Trigger
 from arm2r import dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
-from arm2r.ros_common import (
+from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
     answered_stamp,
