@@ -17,11 +17,11 @@ per-joint / per-axis pairs.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from arm2r.dynamics import _constants, _gravity_scalar, _mass_scalar, gravity_vector, mass_matrix
+from arm2r.dynamics import gravity_vector, mass_matrix
 from arm2r.kinematics import forward_kinematics, jacobian, joint_torque_from_force
 from arm2r.model import ArmParams
 
@@ -125,15 +125,8 @@ def pd_gravity_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, q_ref: ArrayLik
     ff = None if qdd_ref is None or single is None else _as_pair(qdd_ref)
     if single is not None and (qdd_ref is None or ff is not None):
         (q1, q2), (qd1, qd2), (r1, r2), (rd1, rd2), (kp1, kp2), (kd1, kd2) = single
-        g1, g2 = gravity_vector(p, (q1, q2)).tolist()
-        tau1 = kp1 * (r1 - q1) + kd1 * (rd1 - qd1) + g1
-        tau2 = kp2 * (r2 - q2) + kd2 * (rd2 - qd2) + g2
-        if ff is not None:
-            a1, a2 = ff
-            (m11, m12), (m21, m22) = mass_matrix(p, (q1, q2)).tolist()
-            tau1 += m11 * a1 + m12 * a2
-            tau2 += m21 * a1 + m22 * a2
-        return np.array((tau1, tau2))
+        return np.array(pd_gravity_torque_floats(p, q1, q2, qd1, qd2, r1, r2, rd1, rd2, kp1, kp2,
+                                                 kd1, kd2, ff))
     q = np.asarray(q, dtype=float)
     tau = (np.asarray(kp, dtype=float) * (np.asarray(q_ref, dtype=float) - q)
            + np.asarray(kd, dtype=float) * (np.asarray(qd_ref, dtype=float)
@@ -145,20 +138,35 @@ def pd_gravity_torque(p: ArmParams, q: ArrayLike, qd: ArrayLike, q_ref: ArrayLik
     return tau
 
 
-def _pd_gravity_floats(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float, r1: float,
-                       r2: float, rd1: float, rd2: float, kp1: float, kp2: float, kd1: float,
-                       kd2: float, ff: tuple[float, float] | None) -> tuple[float, float]:
-    """:func:`pd_gravity_torque` of one configuration on plain, finite floats (the controller's
-    per-cycle path): the same operations in the same order, no validation, a float pair out."""
-    k = _constants(p)
-    g1, g2 = _gravity_scalar(k, q1, q2)
+def pd_gravity_torque_floats(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
+                             r1: float, r2: float, rd1: float, rd2: float, kp1: float,
+                             kp2: float, kd1: float, kd2: float,
+                             qdd_ref: tuple[float, float] | None) -> tuple[float, float]:
+    """The float form of :func:`pd_gravity_torque` for one configuration: the controller's
+    per-joint-state path.
+
+    tau_i = Kp_i (r_i - q_i) + Kd_i (rd_i - qd_i) + g_i(q)  [+ (M(q) qdd_ref)_i]
+
+    The same formula in the same order of operations on plain floats, so the same bits (a test
+    pins the two together); the arguments are one configuration unpacked (rad, rad/s, N m/rad,
+    N m s/rad, relative angles), finite and not validated (the caller validated them once);
+    ``qdd_ref`` (rad/s^2) None means no feed-forward. Returns (tau1, tau2) in N m.
+
+    Example:
+        >>> p = ArmParams(gravity=(0.0, 0.0))
+        >>> pd_gravity_torque_floats(p, 0.0, 0.0, 0.0, 0.0, 0.1, -0.2, 0.0, 1.0, 10.0, 10.0,
+        ...                          2.0, 2.0, None)
+        (1.0, 0.0)
+
+    """
+    g1, g2 = gravity_vector(p, (q1, q2)).tolist()
     tau1 = kp1 * (r1 - q1) + kd1 * (rd1 - qd1) + g1
     tau2 = kp2 * (r2 - q2) + kd2 * (rd2 - qd2) + g2
-    if ff is not None:
-        a1, a2 = ff
-        m11, m12, m22 = _mass_scalar(k, q2)
+    if qdd_ref is not None:
+        a1, a2 = qdd_ref
+        (m11, m12), (m21, m22) = mass_matrix(p, (q1, q2)).tolist()
         tau1 += m11 * a1 + m12 * a2
-        tau2 += m12 * a1 + m22 * a2
+        tau2 += m21 * a1 + m22 * a2
     return tau1, tau2
 
 
@@ -222,12 +230,21 @@ def clamp_effort(tau: ArrayLike, max_effort: ArrayLike) -> np.ndarray:
     single = _pairs(tau, max_effort)
     if single is not None:
         (t1, t2), (m1, m2) = single
-        return np.array((_clip(t1, m1), _clip(t2, m2)))
+        return np.array((clamp_float(t1, m1), clamp_float(t2, m2)))
     limit = np.asarray(max_effort, dtype=float)
     return np.clip(np.asarray(tau, dtype=float), -limit, limit)
 
 
-def _clip(value: float, limit: float) -> float:
+def clamp_float(value: float, limit: float) -> float:
+    """The float form of :func:`clamp_effort` for one torque: min(max(value, -limit), limit).
+
+    ``limit`` >= 0 (N m); a NaN stays NaN (the controller's per-cycle path).
+
+    Example:
+        >>> clamp_float(80.0, 50.0), clamp_float(-30.0, 25.0), clamp_float(3.0, 25.0)
+        (50.0, -25.0, 3.0)
+
+    """
     if value > limit:
         return limit
     if value < -limit:
@@ -250,6 +267,52 @@ def _velocity_shape(distance: float, v0: float, a0: float, duration: float
             30.0 * alpha - 18.0 * v0 - 4.5 * gamma,
             -60.0 * alpha + 32.0 * v0 + 6.0 * gamma,
             30.0 * alpha - 15.0 * v0 - 2.5 * gamma)
+
+
+def illinois(f: Callable[[float], float], lo: float, f_lo: float, hi: float, f_hi: float,
+             converged: Callable[[float, float, float, float, float, float], bool],
+             max_steps: int = 100) -> tuple[float, float, float]:
+    """Refine a bracket of a sign change of ``f`` by the Illinois method (modified regula falsi).
+
+    ``lo < hi`` with ``f_lo = f(lo)``, ``f_hi = f(hi)`` of opposite signs. Each step evaluates
+    the secant point x = (lo f_hi - hi f_lo) / (f_hi - f_lo) (the midpoint if rounding puts it
+    outside (lo, hi)); x replaces the end whose f has the sign of f(x) (``f(x) > 0`` compared
+    with ``f_hi > 0``; f(x) = 0 replaces hi), and when the same end is replaced twice in a row
+    the value kept at the other end is halved (what makes regula falsi converge superlinearly).
+    Stops after the step for which ``converged(x_previous, x, f(x), lo, hi, f_hi)`` holds (the
+    bracket already updated; ``x_previous`` is ``lo`` at the first step) or after ``max_steps``.
+
+    Returns (x, hi, f_hi): the last point evaluated and the end of the final bracket on the
+    side of the original hi (for a caller that needs a point where f has the sign of f_hi).
+
+    Example:
+        >>> x, _, _ = illinois(lambda x: x * x - 2.0, 0.0, -2.0, 2.0, 2.0,
+        ...                    lambda x0, x, fx, lo, hi, f_hi: abs(x - x0) < 1e-12)
+        >>> abs(x - math.sqrt(2.0)) < 1e-12
+        True
+
+    """
+    x = lo
+    side = 0
+    for _ in range(max_steps):
+        x_previous = x
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        f_x = f(x)
+        if (f_x > 0.0) == (f_hi > 0.0):
+            hi, f_hi = x, f_x
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = x, f_x
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if converged(x_previous, x, f_x, lo, hi, f_hi):
+            break
+    return x, hi, f_hi
 
 
 def _cubic(c0: float, c1: float, c2: float, c3: float, x: float) -> float:
@@ -286,25 +349,10 @@ def _unit_interval_roots(c0: float, c1: float, c2: float, c3: float) -> list[flo
             continue
         if f_lo * f_hi >= 0.0:
             continue
-        side = 0
-        x = lo
-        for _ in range(100):
-            x_previous = x
-            x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-            f_x = _cubic(c0, c1, c2, c3, x)
-            # The root locates an extremum of qd: an error dx in it changes qd by O(dx^2).
-            if f_x == 0.0 or abs(x - x_previous) < 1e-10:
-                break
-            if (f_x > 0.0) == (f_hi > 0.0):
-                hi, f_hi = x, f_x
-                if side == 1:
-                    f_lo *= 0.5
-                side = 1
-            else:
-                lo, f_lo = x, f_x
-                if side == -1:
-                    f_hi *= 0.5
-                side = -1
+        # The root locates an extremum of qd: an error dx in it changes qd by O(dx^2).
+        x, _, _ = illinois(lambda x: _cubic(c0, c1, c2, c3, x), lo, f_lo, hi, f_hi,
+                           lambda x_previous, x, f_x, lo, hi, f_hi:
+                           f_x == 0.0 or abs(x - x_previous) < 1e-10)
         roots.append(x)
     return roots
 
@@ -400,7 +448,7 @@ class MinimumJerkPath:
         self._c3 = (20.0 * h - 12.0 * self.v0 * T - 3.0 * self.a0 * T ** 2) / (2.0 * T ** 3)
         self._c4 = (-30.0 * h + 16.0 * self.v0 * T + 3.0 * self.a0 * T ** 2) / (2.0 * T ** 4)
         self._c5 = (12.0 * h - 6.0 * self.v0 * T - self.a0 * T ** 2) / (2.0 * T ** 5)
-        # Plain-float copies for the per-cycle sample() fast path.
+        # Plain-float copies for sample_floats(), the per-cycle path.
         self._joints = list(zip(self.q0.tolist(), self.v0.tolist(), self.a0.tolist(),
                                 self._c3.tolist(), self._c4.tolist(), self._c5.tolist(),
                                 strict=True))
@@ -448,32 +496,24 @@ class MinimumJerkPath:
             return best_duration, False
         # Refine the bracket: `below` infeasible (excess g > 0), `above` feasible (g <= 0), with
         # the Illinois method on g(T) = peak ratio - 1 (a few evaluations, not ~20 bisections).
-        above, g_above = duration, ratio - 1.0
-        g_below = self._ratio(below) - 1.0
-        side = 0
-        for _ in range(100):
-            if above - below <= self.RELATIVE_TOLERANCE * above or g_above > -1e-9:
-                break
-            middle = (below * g_above - above * g_below) / (g_above - g_below)
-            if not below < middle < above:
-                middle = 0.5 * (below + above)
-            g_middle = self._ratio(middle) - 1.0
-            if g_middle <= 0.0:
-                above, g_above = middle, g_middle
-                if side == 1:
-                    g_below *= 0.5
-                side = 1
-            else:
-                below, g_below = middle, g_middle
-                if side == -1:
-                    g_above *= 0.5
-                side = -1
+        g_above = ratio - 1.0
+        if self._duration_converged(below, duration, g_above):
+            return duration, True
+        _, above, _ = illinois(lambda T: self._ratio(T) - 1.0, below, self._ratio(below) - 1.0,
+                               duration, g_above,
+                               lambda x_previous, x, g_x, lo, hi, g_hi:
+                               self._duration_converged(lo, hi, g_hi))
         return above, True
 
-    def _sample_floats(self, t: float) -> tuple[Sequence[float], Sequence[float],
-                                                Sequence[float]]:
-        """:meth:`sample` as plain-float sequences (the same numbers; the controller's
-        per-cycle path)."""
+    def _duration_converged(self, below: float, above: float, g_above: float) -> bool:
+        """The refinement's stop: bracket within RELATIVE_TOLERANCE, or the peak within 1e-9
+        of the limit at the feasible end."""
+        return above - below <= self.RELATIVE_TOLERANCE * above or g_above > -1e-9
+
+    def sample_floats(self, t: float) -> tuple[Sequence[float], Sequence[float],
+                                               Sequence[float]]:
+        """The float form of :meth:`sample`: the same numbers as plain-float sequences (the
+        controller's per-cycle path; a test pins the two together)."""
         if t >= self._t_end:
             zeros = (0.0,) * self.qf.size
             return self.qf.tolist(), zeros, zeros
@@ -493,5 +533,5 @@ class MinimumJerkPath:
         ``t`` is clamped to [t0, t0 + T]: before t0 the start state (q0, v0, a0), after the end
         exactly (qf, 0, 0).
         """
-        q, qd, qdd = self._sample_floats(t)
+        q, qd, qdd = self.sample_floats(t)
         return np.array(q, dtype=float), np.array(qd, dtype=float), np.array(qdd, dtype=float)

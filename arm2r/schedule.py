@@ -28,13 +28,9 @@ import itertools
 from collections.abc import Iterator
 from typing import Generic, TypeVar
 
+from arm2r.stamps import format_seconds, seconds_to_ns
+
 PayloadT = TypeVar('PayloadT')
-
-NS_PER_S = 1_000_000_000
-
-
-def _seconds(ns: int) -> str:
-    return f'{ns / NS_PER_S:.9f}'.rstrip('0').rstrip('.') + ' s'
 
 
 class TargetSchedule(Generic[PayloadT]):
@@ -52,7 +48,7 @@ class TargetSchedule(Generic[PayloadT]):
     last element is therefore the one in force after this joint state.
 
     Example:
-        >>> s = TargetSchedule(target_timeout_ns=500_000_000, max_lead_ns=3600 * NS_PER_S)
+        >>> s = TargetSchedule(target_timeout_ns=500_000_000, max_lead_ns=3_600_000_000_000)
         >>> s.offer(2_000_000_000, 'b', now_ns=1_000_000_000) is None
         True
         >>> s.offer(0, 'a', now_ns=1_000_000_000) is None
@@ -106,13 +102,15 @@ class TargetSchedule(Generic[PayloadT]):
         if stamp_ns == 0 or now_ns is None:
             return None
         if stamp_ns < now_ns - self.target_timeout_ns:
-            return (f'stale stamp {_seconds(stamp_ns)}: {_seconds(now_ns - stamp_ns)} older than '
-                    f'now ({_seconds(now_ns)}), more than target_timeout '
-                    f'{_seconds(self.target_timeout_ns)}')
+            return (f'stale stamp {format_seconds(stamp_ns)}: '
+                    f'{format_seconds(now_ns - stamp_ns)} older than now '
+                    f'({format_seconds(now_ns)}), more than target_timeout '
+                    f'{format_seconds(self.target_timeout_ns)}')
         if stamp_ns > now_ns + self.max_lead_ns:
-            return (f'future stamp {_seconds(stamp_ns)}: {_seconds(stamp_ns - now_ns)} ahead of '
-                    f'now ({_seconds(now_ns)}), more than max_target_lead '
-                    f'{_seconds(self.max_lead_ns)}')
+            return (f'future stamp {format_seconds(stamp_ns)}: '
+                    f'{format_seconds(stamp_ns - now_ns)} ahead of now '
+                    f'({format_seconds(now_ns)}), more than max_target_lead '
+                    f'{format_seconds(self.max_lead_ns)}')
         return None
 
     def offer(self, stamp_ns: int, payload: PayloadT, now_ns: int | None) -> str | None:
@@ -125,7 +123,7 @@ class TargetSchedule(Generic[PayloadT]):
             return reason
         if len(self) >= self.max_pending:
             return (f'pending target queue full ({self.max_pending} targets waiting; '
-                    f'earliest stamp {_seconds(self.next_stamp_ns or 0)})')
+                    f'earliest stamp {format_seconds(self.next_stamp_ns or 0)})')
         if stamp_ns == 0:
             self._immediate.append(payload)
         else:
@@ -180,9 +178,5 @@ class TargetSchedule(Generic[PayloadT]):
         self._unchecked = {sequence for _, sequence, _ in self._stamped}
 
 
-def seconds_to_ns(seconds: float) -> int:
-    """Seconds (float) -> integer nanoseconds, rounded to nearest (for timeout parameters)."""
-    return int(round(seconds * NS_PER_S))
-
-
-__all__ = ['NS_PER_S', 'TargetSchedule', 'seconds_to_ns']
+#: seconds_to_ns is re-exported for arm2r.ros.kinematics_node, which imports it from here.
+__all__ = ['TargetSchedule', 'seconds_to_ns']

@@ -14,17 +14,23 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from helpers import assert_close
+
 from arm2r.control import (
     MinimumJerkPath,
     clamp_effort,
+    clamp_float,
+    illinois,
     impedance_torque,
     pd_gravity_torque,
+    pd_gravity_torque_floats,
     wrench_torque,
 )
 from arm2r.dynamics import gravity_vector, mass_matrix
 from arm2r.kinematics import forward_kinematics
 from arm2r.model import ArmParams
-from arm2r.schedule import NS_PER_S, TargetSchedule
+from arm2r.schedule import TargetSchedule
+from arm2r.stamps import NS_PER_S
 
 # --------------------------------------------------------------------------- hand formulas
 
@@ -435,11 +441,10 @@ def test_every_accepted_target_is_released_once_never_early(events):
     assert s.take_expired() == []
 
 
-def test_plain_float_pd_path_gives_the_same_bits_as_pd_gravity_torque():
-    # The controller's per-cycle path (_pd_gravity_floats, MinimumJerkPath._sample_floats) must
-    # publish exactly what pd_gravity_torque on the sampled arrays gives.
-    from arm2r.control import _pd_gravity_floats
-
+def test_float_forms_match_pd_gravity_torque_and_sample():
+    # The controller's per-cycle path (pd_gravity_torque_floats, MinimumJerkPath.sample_floats,
+    # clamp_float) must give what the array forms give: the same bits as the one-configuration
+    # path, and the batch (numpy) path of pd_gravity_torque to rounding.
     rng = np.random.default_rng(21)
     p = ArmParams(gravity=(1.5, -9.0), l1=0.9)
     path = MinimumJerkPath((0.2, -0.4), (1.1, 0.3), max_joint_velocity=0.8, min_duration=0.3,
@@ -448,15 +453,50 @@ def test_plain_float_pd_path_gives_the_same_bits_as_pd_gravity_torque():
         q = tuple(float(v) for v in rng.normal(0.0, 2.0, 2))
         qd = tuple(float(v) for v in rng.normal(0.0, 3.0, 2))
         q_ref, qd_ref, qdd_ref = path.sample(t)
-        floats = path._sample_floats(t)
+        floats = path.sample_floats(t)
         assert [list(map(float, f)) for f in floats] == [a.tolist() for a in (q_ref, qd_ref,
                                                                                qdd_ref)]
         expected = pd_gravity_torque(p, q, qd, q_ref, qd_ref, (100.0, 50.0), (25.0, 6.0),
                                      qdd_ref).tolist()
-        got = _pd_gravity_floats(p, *q, *qd, *floats[0], *floats[1], 100.0, 50.0, 25.0, 6.0,
-                                 tuple(floats[2]))
+        got = pd_gravity_torque_floats(p, *q, *qd, *floats[0], *floats[1], 100.0, 50.0, 25.0,
+                                       6.0, tuple(floats[2]))
         assert np.array(got).tobytes() == np.array(expected).tobytes()
+        batch = pd_gravity_torque(p, np.array([q]), np.array([qd]), q_ref[None], qd_ref[None],
+                                  (100.0, 50.0), (25.0, 6.0), qdd_ref[None])[0]
+        assert_close(got, batch, atol=1e-12 * (1.0 + np.max(np.abs(batch))))
         hold = pd_gravity_torque(p, q, qd, (0.3, 0.9), (0.0, 0.0), (100.0, 50.0),
                                  (25.0, 6.0)).tolist()
-        got = _pd_gravity_floats(p, *q, *qd, 0.3, 0.9, 0.0, 0.0, 100.0, 50.0, 25.0, 6.0, None)
+        got = pd_gravity_torque_floats(p, *q, *qd, 0.3, 0.9, 0.0, 0.0, 100.0, 50.0, 25.0, 6.0,
+                                       None)
         assert np.array(got).tobytes() == np.array(hold).tobytes()
+        hold_batch = pd_gravity_torque(p, np.array([q]), np.array([qd]), np.array([[0.3, 0.9]]),
+                                       np.zeros((1, 2)), (100.0, 50.0), (25.0, 6.0))[0]
+        assert_close(got, hold_batch, atol=1e-12 * (1.0 + np.max(np.abs(hold_batch))))
+    for value, limit in [(80.0, 50.0), (-80.0, 50.0), (3.0, 25.0), (-0.0, 0.0), (1e308, 1.0)]:
+        assert clamp_float(value, limit) == clamp_effort((value, 0.0), (limit, 1.0))[0]
+    assert math.isnan(clamp_float(math.nan, 1.0))
+
+
+def test_illinois_finds_the_bracketed_root_and_keeps_the_bracket():
+    # f(x) = x^3 - x - 2 has its one real root at 1.5213797068045676 (Cardano, by hand).
+    root = 1.5213797068045676
+    x, hi, f_hi = illinois(lambda x: x ** 3 - x - 2.0, 1.0, -2.0, 2.0, 4.0,
+                           lambda x0, x, fx, lo, hi, f_hi: abs(x - x0) < 1e-14)
+    assert abs(x - root) < 1e-12
+    assert hi >= root and f_hi >= 0.0  # the end on the side of the original hi
+    # Steps are bounded: a predicate that never holds stops after max_steps evaluations.
+    calls = []
+    illinois(lambda x: calls.append(x) or x - 0.3, 0.0, -0.3, 1.0, 0.7,
+             lambda *_: False, max_steps=7)
+    assert len(calls) == 7 and all(0.0 < c < 1.0 for c in calls)
+
+
+def test_doctests():
+    import doctest
+
+    import arm2r.control
+    import arm2r.schedule
+
+    for module in (arm2r.control, arm2r.schedule):
+        result = doctest.testmod(module)
+        assert result.attempted > 0 and result.failed == 0, module.__name__

@@ -96,9 +96,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from arm2r.control import (
     MinimumJerkPath,
-    _clip,
-    _pd_gravity_floats,
+    clamp_float,
     impedance_torque,
+    pd_gravity_torque_floats,
     wrench_torque,
 )
 from arm2r.model import ArmParams
@@ -111,7 +111,8 @@ from arm2r.ros.common import (
     run_node,
     stamp_to_ns,
 )
-from arm2r.schedule import NS_PER_S, TargetSchedule, seconds_to_ns
+from arm2r.schedule import TargetSchedule
+from arm2r.stamps import NS_PER_S, seconds_to_ns
 
 _monotonic = time.monotonic
 _perf_counter = time.perf_counter
@@ -386,8 +387,8 @@ class TorqueControllerNode(Node):
 
         tau1, tau2 = self._control_law(q, qd, now_ns, t)
         max1, max2 = self._max_effort_floats
-        tau1 = _clip(tau1, max1)
-        tau2 = _clip(tau2, max2)
+        tau1 = clamp_float(tau1, max1)
+        tau2 = clamp_float(tau2, max2)
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.internal_errors += 1
             self._diag_errors += 1
@@ -491,8 +492,8 @@ class TorqueControllerNode(Node):
         if mode == 'joint':
             path = self._path
             assert path is not None
-            (r1, r2), (rd1, rd2), qdd_ref = path._sample_floats(t)
-            return _pd_gravity_floats(p, q[0], q[1], qd[0], qd[1], r1, r2, rd1, rd2, kp1, kp2,
+            (r1, r2), (rd1, rd2), qdd_ref = path.sample_floats(t)
+            return pd_gravity_torque_floats(p, q[0], q[1], qd[0], qd[1], r1, r2, rd1, rd2, kp1, kp2,
                                       kd1, kd2, (qdd_ref[0], qdd_ref[1]))
         if mode == 'wrench' and self._wrench is not None:
             if now_ns - self._wrench_ns <= self._target_timeout_ns:
@@ -507,7 +508,7 @@ class TorqueControllerNode(Node):
             return impedance_torque(p, q, qd, self._pose, self._stiffness, self._damping,
                                     self._gravity_compensation).tolist()
         h1, h2 = self._hold_q
-        return _pd_gravity_floats(p, q[0], q[1], qd[0], qd[1], h1, h2, 0.0, 0.0, kp1, kp2, kd1,
+        return pd_gravity_torque_floats(p, q[0], q[1], qd[0], qd[1], h1, h2, 0.0, 0.0, kp1, kp2, kd1,
                                   kd2, None)
 
     # ----------------------------------------------------------------- targets
