@@ -229,7 +229,7 @@ def test_lockstep_reset_in_a_running_loop_keeps_it_aligned(executor, ros_context
         seen = len(operator.states)
         _wait(executor, lambda s=seen: len(operator.states) > s + 100, 30.0, '100 more states')
         assert not _misaligned(operator.states[seen + 1:], answers, period)
-    assert dynamics._resets == 3
+    assert dynamics.simulator.resets == 3
 
 
 def test_namespaced_bringup_uses_the_same_relative_wiring(executor, ros_context):

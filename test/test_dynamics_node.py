@@ -30,7 +30,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.dynamics import simulate
-from arm2r.ros.dynamics_node import DynamicsConfig, DynamicsNode
+from arm2r.ros.dynamics_node import DynamicsNode
+from arm2r.simulator import DynamicsConfig
 from arm2r.model import ArmParams
 from arm2r.ros.common import ANSWER_LABEL, answer_label
 
@@ -341,7 +342,7 @@ def test_answer_tags_decide_which_command_advances_the_lockstep(executor, ros_co
     assert set(rejections) == {'effort_controller/commands: malformed answer tag'}
     assert rejections['effort_controller/commands: malformed answer tag'] >= \
         len(malformed) * answered
-    assert node._late_answers >= answered
+    assert node.simulator.late_answers >= answered
 
     # A first label that is not a tag: an ordinary (untagged) command, which advances.
     probe.answer = None
@@ -591,7 +592,7 @@ def test_lockstep_loop_started_before_its_controller_does_not_stall(executor, ro
     # 300 periods: with a stall each one would wait 0.5 s (150 s); the spin budget is 60 s
     assert spin_until(executor, lambda: dynamics.sim_time_ns >= 3 * 10**9, timeout=60.0)
     # only the start-up state (and at most a rare scheduling hiccup) timed out
-    assert dynamics._lockstep_timeouts <= 3
+    assert dynamics.simulator.lockstep_timeouts <= 3
     assert controller.commands_published >= 299
 
 

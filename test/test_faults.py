@@ -488,7 +488,8 @@ def test_tagged_answers_late_twice_in_a_row_do_not_shift_the_loop(executor, ros_
     assert len(after) >= 70 and isolated and len(shifted) <= 3, (
         f'{len(shifted)} of {len(after)} states after the late answers do not carry the answer '
         f'to the state before them: {shifted[:10]}')
-    assert dynamics._lockstep_timeouts >= 2 and dynamics._late_answers >= len(late)
+    sim = dynamics.simulator
+    assert sim.lockstep_timeouts >= 2 and sim.late_answers >= len(late)
 
 
 # --------------------------------------------------------------------------- damaged bags

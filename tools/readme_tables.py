@@ -41,12 +41,13 @@ def _table(title: str, specs) -> list[str]:
 
 
 def block() -> str:
-    from arm2r.ros import dynamics_node, kinematics_node, torque_controller_node
+    from arm2r import simulator
     from arm2r.params import ARM_PARAMETERS
+    from arm2r.ros import kinematics_node, torque_controller_node
 
     lines = [BEGIN, '']
     lines += _table('Arm model (every node; `/**` in config/arm2r.yaml)', ARM_PARAMETERS)
-    lines += _table('dynamics_node (`dynamics`)', dynamics_node.PARAMETERS)
+    lines += _table('dynamics_node (`dynamics`)', simulator.PARAMETERS)
     lines += _table('kinematics_node (`kinematics`)', kinematics_node.PARAMETERS)
     lines += _table('torque_controller_node (`torque_controller`)',
                     torque_controller_node.PARAMETERS)

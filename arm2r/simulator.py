@@ -1,0 +1,444 @@
+"""The 2R arm simulator without ROS: state, publish periods, watchdog, lockstep answers.
+
+:class:`Simulator` holds the arm's state (relative angles q in rad, qd in rad/s, plain floats)
+and sim time (integer ns, :mod:`arm2r.stamps`); it has no clock of its own. Its caller (the
+``dynamics_node``, or a test) says when a command arrives, when a lockstep timeout expired, when
+to advance, reset, pause or step; each such method returns whether a new state is due for
+publication (``t_ns``, ``q1 q2 qd1 qd2``, ``tau1 tau2``). :class:`Pacer` is the arithmetic of
+the free-running pace timer (how many periods are due at a wall time). :class:`DynamicsConfig`
+validates the simulator's parameters (:data:`PARAMETERS` plus the arm's).
+
+Physics: a *publish period* is ``steps_per_publish`` physics steps of ``dt``, each
+:func:`arm2r.dynamics.physics_step_scalar` (torque saturated to ``tau_max``, one ``rk4`` or
+``symplectic_euler`` step, the hard stops), the step :func:`arm2r.dynamics.simulate` repeats,
+so the published trajectory equals ``simulate``'s. The torque is held over a whole period: a
+command acts from the start of the next one. Period k is stamped ``k * period_ns`` (plus one
+period per reset). The behaviour is the contract of ``docs/NODES.md#dynamics``.
+
+Example (free fall from the default initial state, two periods of 10 ms):
+    >>> sim = Simulator(DynamicsConfig.from_values({}))
+    >>> sim.advance(), sim.advance(), sim.t_ns
+    (True, True, 20000000)
+    >>> sim.q1 < 0.3  # link 1 fell
+    True
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from arm2r import dynamics
+from arm2r.model import ArmParams
+from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
+from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
+
+#: Longest stretch of wall time the free-running pacer catches up in one timer tick.
+MAX_CATCH_UP_WALL_S = 0.1
+#: Shortest wall period of the free-running pacer (beyond ~1 kHz a timer only costs CPU: the
+#: catch-up integrates several periods per tick instead).
+MIN_PACE_PERIOD_S = 0.001
+#: Bound of physics steps per publish period (a lockstep cycle integrates them in one callback).
+MAX_STEPS_PER_PUBLISH = 100_000
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('dt', 0.001, 'physics step (a whole number of nanoseconds)', 's', 1e-6, 0.1),
+    ParamSpec('publish_rate', 100.0,
+              'joint_states rate in sim time; 1/publish_rate must be a whole multiple of dt',
+              'Hz', 0.1, 1e5),
+    ParamSpec('real_time_factor', 1.0, 'free-running pace: sim seconds per wall second', '',
+              0.01, 1000.0),
+    ParamSpec('lockstep', False,
+              'advance one publish period per valid command (event-driven closed loop)'),
+    ParamSpec('lockstep_timeout', 0.05,
+              'lockstep: advance anyway after this much wall time without a valid command', 's',
+              1e-4, 60.0),
+    ParamSpec('command_timeout', 0.5,
+              'watchdog: zero torque after this much sim time without a valid command', 's',
+              1e-6, 1e6),
+    ParamSpec('publish_clock', True, 'publish /clock with the sim time (read-only)',
+              read_only=True),
+    ParamSpec('joint_names', ['joint1', 'joint2'],
+              'names of the joints in joint_states (read-only)',
+              length=2, read_only=True),
+    ParamSpec('initial_positions', [0.3, 0.9],
+              'joint positions at start and after ~/reset (inside the joint limits)', 'rad',
+              -100.0, 100.0, length=2),
+    ParamSpec('initial_velocities', [0.0, 0.0], 'joint velocities at start and after ~/reset',
+              'rad/s', -1e3, 1e3, length=2),
+    ParamSpec('integrator', 'rk4', 'integration method', choices=('rk4', 'symplectic_euler')),
+)
+
+#: Every parameter of the simulator: the arm model's and its own.
+ALL_PARAMETERS: tuple[ParamSpec, ...] = ARM_PARAMETERS + PARAMETERS
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """The validated configuration of the simulator (all parameters, SI units).
+
+    Derived values: ``dt_ns`` (dt in integer ns), ``steps_per_publish`` (physics steps per
+    publish period), ``period_ns`` (publish period in ns), ``command_timeout_ns``.
+
+    Example:
+        >>> c = DynamicsConfig.from_values({'dt': 0.002, 'publish_rate': 50.0})
+        >>> c.steps_per_publish, c.period_ns, c.arm.l1
+        (10, 20000000, 1.0)
+        >>> DynamicsConfig.from_values({'publish_rate': 300.0})
+        Traceback (most recent call last):
+        ...
+        ValueError: parameter 'publish_rate' = 300.0 Hz: its period 1/300.0 s is 3.333 physics \
+steps of dt = 0.001 s; it must be a whole number of steps (e.g. publish_rate 333.333 or 250 Hz)
+
+    """
+
+    arm: ArmParams
+    dt: float
+    publish_rate: float
+    real_time_factor: float
+    lockstep: bool
+    lockstep_timeout: float
+    command_timeout: float
+    publish_clock: bool
+    joint_names: tuple[str, str]
+    initial_positions: tuple[float, float]
+    initial_velocities: tuple[float, float]
+    integrator: str
+    dt_ns: int
+    steps_per_publish: int
+    period_ns: int
+
+    @property
+    def command_timeout_ns(self) -> int:
+        """The watchdog's ``command_timeout`` in integer ns of sim time."""
+        return seconds_to_ns(self.command_timeout)
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> DynamicsConfig:
+        """Validate parameter values (missing ones take defaults); raise ValueError naming one."""
+        arm = arm_params_from_values(values)
+        v = check_values(PARAMETERS, values)
+        dt = v['dt']
+        dt_ns = seconds_to_ns(dt)
+        if abs(dt_ns - dt * NS_PER_S) > 1e-3:
+            raise ValueError(f"parameter 'dt' = {dt!r} s must be a whole number of nanoseconds "
+                             f'(sim time is kept in integer ns)')
+        rate = v['publish_rate']
+        ratio = 1.0 / (rate * dt)
+        steps = round(ratio)
+        if steps < 1 or abs(ratio - steps) > 1e-9 * ratio:
+            near = [k for k in (math.floor(ratio), math.floor(ratio) + 1) if k >= 1]
+            hint = ' or '.join(f'{1.0 / (k * dt):.6g}' for k in near)
+            raise ValueError(
+                f"parameter 'publish_rate' = {rate!r} Hz: its period 1/{rate!r} s is "
+                f'{ratio:.4g} physics steps of dt = {dt!r} s; it must be a whole number of '
+                f'steps (e.g. publish_rate {hint} Hz)')
+        if steps > MAX_STEPS_PER_PUBLISH:
+            raise ValueError(
+                f"parameter 'publish_rate' = {rate!r} Hz is {steps} physics steps of dt = "
+                f'{dt!r} s per publish period; at most {MAX_STEPS_PER_PUBLISH} are allowed')
+        q0 = tuple(v['initial_positions'])
+        limits = ((arm.q1_min, arm.q1_max), (arm.q2_min, arm.q2_max))
+        for i, (q, (lo, hi)) in enumerate(zip(q0, limits, strict=True)):
+            if not lo <= q <= hi:
+                raise ValueError(
+                    f"parameter 'initial_positions' = {list(q0)!r}: joint {i + 1} position "
+                    f'{q!r} rad is outside its limits [q{i + 1}_min, q{i + 1}_max] = '
+                    f'[{lo!r}, {hi!r}] rad')
+        return cls(
+            arm=arm, dt=dt, publish_rate=rate, real_time_factor=v['real_time_factor'],
+            lockstep=v['lockstep'], lockstep_timeout=v['lockstep_timeout'],
+            command_timeout=v['command_timeout'], publish_clock=v['publish_clock'],
+            joint_names=tuple(v['joint_names']), initial_positions=q0,
+            initial_velocities=tuple(v['initial_velocities']), integrator=v['integrator'],
+            dt_ns=dt_ns, steps_per_publish=steps, period_ns=steps * dt_ns)
+
+
+class Simulator:
+    """The arm integrated one publish period at a time, in sim time (integer ns).
+
+    State after each method: ``t_ns`` (stamp of the last state due for publication), ``q1 q2``
+    (rad, relative angles), ``qd1 qd2`` (rad/s), ``tau1 tau2`` (N m, the torque applied over the
+    period that ended at ``t_ns``: after saturation and the watchdog; zero at t = 0 and after a
+    reset). Methods that can produce a new state return True when they did.
+
+    * **Watchdog** (sim time, resolution one period): at the start of a period, if the last valid
+      command (or the start / last reset, when there was none) is ``command_timeout`` or more
+      old, the torque is zero. Entering that state logs one warning per episode
+      (``watchdog_timed_out``); the next command ends the episode (one info log).
+    * **Lockstep** (``config.lockstep``): :meth:`command` advances a period when it answers the
+      state last published. A tagged command (``answers_ns`` given) answers the state with that
+      stamp: a late or stale tag is held as the torque, counted (``late_answers``), and
+      advances nothing. An untagged one answers the last state, except that after a
+      :meth:`lockstep_timeout` that followed an answered state the next untagged command is
+      taken for the late answer and skipped (a lost answer costs one timeout, never a stall).
+    * **Pause**: nothing advances but :meth:`step_paused`; a lockstep answer received while
+      paused is integrated at un-pause.
+    * A period whose state would be non-finite is dropped: the state before it is kept, the
+      simulator pauses, ``internal_errors`` counts it and ``fault`` says what happened.
+
+    ``log`` is a logger (``logging.Logger`` or rclpy's) for the watchdog and fault messages;
+    ``source`` names the command input in them.
+    """
+
+    def __init__(self, config: DynamicsConfig, log: Any = None,
+                 source: str = 'the command input') -> None:
+        self.log = log if log is not None else logging.getLogger(__name__)
+        self.source = source
+        self.config = config
+        self._load(config)
+        self.q1, self.q2 = config.initial_positions
+        self.qd1, self.qd2 = config.initial_velocities
+        self.tau1 = self.tau2 = 0.0
+        self.t_ns = 0
+        self.paused = False
+        #: the last failure (non-finite state), or '' if none
+        self.fault = ''
+        # counters (diagnostics)
+        self.physics_steps = 0
+        self.periods = 0
+        self.commands = 0
+        self.watchdog_trips = 0
+        self.lockstep_timeouts = 0
+        self.late_answers = 0  # lockstep: tagged commands answering a superseded state
+        self.resets = 0
+        self.internal_errors = 0
+        # Held command: raw (re-saturated when the arm changes) and saturated.
+        self._cmd1 = self._cmd2 = 0.0
+        self._sat1 = self._sat2 = 0.0
+        self.has_command = False
+        self._cmd_ns = 0  # sim time of the last valid command, or of the start / last reset
+        self.watchdog_timed_out = False
+        self._answered = False  # lockstep: a command answered the last state while paused
+        # lockstep: a state was left unanswered (a timeout advanced over it); its late answer
+        # must not advance the loop again, or every command would from then on answer the state
+        # before the last one (one period more delay).
+        self._skip_late_answer = False
+        # ... but only if the loop was live: the state before the timed-out one was answered by
+        # a command. Otherwise (start-up: the first state goes out before any controller exists;
+        # a dead controller) no late answer is coming, and skipping would stall every cycle.
+        self._advanced_by_command = False
+
+    # ----------------------------------------------------------------- configuration
+
+    def _load(self, cfg: DynamicsConfig) -> None:
+        """Copy what the per-period path needs into plain attributes."""
+        self._arm = cfg.arm
+        self._dt = cfg.dt
+        self._dt_ns = cfg.dt_ns
+        self._steps = cfg.steps_per_publish
+        self._period_ns = cfg.period_ns
+        self._timeout_ns = cfg.command_timeout_ns
+        self._method = cfg.integrator
+        self.lockstep = cfg.lockstep
+
+    def configure(self, config: DynamicsConfig) -> None:
+        """Use a new (validated) configuration: the arm from the next physics step, dt /
+        publish rate / integrator / command_timeout from the next period, ``initial_*`` at the
+        next reset."""
+        arm_changed = config.arm != self._arm
+        self.config = config
+        self._load(config)
+        if arm_changed and self.has_command:
+            self._hold(self._cmd1, self._cmd2)
+
+    @property
+    def period_ns(self) -> int:
+        """The publish period (ns of sim time) of the next period."""
+        return self._period_ns
+
+    @property
+    def watchdog_state(self) -> str:
+        """The watchdog in words, for diagnostics."""
+        if self.watchdog_timed_out:
+            return 'timed out: zero torque'
+        return 'ok' if self.has_command else 'no command yet'
+
+    # ----------------------------------------------------------------- inputs
+
+    def _hold(self, tau1: float, tau2: float) -> None:
+        # ValueError for a non-finite torque, before anything changed.
+        self._sat1, self._sat2 = dynamics.saturate_effort(self._arm, (tau1, tau2)).tolist()
+        self._cmd1 = tau1
+        self._cmd2 = tau2
+
+    def command(self, tau1: float, tau2: float, answers_ns: int | None = None) -> bool:
+        """A valid command ``[tau1, tau2]`` (N m, finite; ValueError otherwise) arrived at the
+        current sim time, answering the state stamped ``answers_ns`` (None: untagged).
+
+        Held as the torque from the next period. In lockstep it advances one period if it is
+        the answer to the last state and not paused (see the class docstring); returns True
+        when it did (a new state to publish).
+        """
+        self._hold(tau1, tau2)
+        self._cmd_ns = self.t_ns
+        self.has_command = True
+        self.commands += 1
+        if self.watchdog_timed_out:
+            self.watchdog_timed_out = False
+            self.log.info(f'watchdog: commands resumed at t = {format_seconds(self.t_ns)}')
+        if not self.lockstep:
+            return False
+        if answers_ns is not None:
+            # Tagged: no guessing; only the answer to the state last published advances.
+            self._skip_late_answer = False
+            if answers_ns != self.t_ns:
+                self.late_answers += 1
+                return False
+        elif self._skip_late_answer:
+            # If this was in fact the answer to the new state (the late one was lost), the next
+            # timeout advances without arming the skip again: one timeout lost, never a stall.
+            self._skip_late_answer = False
+            return False
+        if self.paused:
+            self._answered = True
+            return False
+        self._advanced_by_command = True
+        return self.advance()
+
+    def lockstep_timeout(self) -> bool:
+        """No answer to the last state within the lockstep timeout: advance with the held
+        torque anyway (True when a state is due; nothing happens while paused)."""
+        if self.paused:
+            return False
+        self.lockstep_timeouts += 1
+        self._skip_late_answer = self._advanced_by_command
+        self._advanced_by_command = False
+        return self.advance()
+
+    # ----------------------------------------------------------------- physics
+
+    def advance(self) -> bool:
+        """Integrate one publish period with the held torque (after the watchdog).
+
+        True: ``t_ns`` moved one period on and the new state is due. False: the state became
+        non-finite; the state before the period is kept, the simulator paused (``fault``).
+        """
+        t_ns = self.t_ns
+        if self.has_command and t_ns - self._cmd_ns < self._timeout_ns:
+            tau1 = self._sat1
+            tau2 = self._sat2
+        else:
+            tau1 = tau2 = 0.0
+            if not self.watchdog_timed_out and t_ns - self._cmd_ns >= self._timeout_ns:
+                self.watchdog_timed_out = True
+                self.watchdog_trips += 1
+                self.log.warning(
+                    f'watchdog: no valid command on {self.source} for '
+                    f'{format_seconds(t_ns - self._cmd_ns)} of sim time (command_timeout '
+                    f'{format_seconds(self._timeout_ns)}): applying zero torque')
+        q1, q2, qd1, qd2 = self.q1, self.q2, self.qd1, self.qd2
+        p = self._arm
+        dt = self._dt
+        method = self._method
+        n = self._steps
+        step = dynamics.physics_step_scalar
+        try:
+            for _ in range(n):
+                q1, q2, qd1, qd2, _, _ = step(p, q1, q2, qd1, qd2, tau1, tau2, dt, method)
+        except ValueError as err:  # the kernels refuse to return a diverged (non-finite) state
+            return self._fail(f'physics step failed after t = {format_seconds(t_ns)}: {err}')
+        if not math.isfinite(q1 + q2 + qd1 + qd2):
+            return self._fail(f'the state became non-finite after t = {format_seconds(t_ns)}')
+        self.q1, self.q2, self.qd1, self.qd2 = q1, q2, qd1, qd2
+        self.tau1 = tau1
+        self.tau2 = tau2
+        self.t_ns = t_ns + n * self._dt_ns
+        self.physics_steps += n
+        self.periods += 1
+        self._answered = False
+        return True
+
+    def _fail(self, what: str) -> bool:
+        self.internal_errors += 1
+        self.fault = what
+        self.log.error(f'{what}: nothing published, the state before the period is kept and '
+                       f'the simulation is paused (check dt for this model)')
+        self.paused = True
+        return False
+
+    # ----------------------------------------------------------------- reset, pause, step
+
+    def reset(self) -> None:
+        """Back to the initial state; sim time moves forward one period (not integrated), the
+        held command is dropped (zero torque until the next one, watchdog episode restarted).
+        The reset state is always due for publication (also while paused)."""
+        cfg = self.config
+        self.q1, self.q2 = cfg.initial_positions
+        self.qd1, self.qd2 = cfg.initial_velocities
+        self.tau1 = self.tau2 = 0.0
+        self.t_ns += self._period_ns
+        self.has_command = False
+        self._cmd1 = self._cmd2 = self._sat1 = self._sat2 = 0.0
+        self._cmd_ns = self.t_ns
+        self.watchdog_timed_out = False
+        self.resets += 1
+        self._answered = False
+
+    def set_paused(self, paused: bool) -> bool:
+        """Pause or resume. True when resuming integrated the period a lockstep command
+        answered while paused (a new state is due)."""
+        if paused == self.paused:
+            return False
+        self.paused = paused
+        if paused or not (self.lockstep and self._answered):
+            return False
+        return self.advance()
+
+    def step_paused(self) -> bool:
+        """One period while paused (True: a new state is due). Does nothing (False) when not
+        paused, or fails as :meth:`advance` does."""
+        if not self.paused:
+            return False
+        return self.advance()
+
+
+class Pacer:
+    """The free-running pace: how many publish periods are due at a wall time.
+
+    Anchored at wall time ``now`` (s, any monotonic clock), period k is due once
+    ``(now - anchor) * real_time_factor >= k * period_s``. :meth:`take` hands out the periods due
+    and not yet taken, at most ``MAX_CATCH_UP_WALL_S`` of wall time worth (and at least one);
+    beyond that the pace fell behind and must be re-anchored (:meth:`anchor`) instead of bursting.
+
+    Example (10 ms periods at real time, anchored at 100 s):
+        >>> pacer = Pacer(0.01, 1.0, now=100.0)
+        >>> pacer.take(100.035), pacer.take(100.0451)
+        ((3, False), (1, False))
+        >>> pacer.take(101.0)  # 96 due, at most 0.1 s = 10 periods, then re-anchor
+        (10, True)
+    """
+
+    def __init__(self, period_s: float, real_time_factor: float, now: float) -> None:
+        self.period_s = period_s
+        self.real_time_factor = real_time_factor
+        #: the most periods :meth:`take` hands out at once
+        self.most = max(1, int(MAX_CATCH_UP_WALL_S * real_time_factor / period_s))
+        self.anchor(now)
+
+    @property
+    def wall_period_s(self) -> float:
+        """The pace timer's period (s of wall time): one publish period, at least
+        ``MIN_PACE_PERIOD_S``."""
+        return max(self.period_s / self.real_time_factor, MIN_PACE_PERIOD_S)
+
+    def anchor(self, now: float) -> None:
+        """Start counting periods from wall time ``now``."""
+        self._wall = now
+        self._taken = 0
+
+    def take(self, now: float) -> tuple[int, bool]:
+        """``(n, lagging)``: integrate ``n`` periods now; if ``lagging``, more were due than the
+        catch-up bound: call :meth:`anchor` once they are integrated."""
+        due = int((now - self._wall) * self.real_time_factor / self.period_s) - self._taken
+        n = min(due, self.most)
+        if n > 0:
+            self._taken += n
+        return max(n, 0), due > self.most
+
+
+__all__ = ['ALL_PARAMETERS', 'MAX_CATCH_UP_WALL_S', 'MAX_STEPS_PER_PUBLISH', 'MIN_PACE_PERIOD_S',
+           'PARAMETERS', 'DynamicsConfig', 'Pacer', 'Simulator']
