@@ -16,9 +16,10 @@ Determinism, so that a bag can be replayed and compared to 1e-9 (test/test_bag_r
 * every input is stamped with the sim time at which it takes effect; the nodes hold a future
   stamp until they process the joint state with that stamp (docs/NODES.md);
 * the recording itself works like a replay: the simulator is paused, every input of the
-  scenario is published (the :class:`arm2r.demo.ScenarioDriver` preloads the scenario's steps),
-  one period is stepped (``dynamics/step``: the controller has not seen the initial state, so
-  that period has zero torque, as a lockstep timeout would), and the simulator is un-paused;
+  scenario is published (:class:`arm2r.ros.driver.ScenarioDriver` preloads the scenario's
+  steps), one period is stepped (``dynamics/step``: the controller has not seen the initial
+  state, so that period has zero torque, as a lockstep timeout would), and the simulator is
+  un-paused;
 * one controller mode per bag (no runtime switch), and a long ``lockstep_timeout`` for
   closed-loop scenarios, so no wall-clock timing can change what is simulated;
 * the configuration is stored in the bag as an MCAP metadata record named
@@ -44,14 +45,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from arm2r.demo import (
+from arm2r.ros.driver import (
     COMMANDS,
     EE_POSE,
     EE_TWIST,
     IK_REQUEST,
     IK_SOLUTION,
     JOINT_STATES,
-    NS_PER_S,
     TARGET_POSE,
     TARGET_WRENCH,
     ImpedanceTarget,
@@ -61,6 +61,7 @@ from arm2r.demo import (
     Step,
     StepResult,
 )
+from arm2r.stamps import seconds_to_ns
 
 METADATA_NAME = 'arm2r.scenario'
 FORMAT_VERSION = '1'
@@ -254,7 +255,7 @@ def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recor
         executor.add_node(recorder)
         driver.start_lockstep(preload=scenario.steps)
         results = driver.run(scenario.steps, preloaded=True, end_s=scenario.end)
-        driver.wait_for_sim_time(round(scenario.end * NS_PER_S))
+        driver.wait_for_sim_time(seconds_to_ns(scenario.end))
         driver.pause_simulation(True)
         driver.spin_for(0.1)  # the recorder takes the last messages
     finally:

@@ -87,6 +87,7 @@ def build(context, executor_kind: str, seed: int):
     from std_srvs.srv import SetBool
     from visualization_msgs.msg import MarkerArray
 
+    from arm2r.kinematics import forward_kinematics
     from arm2r.ros import bringup
     from arm2r.ros.common import make_executor
 
@@ -261,8 +262,8 @@ def build(context, executor_kind: str, seed: int):
                 self.send_invalid(now)
 
         def tip(self, q) -> tuple[float, float]:
-            return (arm.l1 * math.cos(q[0]) + arm.l2 * math.cos(q[0] + q[1]),
-                    arm.l1 * math.sin(q[0]) + arm.l2 * math.sin(q[0] + q[1]))
+            x, y = forward_kinematics(arm, q)
+            return float(x), float(y)
 
         def reachable_point(self) -> tuple[float, float]:
             r = self.rng.uniform(arm.reach_min + 0.1, arm.reach_max - 0.1)

@@ -489,7 +489,7 @@ def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
 
 
 def test_plot_writes_a_png_with_the_forward_kinematics_or_the_pose_path(tmp_path):
-    from arm2r.bag.tool import planar_2r_tip, plot_bag
+    from arm2r.bag.tool import plot_bag
 
     bag = tmp_path / 'fk.mcap'
     _joint_bag(bag, 50, 20_000_000)
@@ -507,10 +507,17 @@ def test_plot_writes_a_png_with_the_forward_kinematics_or_the_pose_path(tmp_path
     assert result.path_source == '/kinematics/end_effector_pose' and result.path_points == 20
     assert (tmp_path / 'pose.png').stat().st_size > 20_000
 
-    assert planar_2r_tip(0.0, 0.0, 1.0, 0.8) == pytest.approx((1.8, 0.0))
-    assert planar_2r_tip(math.pi / 2, 0.0, 1.0, 0.8) == pytest.approx((0.0, 1.8))
-    assert planar_2r_tip(0.0, math.pi, 1.0, 0.8) == pytest.approx((0.2, 0.0))
-    assert planar_2r_tip(0.0, math.pi / 2, 1.0, 0.8) == pytest.approx((1.0, 0.8))
+    # A foreign bag with a non-finite position: plotted, the point left out of the FK path.
+    holed = tmp_path / 'nan.mcap'
+    with BagWriter(holed) as writer:
+        writer.add_channel('/joint_states', 'sensor_msgs/msg/JointState')
+        for i in range(5):
+            message = _joint_state(i)
+            if i == 2:
+                message.position = [math.nan, 0.0]
+            writer.write('/joint_states', _cdr(message), 5_000_000_000 + i * 20_000_000)
+    result = plot_bag(holed, tmp_path / 'nan.png')
+    assert (result.joint_messages, result.path_points) == (5, 4)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from geometry_msgs.msg import PoseStamped
+from helpers import fk_by_hand
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,14 +43,9 @@ TARGET = (1.2, 0.6)
 SETTLE_SIM_S = 6.0
 
 
-def fk(q) -> tuple[float, float]:
-    return (L1 * math.cos(q[0]) + L2 * math.cos(q[0] + q[1]),
-            L1 * math.sin(q[0]) + L2 * math.sin(q[0] + q[1]))
-
-
 def distance_to(state: JointState, target) -> float:
     q = dict(zip(state.name, state.position, strict=True))
-    x, y = fk((q['joint1'], q['joint2']))
+    x, y = fk_by_hand(L1, L2, (q['joint1'], q['joint2']))
     return math.hypot(x - target[0], y - target[1])
 
 
@@ -101,7 +97,7 @@ def _move_and_measure(executor, operator: Operator, target) -> int:
     _wait(executor, lambda: operator.sim_now() - start > reached + NS // 2, 30.0, 'settling')
     assert distance_to(operator.states[-1], target) < 1e-3
     answers = [a for a in operator.answers if len(a.position)]
-    assert answers and fk(answers[-1].position) == pytest.approx(target, abs=1e-9)
+    assert answers and fk_by_hand(L1, L2, answers[-1].position) == pytest.approx(target, abs=1e-9)
     return reached
 
 

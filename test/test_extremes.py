@@ -24,6 +24,7 @@ from typing import Any
 
 import pytest
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+from helpers import fk_by_hand
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -66,11 +67,6 @@ def energy(a: dict, q, qd) -> float:
     p2 = (a['l1'] * c1 + a['r2'] * c12, a['l1'] * s1 + a['r2'] * s12)
     potential = -a['m1'] * (gx * p1[0] + gy * p1[1]) - a['m2'] * (gx * p2[0] + gy * p2[1])
     return kinetic + potential
-
-
-def tip(a: dict, q) -> tuple[float, float]:
-    return (a['l1'] * math.cos(q[0]) + a['l2'] * math.cos(q[0] + q[1]),
-            a['l1'] * math.sin(q[0]) + a['l2'] * math.sin(q[0] + q[1]))
 
 
 def full_arm(arm: dict) -> dict:
@@ -313,7 +309,8 @@ def test_extreme_case_stays_physical(executor, ros_context, case):
     if case.tip_radius is not None:
         q, qd = states[-1][1], states[-1][2]
         assert max(abs(v) for v in qd) <= 0.02, f'not at rest: qd = {qd}'
-        assert abs(math.hypot(*tip(a, q)) - case.tip_radius) <= 0.01, f'tip at {tip(a, q)}'
+        tip = fk_by_hand(a['l1'], a['l2'], q)
+        assert abs(math.hypot(*tip) - case.tip_radius) <= 0.01, f'tip at {tip}'
     if case.name.startswith('stops'):
         # At the stops, at rest, exactly: the full saturated torque, nothing more.
         final_tau = case.torques[-1][1]

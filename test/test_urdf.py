@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers import fk_by_hand
 
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS
@@ -141,6 +142,4 @@ def test_tool_frame_is_the_end_effector(robot, model, q):
         x += ox * math.cos(heading) - oy * math.sin(heading)
         y += ox * math.sin(heading) + oy * math.cos(heading)
         heading += angle
-    l1, l2 = model['l1'], model['l2']
-    assert x == pytest.approx(l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]), abs=1e-12)
-    assert y == pytest.approx(l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1]), abs=1e-12)
+    assert (x, y) == pytest.approx(fk_by_hand(model['l1'], model['l2'], q), abs=1e-12)

@@ -47,6 +47,8 @@ from mcap.writer import CompressionType, IndexType
 from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
 from mcap.writer import Writer as _McapWriter
 
+from arm2r.stamps import NS_PER_S
+
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
@@ -319,7 +321,8 @@ def to_yaml(value: object) -> str:
 
 def _duration_yaml(nanoseconds: int) -> dict[str, int]:
     nanoseconds = INFINITE_NS if nanoseconds >= INFINITE_NS else max(0, int(nanoseconds))
-    return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
+    sec, nsec = divmod(nanoseconds, NS_PER_S)
+    return {'sec': sec, 'nsec': nsec}
 
 
 @dataclass(frozen=True)
@@ -972,7 +975,7 @@ class TopicSummary:
         """Mean message rate ``(count - 1) / (last - first)``; None below two distinct times."""
         if self.count < 2 or self.first_ns is None or self.last_ns <= self.first_ns:
             return None
-        return (self.count - 1) / ((self.last_ns - self.first_ns) * 1e-9)
+        return (self.count - 1) * NS_PER_S / (self.last_ns - self.first_ns)
 
 
 @dataclass
@@ -1002,7 +1005,7 @@ class BagSummary:
 
     @property
     def duration_s(self) -> float:
-        return self.duration_ns * 1e-9
+        return self.duration_ns / NS_PER_S
 
 
 _ROS_DISTRO_RE = re.compile(r'^ros_distro:\s*(\S+)\s*$', re.MULTILINE)

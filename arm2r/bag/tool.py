@@ -23,6 +23,7 @@ From Python: :class:`BagRecorder` and :class:`BagPlayer` are nodes taking a Cont
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import importlib
 import math
@@ -44,7 +45,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from arm2r.ros.common import make_executor
+from arm2r.ros.common import make_executor, ns_to_stamp, stamp_to_ns
+from arm2r.stamps import NS_PER_S, seconds_to_ns
 from arm2r.bag import (
     DEFAULT_CHUNK_SIZE,
     DEFAULT_FLUSH_INTERVAL,
@@ -472,12 +474,27 @@ class BagRecorder(Node):
         super().destroy_node()
 
 
-def _run_record(args, ros_argv: list[str]) -> int:
+@contextlib.contextmanager
+def _ros_session(ros_argv: list[str]):
+    """An rclpy context of this command and its stop flag (SIGINT/SIGTERM); yields
+    ``(context, stop, nodes)``: the nodes appended to ``nodes`` are destroyed at the end."""
     context = Context()
     rclpy.init(args=ros_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopFlag().install()
-    recorder = None
+    nodes: list[Node] = []
     try:
+        yield context, stop, nodes
+    finally:
+        try:
+            for node in nodes:
+                node.destroy_node()
+        finally:
+            stop.restore()
+            rclpy.try_shutdown(context=context)
+
+
+def _run_record(args, ros_argv: list[str]) -> int:
+    with _ros_session(ros_argv) as (context, stop, nodes):
         recorder = BagRecorder(
             args.output or time.strftime('arm2r_%Y_%m_%d-%H_%M_%S.mcap'), args.topics or None,
             context=context, include_all=args.all, max_messages=args.max_messages,
@@ -485,6 +502,7 @@ def _run_record(args, ros_argv: list[str]) -> int:
             status_stream=None if args.quiet else sys.stderr, overwrite=args.overwrite,
             chunk_size=args.chunk_size, flush_interval=args.flush_interval,
             compression=args.compression, use_sim_time=args.use_sim_time)
+        nodes.append(recorder)
         executor = make_executor(context, args.executor)
         executor.add_node(recorder)
         try:
@@ -497,13 +515,6 @@ def _run_record(args, ros_argv: list[str]) -> int:
         if recorder.error:
             raise BagError(recorder.error)
         return 0
-    finally:
-        try:
-            if recorder is not None:
-                recorder.destroy_node()
-        finally:
-            stop.restore()
-            rclpy.try_shutdown(context=context)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -611,7 +622,7 @@ class BagPlayer(Node):
             super().destroy_node()
             raise BagError(f'cannot create publishers: {exc}') from None
         first = self.summary.start_ns
-        self._start_ns = first + int(round(start_offset * 1e9))
+        self._start_ns = first + seconds_to_ns(start_offset)
         self._end_ns = self.summary.end_ns
         if self._start_ns > self._end_ns:
             super().destroy_node()
@@ -677,10 +688,10 @@ class BagPlayer(Node):
         period = 1.0 / self.clock_hz if self.clock_hz else None
         next_clock = t0
         next_progress = t0
-        total_s = max((end_ns - start_ns) * 1e-9 / self.rate, 0.0)
+        total_s = max((end_ns - start_ns) / NS_PER_S / self.rate, 0.0)
 
         def bag_time(now: float) -> int:
-            return min(end_ns, start_ns + int((now - t0) * self.rate * 1e9))
+            return min(end_ns, start_ns + int((now - t0) * self.rate * NS_PER_S))
 
         def wait_until(target: float) -> None:
             nonlocal next_clock, next_progress
@@ -705,7 +716,7 @@ class BagPlayer(Node):
         for channel, log_time, _, data in reader.messages(self._play_publishers):
             if log_time < start_ns:
                 continue
-            wait_until(t0 + (log_time - start_ns) * 1e-9 / self.rate)
+            wait_until(t0 + (log_time - start_ns) / NS_PER_S / self.rate)
             self._play_publishers[channel.topic].publish(data)
             result.published += 1
         if self._progress is not None:
@@ -713,8 +724,7 @@ class BagPlayer(Node):
 
     def _publish_clock(self, stamp_ns: int) -> None:
         message = self._clock_msg_type()
-        message.clock.sec = stamp_ns // 1_000_000_000
-        message.clock.nanosec = stamp_ns % 1_000_000_000
+        message.clock = ns_to_stamp(stamp_ns)
         self._clock_publisher.publish(message)
 
     def _show_progress(self, elapsed: float, total: float) -> None:
@@ -728,16 +738,13 @@ class BagPlayer(Node):
 
 def _run_play(args, ros_argv: list[str]) -> int:
     remap = _parse_remaps(args.remap or [])
-    context = Context()
-    rclpy.init(args=ros_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopFlag().install()
-    player = None
-    try:
+    with _ros_session(ros_argv) as (context, stop, nodes):
         player = BagPlayer(
             args.file, context=context, topics=args.topics, remap=remap, rate=args.rate,
             loop=args.loop, start_offset=args.start_offset, delay=args.delay,
             clock_hz=args.clock, message_stream=None if args.quiet else sys.stderr,
             progress_stream=sys.stderr if sys.stderr.isatty() and not args.quiet else None)
+        nodes.append(player)
         result = player.play(should_stop=lambda: stop.is_set or not context.ok())
         if not args.quiet:
             what = 'stopped' if result.interrupted else 'done'
@@ -746,13 +753,6 @@ def _run_play(args, ros_argv: list[str]) -> int:
         if not player.summary.complete:
             raise BagError(f'{player.summary.error} (played only the readable part)')
         return 0
-    finally:
-        try:
-            if player is not None:
-                player.destroy_node()
-        finally:
-            stop.restore()
-            rclpy.try_shutdown(context=context)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -760,7 +760,7 @@ def _run_play(args, ros_argv: list[str]) -> int:
 
 
 def _format_time(stamp_ns: int) -> str:
-    seconds, nanoseconds = divmod(stamp_ns, 1_000_000_000)
+    seconds, nanoseconds = divmod(stamp_ns, NS_PER_S)
     local = time.strftime('%b %e %Y %H:%M:%S', time.localtime(seconds))
     return f'{local}.{nanoseconds:09d} ({seconds}.{nanoseconds:09d})'
 
@@ -778,7 +778,7 @@ def format_info(summary: BagSummary) -> str:
         f'Profile:           {summary.profile or "(none)"}',
         f'Library:           {summary.library or "(none)"}',
         f'Compression:       {summary.compression or "none"} ({summary.chunk_count} chunks)',
-        f'Duration:          {summary.duration_ns * 1e-9:.9f}s',
+        f'Duration:          {summary.duration_ns / NS_PER_S:.9f}s',
     ]
     if summary.start_ns is not None:
         lines += [f'Start:             {_format_time(summary.start_ns)}',
@@ -813,25 +813,6 @@ def _run_info(args, ros_argv: list[str]) -> int:
 
 # ---------------------------------------------------------------------------------------------
 # plot
-
-
-def planar_2r_tip(q1, q2, l1: float, l2: float):
-    """End-effector position of the planar 2R arm (relative angles, rad; lengths in m).
-
-    x = l1 cos q1 + l2 cos(q1 + q2),  y = l1 sin q1 + l2 sin(q1 + q2).
-
-    Example:
-        >>> planar_2r_tip(0.0, 0.0, 1.0, 0.8)
-        (1.8, 0.0)
-
-    """
-    import numpy as np
-
-    x = l1 * np.cos(q1) + l2 * np.cos(np.add(q1, q2))
-    y = l1 * np.sin(q1) + l2 * np.sin(np.add(q1, q2))
-    if np.ndim(x) == 0:
-        return float(x), float(y)
-    return x, y
 
 
 @dataclass
@@ -869,6 +850,9 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Wedge
     from rclpy.serialization import deserialize_message
+
+    from arm2r.kinematics import forward_kinematics
+    from arm2r.model import ArmParams
 
     _positive('--l1', l1)
     _positive('--l2', l2)
@@ -910,18 +894,18 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     wanted = list(joint_topics) + ([pose_topic] if pose_topic else [])
     reader = BagReader(path)
     for channel, log_time, _, data in reader.messages(wanted):
-        t = (log_time - t_start) * 1e-9
+        t = (log_time - t_start) / NS_PER_S
         if channel.topic == pose_topic:
             pose = deserialize_message(data, pose_cls).pose.position
             pose_xy.append((pose.x, pose.y))
             continue
         message = deserialize_message(data, joint_cls)
         joint_messages += 1
-        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        stamp = stamp_to_ns(message.header.stamp)
         if stamp_origin is None:
             stamp_origin = stamp if stamp > 0 else 0
         if stamp_origin:
-            t = (stamp - stamp_origin) * 1e-9
+            t = (stamp - stamp_origin) / NS_PER_S
         names = list(message.name) or [f'joint{i + 1}' for i in range(len(message.position))]
         for i, name in enumerate(names):
             entry = series.setdefault((channel.topic, name), {
@@ -976,8 +960,8 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     else:
         path_source = f'forward kinematics of {joint_topics[0]} (l1={l1:g}, l2={l2:g} m)'
         q = np.asarray(fk_q, dtype=float).reshape(-1, 2)
-        x, y = planar_2r_tip(q[:, 0], q[:, 1], l1, l2)
-        xy = np.column_stack([x, y])
+        # Only the lengths matter to forward kinematics; a foreign bag may hold NaN positions.
+        xy = forward_kinematics(ArmParams(l1=l1, l2=l2), q[np.isfinite(q).all(axis=1)])
     if len(xy):
         workspace.plot(xy[:, 0], xy[:, 1], color='tab:blue', linewidth=1.3,
                        label='end-effector path')
