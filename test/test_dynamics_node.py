@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -31,7 +30,6 @@ from std_srvs.srv import SetBool, Trigger
 
 from arm2r.dynamics import simulate
 from arm2r.ros.dynamics_node import DynamicsNode
-from arm2r.simulator import DynamicsConfig
 from arm2r.model import ArmParams
 from arm2r.ros.common import ANSWER_LABEL, answer_label
 
@@ -488,26 +486,6 @@ def test_symplectic_euler_integrator_equals_simulate(executor, ros_context):
     q, qd = simulate(ArmParams(), np.array(Q0), np.zeros(2), np.zeros(2), 0.002, n * 10,
                      method='symplectic_euler')
     assert_matches(probe.states, 0, q[::10], qd[::10], period_ns=2 * 10**7)
-
-
-@pytest.mark.parametrize('values, message', [
-    ({'dt': 0.0010000001}, "'dt' = 0.0010000001 s must be a whole number of nanoseconds"),
-    ({'dt': 1e-6, 'publish_rate': 1.0}, 'at most 100000'),
-    ({'dt': 0.001, 'publish_rate': 2000.0}, '0.5 physics steps'),
-    ({'I2': 0.0, 'r2': 0.0}, 'non-singular mass matrix'),
-    ({'q2_max': 0.5}, "'initial_positions' = [0.3, 0.9]: joint 2 position 0.9 rad is outside"),
-    ({'initial_velocities': [0.0, math.inf]}, "'initial_velocities' must be finite"),
-    ({'lockstep': 1}, "'lockstep' must be a bool"),
-])
-def test_config_cross_field_checks(values, message):
-    with pytest.raises(ValueError, match=re.escape(message)):
-        DynamicsConfig.from_values(values)
-
-
-def test_config_derived_values():
-    c = DynamicsConfig.from_values({'dt': 0.0005, 'publish_rate': 40.0, 'command_timeout': 2})
-    assert (c.dt_ns, c.steps_per_publish, c.period_ns) == (500_000, 50, 25_000_000)
-    assert c.command_timeout == 2.0 and c.joint_names == ('joint1', 'joint2')
 
 
 def _run(args, timeout=30.0):

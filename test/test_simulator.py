@@ -1,0 +1,418 @@
+"""The ROS-free simulator (arm2r.simulator): sim-time watchdog, lockstep answer rules, reset,
+pause and step, faults, runtime configuration, the free-running pacer and DynamicsConfig.
+
+No DDS and no rclpy here (test_dynamics_node.py checks the wiring). Expected stamps, torques
+and counts are hand arithmetic on the defaults (dt 1 ms, publish_rate 100 Hz: a 10 ms period of
+10 physics steps; tau1_max 50, tau2_max 25 N m); expected trajectories come from
+:func:`arm2r.dynamics.simulate`, the core the simulator must reproduce.
+"""
+
+from __future__ import annotations
+
+import doctest
+import math
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from helpers import assert_close
+
+from arm2r import dynamics
+from arm2r import simulator as simulator_module
+from arm2r.model import ArmParams
+from arm2r.simulator import DynamicsConfig, Pacer, Simulator
+
+MS = 1_000_000  # ns
+P = 10 * MS  # the default publish period
+Q0 = (0.3, 0.9)  # the default initial_positions
+
+
+class Log:
+    """A logger recording (level, message)."""
+
+    def __init__(self) -> None:
+        self.records: list[tuple[str, str]] = []
+
+    def info(self, msg: str) -> None:
+        self.records.append(('info', msg))
+
+    def warning(self, msg: str) -> None:
+        self.records.append(('warning', msg))
+
+    def error(self, msg: str) -> None:
+        self.records.append(('error', msg))
+
+    def count(self, text: str) -> int:
+        return sum(text in m for _, m in self.records)
+
+
+def make(**values) -> tuple[Simulator, Log]:
+    log = Log()
+    return Simulator(DynamicsConfig.from_values(values), log=log, source='cmd'), log
+
+
+def efforts(sim: Simulator, n: int) -> list[tuple[float, float]]:
+    """Advance n periods; the applied torque of each."""
+    out = []
+    for _ in range(n):
+        assert sim.advance()
+        out.append((sim.tau1, sim.tau2))
+    return out
+
+
+def reference(p: ArmParams, tau, n_periods: int, q0=Q0, qd0=(0.0, 0.0)):
+    q, qd = dynamics.simulate(p, np.array(q0), np.array(qd0), np.array(tau, dtype=float), 0.001,
+                              n_periods * 10)
+    return q[::10], qd[::10]
+
+
+def test_import_without_rclpy():
+    code = ("import sys; sys.modules['rclpy'] = None; import arm2r.simulator; "
+            "assert 'rclpy' not in [m for m in sys.modules if sys.modules[m] is not None]; "
+            "print('ok')")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0 and result.stdout.strip() == 'ok', result.stderr
+
+
+def test_docstring_examples_hold():
+    result = doctest.testmod(simulator_module)
+    assert result.attempted >= 8 and result.failed == 0
+
+
+# --------------------------------------------------------------------------- start, physics
+
+def test_start_state_and_free_fall_equals_simulate():
+    sim, _ = make(b1=0.1, fc2=0.05)
+    assert (sim.t_ns, sim.q1, sim.q2, sim.qd1, sim.qd2, sim.tau1, sim.tau2) == \
+        (0, 0.3, 0.9, 0.0, 0.0, 0.0, 0.0)
+    q_ref, qd_ref = reference(ArmParams(b1=0.1, fc2=0.05), (0.0, 0.0), 30)
+    for k in range(1, 31):
+        assert sim.advance() and sim.t_ns == k * P
+        assert_close((sim.q1, sim.q2), q_ref[k], atol=1e-9)
+        assert_close((sim.qd1, sim.qd2), qd_ref[k], atol=1e-9)
+    assert (sim.physics_steps, sim.periods) == (300, 30)
+    assert abs(sim.q1 - Q0[0]) > 0.05  # it really fell
+
+
+def test_held_torque_is_saturated_and_equals_simulate():
+    sim, _ = make(command_timeout=10.0)
+    sim.command(80.0, -30.0)
+    q_ref, qd_ref = reference(ArmParams(), (80.0, -30.0), 20)  # simulate saturates too
+    for k in range(1, 21):
+        assert sim.advance()
+        assert (sim.tau1, sim.tau2) == (50.0, -25.0)
+        assert_close((sim.q1, sim.q2), q_ref[k], atol=1e-9)
+
+
+def test_hard_stop_holds_q2_at_its_limit():
+    sim, _ = make(q2_max=1.2, tau2_max=100.0, command_timeout=10.0)
+    sim.command(0.0, 100.0)
+    states = [(sim.q2, sim.qd2) for _ in range(40) if sim.advance()]
+    assert len(states) == 40 and all(q2 <= 1.2 for q2, _ in states)
+    at_stop = [s for s in states if s[0] == 1.2]
+    assert len(at_stop) > 10 and all(qd2 == 0.0 for _, qd2 in at_stop)
+
+
+def test_non_finite_command_raises_and_changes_nothing():
+    sim, _ = make(lockstep=True)
+    with pytest.raises(ValueError):
+        sim.command(math.nan, 1.0)
+    assert (sim.commands, sim.has_command, sim.t_ns) == (0, False, 0)
+
+
+# --------------------------------------------------------------------------- watchdog
+
+def test_watchdog_holds_the_last_command_exactly_command_timeout_of_sim_time():
+    # 45 ms: the periods starting at 0..40 ms (age < 45 ms) keep the torque, the one at 50 does
+    # not (resolution one period).
+    sim, log = make(command_timeout=0.045)
+    sim.command(1.0, 0.5)  # at t = 0
+    assert efforts(sim, 5) == [(1.0, 0.5)] * 5
+    assert not sim.watchdog_timed_out and sim.watchdog_state == 'ok'
+    assert efforts(sim, 3) == [(0.0, 0.0)] * 3
+    assert sim.watchdog_timed_out and sim.watchdog_trips == 1
+    assert sim.watchdog_state == 'timed out: zero torque'
+    assert log.count('watchdog: no valid command on cmd for 0.05 s of sim time '
+                     '(command_timeout 0.045 s)') == 1
+    assert log.count('watchdog') == 1, 'one warning per episode'
+    # a command at t = 80 ms ends the episode; a second silence is a second episode
+    sim.command(2.0, 1.0)
+    assert not sim.watchdog_timed_out
+    assert log.count('watchdog: commands resumed at t = 0.08 s') == 1
+    assert efforts(sim, 6) == [(2.0, 1.0)] * 5 + [(0.0, 0.0)]
+    assert sim.watchdog_trips == 2 and log.count('watchdog: no valid command') == 2
+
+
+def test_watchdog_boundary_is_inclusive():
+    # a command exactly command_timeout old (50 ms, at the period starting at 50 ms) is too old
+    sim, _ = make(command_timeout=0.05)
+    sim.command(1.0, 0.5)
+    assert efforts(sim, 6) == [(1.0, 0.5)] * 5 + [(0.0, 0.0)]
+
+
+def test_watchdog_counts_from_the_start_without_any_command():
+    sim, log = make(command_timeout=0.05)
+    assert sim.watchdog_state == 'no command yet'
+    efforts(sim, 5)  # periods starting at 0..40 ms: younger than 50 ms, no episode
+    assert not sim.watchdog_timed_out and log.records == []
+    efforts(sim, 1)  # starts at 50 ms
+    assert sim.watchdog_timed_out and sim.watchdog_trips == 1
+
+
+# --------------------------------------------------------------------------- lockstep
+
+def test_tagged_answer_to_the_last_state_advances_stale_or_future_tags_hold():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(3.0, -1.0, answers_ns=0)
+    assert (sim.t_ns, sim.tau1, sim.tau2) == (P, 3.0, -1.0)
+    assert not sim.command(7.0, 7.0, answers_ns=0)  # stale: the state before
+    assert not sim.command(6.0, 6.0, answers_ns=2 * P)  # names a state not yet published
+    assert sim.t_ns == P and sim.late_answers == 2 and sim.commands == 3
+    # held as the torque all the same: the next (timeout) period applies the last one
+    assert sim.lockstep_timeout()
+    assert (sim.t_ns, sim.tau1, sim.tau2) == (2 * P, 6.0, 6.0)
+    assert sim.command(1.0, 2.0, answers_ns=2 * P) and sim.t_ns == 3 * P
+
+
+def test_untagged_late_answer_after_a_timeout_is_skipped_once():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0) and sim.t_ns == P  # the loop is live
+    assert sim.lockstep_timeout() and sim.t_ns == 2 * P  # the answer to P was late
+    assert not sim.command(2.0, 0.0), 'the late answer to P is skipped'
+    assert sim.t_ns == 2 * P
+    assert sim.command(3.0, 0.0) and sim.t_ns == 3 * P  # the answer to 2P advances
+    assert sim.command(4.0, 0.0) and sim.t_ns == 4 * P  # and the loop runs on aligned
+    assert sim.lockstep_timeouts == 1
+
+
+def test_a_lost_answer_costs_one_timeout_never_a_stall():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0) and sim.t_ns == P
+    assert sim.lockstep_timeout() and sim.t_ns == 2 * P  # the answer to P was lost
+    assert not sim.command(2.0, 0.0)  # the answer to 2P, taken for the late one: skipped
+    assert sim.lockstep_timeout() and sim.t_ns == 3 * P  # one more timeout ...
+    assert sim.command(3.0, 0.0) and sim.t_ns == 4 * P  # ... and no skip armed: aligned again
+    assert sim.command(4.0, 0.0) and sim.t_ns == 5 * P
+
+
+def test_start_up_timeout_arms_no_skip():
+    # the first state goes out before any controller: its timeout must not skip the first answer
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.lockstep_timeout() and sim.t_ns == P
+    assert sim.lockstep_timeout() and sim.t_ns == 2 * P
+    assert sim.command(1.0, 0.0) and sim.t_ns == 3 * P
+
+
+def test_a_tagged_command_clears_the_untagged_skip():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0) and sim.lockstep_timeout()
+    assert sim.command(2.0, 0.0, answers_ns=2 * P) and sim.t_ns == 3 * P
+    assert sim.command(3.0, 0.0) and sim.t_ns == 4 * P
+
+
+def test_free_running_commands_never_advance():
+    sim, _ = make(command_timeout=10.0)
+    assert not sim.command(1.0, 2.0) and not sim.command(1.0, 2.0, answers_ns=0)
+    assert sim.t_ns == 0 and sim.commands == 2 and sim.late_answers == 0
+    assert efforts(sim, 1) == [(1.0, 2.0)]
+
+
+# --------------------------------------------------------------------------- reset, pause, step
+
+def test_reset_moves_time_one_period_forward_and_drops_the_command():
+    sim, _ = make(lockstep=True, command_timeout=0.05, initial_velocities=[0.5, -0.25])
+    assert sim.command(4.0, 2.0) and sim.command(4.0, 2.0) and sim.t_ns == 2 * P
+    sim.reset()
+    assert (sim.t_ns, sim.q1, sim.q2, sim.qd1, sim.qd2, sim.tau1, sim.tau2) == \
+        (3 * P, 0.3, 0.9, 0.5, -0.25, 0.0, 0.0)
+    assert sim.resets == 1 and not sim.has_command and sim.watchdog_state == 'no command yet'
+    # the command is gone (zero torque), and the watchdog counts from the reset: the periods
+    # starting at 30..70 ms are younger than 50 ms, the one at 80 ms trips
+    assert [(sim.tau1, sim.tau2) for _ in range(5) if sim.lockstep_timeout()] == \
+        [(0.0, 0.0)] * 5
+    assert not sim.watchdog_timed_out
+    assert sim.lockstep_timeout() and sim.watchdog_timed_out
+    sim.reset()  # also ends a watchdog episode
+    assert not sim.watchdog_timed_out and sim.t_ns == 10 * P
+
+
+def test_reset_while_paused_is_a_new_state_and_keeps_the_pause():
+    sim, _ = make(lockstep=True)
+    sim.set_paused(True)
+    sim.reset()
+    assert sim.paused and sim.t_ns == P
+
+
+def test_pause_holds_commands_and_integrates_an_answer_at_unpause():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert not sim.set_paused(True) and sim.paused
+    assert not sim.set_paused(True), 'already paused: nothing happens'
+    assert not sim.command(3.0, -1.0) and sim.t_ns == 0, 'held, not integrated'
+    assert not sim.lockstep_timeout() and sim.lockstep_timeouts == 0
+    assert sim.set_paused(False) and not sim.paused
+    assert (sim.t_ns, sim.tau1, sim.tau2) == (P, 3.0, -1.0)
+    assert not sim.set_paused(True) and not sim.set_paused(False), 'one answer, one period'
+    assert sim.t_ns == P
+
+
+def test_pause_with_a_stale_tag_integrates_nothing_at_unpause():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 1.0, answers_ns=0)
+    sim.set_paused(True)
+    assert not sim.command(2.0, 2.0, answers_ns=0)  # answers the state before
+    assert not sim.set_paused(False) and sim.t_ns == P
+
+
+def test_pause_in_free_running_holds_and_unpause_integrates_nothing():
+    sim, _ = make(command_timeout=10.0)
+    sim.set_paused(True)
+    assert not sim.command(3.0, -1.0)
+    assert not sim.set_paused(False) and sim.t_ns == 0
+    assert efforts(sim, 1) == [(3.0, -1.0)]
+
+
+def test_step_only_while_paused():
+    sim, _ = make(command_timeout=10.0)
+    assert not sim.step_paused() and sim.t_ns == 0
+    sim.set_paused(True)
+    assert sim.step_paused() and sim.step_paused() and sim.t_ns == 2 * P and sim.paused
+
+
+# --------------------------------------------------------------------------- faults
+
+@pytest.mark.parametrize('fault, text', [
+    ('raise', 'physics step failed after t = 0.02 s: diverged (injected)'),
+    ('nan', 'the state became non-finite after t = 0.02 s')])
+def test_non_finite_state_is_dropped_paused_and_counted(monkeypatch, fault, text):
+    real_step = dynamics.physics_step_scalar
+    calls = []
+
+    def diverging_step(*args):
+        calls.append(1)
+        if len(calls) < 30:  # the fault comes at the last step of the third period
+            return real_step(*args)
+        if fault == 'raise':
+            raise ValueError('diverged (injected)')
+        return (math.nan,) + real_step(*args)[1:]
+
+    monkeypatch.setattr(dynamics, 'physics_step_scalar', diverging_step)
+    sim, log = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0) and sim.command(1.0, 0.0) and sim.t_ns == 2 * P
+    before = (sim.t_ns, sim.q1, sim.q2, sim.qd1, sim.qd2, sim.tau1, sim.tau2)
+    assert not sim.command(1.0, 0.0)
+    assert (sim.t_ns, sim.q1, sim.q2, sim.qd1, sim.qd2, sim.tau1, sim.tau2) == before
+    assert sim.paused and sim.internal_errors == 1 and sim.periods == 2
+    assert sim.fault == text
+    assert log.records[-1][0] == 'error' and log.records[-1][1].startswith(text)
+
+
+# --------------------------------------------------------------------------- runtime config
+
+def test_runtime_config_applies_from_the_next_period():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(3.0, -1.0) and sim.t_ns == P
+    # 50 Hz: 20 physics steps of 1 ms
+    sim.configure(DynamicsConfig.from_values({'lockstep': True, 'publish_rate': 50.0,
+                                              'command_timeout': 10.0}))
+    assert sim.period_ns == 20 * MS
+    assert sim.lockstep_timeout() and sim.t_ns == P + 20 * MS and sim.physics_steps == 30
+    # dt 2 ms at 100 Hz: 5 steps of 2 ms
+    sim.configure(DynamicsConfig.from_values({'lockstep': True, 'dt': 0.002,
+                                              'command_timeout': 10.0}))
+    assert sim.lockstep_timeout() and sim.t_ns == 2 * P + 20 * MS and sim.physics_steps == 35
+
+
+def test_arm_change_resaturates_the_held_command():
+    sim, _ = make(command_timeout=10.0)
+    sim.command(3.0, -1.0)
+    assert efforts(sim, 1) == [(3.0, -1.0)]
+    sim.configure(DynamicsConfig.from_values({'tau1_max': 2.0, 'command_timeout': 10.0}))
+    assert efforts(sim, 1) == [(2.0, -1.0)]
+
+
+def test_model_change_acts_from_the_next_period():
+    sim, _ = make()
+    efforts(sim, 5)
+    q5, qd5 = (sim.q1, sim.q2), (sim.qd1, sim.qd2)
+    sim.configure(DynamicsConfig.from_values({'m2': 2.0, 'b1': 0.3}))
+    efforts(sim, 5)
+    q_a, qd_a = reference(ArmParams(), (0.0, 0.0), 5)
+    q_b, qd_b = reference(ArmParams(m2=2.0, b1=0.3), (0.0, 0.0), 5, q0=q_a[5], qd0=qd_a[5])
+    assert_close(q5, q_a[5], atol=1e-9)
+    assert_close(qd5, qd_a[5], atol=1e-9)
+    assert_close((sim.q1, sim.q2), q_b[5], atol=1e-9)
+    assert_close((sim.qd1, sim.qd2), qd_b[5], atol=1e-9)
+
+
+def test_mode_switch_to_lockstep_lets_commands_advance():
+    sim, _ = make(command_timeout=10.0)
+    assert not sim.command(1.0, 1.0)
+    sim.configure(DynamicsConfig.from_values({'lockstep': True, 'command_timeout': 10.0}))
+    assert sim.command(1.0, 1.0) and sim.t_ns == P
+
+
+def test_initial_state_change_applies_at_the_next_reset():
+    sim, _ = make()
+    sim.configure(DynamicsConfig.from_values({'initial_positions': [0.0, 0.5]}))
+    assert (sim.q1, sim.q2) == Q0
+    sim.reset()
+    assert (sim.q1, sim.q2) == (0.0, 0.5)
+
+
+# --------------------------------------------------------------------------- pacer
+
+def test_pacer_hands_out_due_periods_once():
+    pacer = Pacer(0.01, 1.0, now=100.0)
+    assert pacer.take(100.005) == (0, False)
+    assert pacer.take(100.0355) == (3, False)
+    assert pacer.take(100.0355) == (0, False), 'taken periods are not handed out again'
+    assert pacer.take(100.0505) == (2, False)
+
+
+def test_pacer_real_time_factor_and_catch_up_bound():
+    # 4x: a 10 ms period is due every 2.5 ms of wall time; the bound is 0.1 s of wall time =
+    # 40 periods
+    pacer = Pacer(0.01, 4.0, now=0.0)
+    assert pacer.most == 40
+    assert pacer.take(0.0101) == (4, False)
+    assert pacer.take(0.0101 + 0.1) == (40, False)  # exactly at the bound: no lag
+    assert pacer.take(1.0) == (40, True)  # 400 due in all: burst bounded, re-anchor asked
+    pacer.anchor(1.001)
+    assert pacer.take(1.0061) == (2, False)  # counted from the new anchor
+
+
+def test_pacer_bound_is_at_least_one_period():
+    pacer = Pacer(1.0, 1.0, now=0.0)  # a 1 s period is longer than the 0.1 s bound
+    assert pacer.most == 1
+    assert pacer.take(3.5) == (1, True)
+
+
+def test_pacer_timer_period():
+    assert Pacer(0.01, 2.0, now=0.0).wall_period_s == 0.005
+    assert Pacer(0.001, 10.0, now=0.0).wall_period_s == 0.001  # MIN_PACE_PERIOD_S
+
+
+# --------------------------------------------------------------------------- config
+
+@pytest.mark.parametrize('values, message', [
+    ({'dt': 0.0010000001}, "'dt' = 0.0010000001 s must be a whole number of nanoseconds"),
+    ({'dt': 1e-6, 'publish_rate': 1.0}, 'at most 100000'),
+    ({'dt': 0.001, 'publish_rate': 2000.0}, '0.5 physics steps'),
+    ({'I2': 0.0, 'r2': 0.0}, 'non-singular mass matrix'),
+    ({'q2_max': 0.5}, "'initial_positions' = [0.3, 0.9]: joint 2 position 0.9 rad is outside"),
+    ({'initial_velocities': [0.0, math.inf]}, "'initial_velocities' must be finite"),
+    ({'lockstep': 1}, "'lockstep' must be a bool"),
+])
+def test_config_cross_field_checks(values, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        DynamicsConfig.from_values(values)
+
+
+def test_config_derived_values():
+    c = DynamicsConfig.from_values({'dt': 0.0005, 'publish_rate': 40.0, 'command_timeout': 2})
+    assert (c.dt_ns, c.steps_per_publish, c.period_ns) == (500_000, 50, 25_000_000)
+    assert c.command_timeout == 2.0 and c.command_timeout_ns == 2_000_000_000
+    assert c.joint_names == ('joint1', 'joint2')
