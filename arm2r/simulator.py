@@ -257,6 +257,16 @@ class Simulator:
             return 'timed out: zero torque'
         return 'ok' if self.has_command else 'no command yet'
 
+    def counters(self) -> dict[str, int | str]:
+        """The counts since the start (and the watchdog state), by diagnostics key."""
+        return {
+            'physics_steps': self.physics_steps, 'publish_periods': self.periods,
+            'watchdog': self.watchdog_state, 'watchdog_trips': self.watchdog_trips,
+            'lockstep_timeouts': self.lockstep_timeouts, 'late_answers': self.late_answers,
+            'commands': self.commands, 'resets': self.resets,
+            'internal_errors': self.internal_errors,
+        }
+
     # ----------------------------------------------------------------- inputs
 
     def _hold(self, tau1: float, tau2: float) -> None:

@@ -1,14 +1,13 @@
 """Dynamics simulator node: the ROS side of :class:`arm2r.simulator.Simulator`.
 
-Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray ``[tau1, tau2]`` N m, the
-optional answer tag of :data:`arm2r.ros.common.ANSWER_LABEL`), publishes ``joint_states`` and
-``/clock`` in sim time, serves ``~/reset``, ``~/pause``, ``~/step`` and reports /diagnostics.
-The node converts messages, owns the parameters and the (steady-clock) timers: the pace of
-the free-running mode (:class:`arm2r.simulator.Pacer`) and the wall-time lockstep timeout; the
-physics, the watchdog and the lockstep answer rules are the Simulator's.
-
-Contract: ``docs/NODES.md`` sections ``#dynamics``, ``#lockstep-answer-tag``,
-``#time-and-stamps``, ``#rejections``, ``#diagnostics``, ``#parameters``.
+Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray ``[tau1, tau2]`` N m, with
+the optional answer tag :data:`arm2r.ros.common.ANSWER_LABEL`), publishes ``joint_states`` and
+``/clock`` in sim time, serves ``~/reset``, ``~/pause``, ``~/step``, reports /diagnostics. The
+node converts messages and owns the parameters and the steady-clock timers (the free-running
+pace, :class:`arm2r.simulator.Pacer`, and the wall-time lockstep timeout); physics, watchdog
+and the lockstep answer rules are the Simulator's. Contract: ``docs/NODES.md`` sections
+``#dynamics``, ``#lockstep-answer-tag``, ``#time-and-stamps``, ``#rejections``,
+``#diagnostics``, ``#parameters``.
 
 Example (free fall, 10x real time; see ``--help`` for every parameter)::
 
@@ -80,13 +79,11 @@ class DynamicsNode(Node):
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
         self._rtf_mark = (_monotonic(), 0)
         self._published_wall = _monotonic()
-        self._pacer = Pacer(cfg.period_ns / NS_PER_S, cfg.real_time_factor, _monotonic())
+        self._pacer: Pacer | None = None  # made by _configure_timers in free-running mode
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pace_timer = self.create_timer(1.0, self._on_pace_timer, clock=steady)
         self._lockstep_timer = self.create_timer(1.0, self._on_lockstep_timeout, clock=steady)
-        self._pace_timer.cancel()
-        self._lockstep_timer.cancel()
         self._load_timing(cfg)
         self._configure_timers()
         self._publish()
@@ -105,6 +102,7 @@ class DynamicsNode(Node):
         self._timing = cfg.lockstep, cfg.lockstep_timeout, cfg.real_time_factor, cfg.period_ns
 
     def _on_config(self, cfg: DynamicsConfig) -> None:
+        """Runtime parameters: the Simulator's from its next period, the timers if changed."""
         old = self._timing
         self.simulator.configure(cfg)
         self._load_timing(cfg)
@@ -115,8 +113,7 @@ class DynamicsNode(Node):
         """Arm the timer of the current mode (pacer or lockstep timeout), cancel the other."""
         cfg = self.config
         paused = self.simulator.paused
-        self._pace_timer.cancel()
-        self._lockstep_timer.cancel()
+        self._stop_timers()
         if cfg.lockstep:
             self._lockstep_timer.timer_period_ns = self._lockstep_timeout_ns
             if not paused:
@@ -240,15 +237,10 @@ class DynamicsNode(Node):
                   ) -> SetBool.Response:
         sim = self.simulator
         was = sim.paused
-        paused = bool(request.data)
-        if paused != was:
-            if paused:
-                sim.set_paused(True)
-                self._stop_timers()
-            else:
-                advanced = sim.set_paused(False)
-                self._configure_timers()
-                self._published_or_stopped(advanced)
+        advanced = sim.set_paused(bool(request.data))
+        if sim.paused != was:
+            self._configure_timers()  # only arms a timer when running
+        self._published_or_stopped(advanced)
         response.success = True
         state = 'paused' if sim.paused else 'running'
         response.message = (f'already {state}' if was == sim.paused else state) + \
@@ -274,22 +266,10 @@ class DynamicsNode(Node):
         self._rtf_mark = (now, sim.t_ns)
         rtf = (sim.t_ns - t0) / NS_PER_S / (now - wall0) if now > wall0 else 0.0
         status = {
-            'sim_time': f'{sim.t_ns / NS_PER_S:.6f}',
-            'real_time_factor': f'{rtf:.3f}',
-            'physics_steps': sim.physics_steps,
-            'publish_periods': sim.periods,
-            'mode': 'lockstep' if self._lockstep else 'free-running',
-            'paused': sim.paused,
+            'sim_time': f'{sim.t_ns / NS_PER_S:.6f}', 'real_time_factor': f'{rtf:.3f}',
+            'mode': 'lockstep' if self._lockstep else 'free-running', 'paused': sim.paused,
             'integrator': self.config.integrator,
-            'watchdog': sim.watchdog_state,
-            'watchdog_trips': sim.watchdog_trips,
-            'lockstep_timeouts': sim.lockstep_timeouts,
-            'late_answers': sim.late_answers,
-            'commands': sim.commands,
-            'rejected_commands': self.diagnostics.rejected_total,
-            'resets': sim.resets,
-            'internal_errors': sim.internal_errors,
-        }
+            'rejected_commands': self.diagnostics.rejected_total, **sim.counters()}
         if sim.internal_errors:
             status['__level__'] = (DiagnosticStatus.ERROR,
                                    'the state became non-finite: paused (check dt)')
