@@ -11,14 +11,15 @@ Shorthand: ``c1 = cos q1``, ``s1 = sin q1``, ``c12 = cos(q1 + q2)``, ``s12 = sin
 
 Every function takes one configuration (tuple, list or ndarray of shape ``(2,)``; targets as two
 floats) or a batch (ndarray of shape ``(..., 2)``, targets as arrays) and returns the matching
-leading shape. One configuration runs on plain floats (``math``), which is several times faster
-than numpy for two numbers; a batch is vectorised (no Python loop over its entries; batch IK
-works through cache-sized blocks of 8192 targets). The ``*_scalar`` kernels take and return
-plain floats for hot loops.
+leading shape. Each formula is written once over an array namespace: one configuration runs it
+on plain floats (``math``, several times faster than numpy for two numbers), a batch on numpy
+arrays (no Python loop over its entries; batch IK works through cache-sized blocks of 8192
+targets). The ``*_scalar`` kernels take and return plain floats for hot loops.
 
-Bad inputs raise ``ValueError`` with the argument name: wrong shape (the last axis must have
-length 2), non-numeric or non-finite values. The exception is :func:`inverse_kinematics`, which
-reports unreachable and non-finite targets through ``IKSolution.reason`` instead of raising.
+Inputs are parsed once, by :mod:`arm2r.inputs`: bad ones raise ``ValueError`` naming the
+argument (wrong shape: the last axis must have length 2; strings, bools, integers beyond the
+float range, non-finite values). The exception is :func:`inverse_kinematics`, which reports
+unreachable and non-finite targets through ``IKSolution.reason`` instead of raising.
 cos/sin of ``q1 + q2`` are formed by the addition theorem, so any finite angles give finite
 positions; a result too large for a float (velocities near 1e308) comes back as inf, as in
 numpy, without a warning.
@@ -32,12 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arm2r.model import ArmParams, DerivedConstants
+from arm2r.inputs import as_batch, as_batches, as_number, as_pair
+from arm2r.model import ArmParams
 
 __all__ = [
     'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
-    'absolute_from_relative', 'absolute_torque_from_relative', 'clamp_to_workspace',
-    'elbow_position', 'end_effector_velocity', 'end_effector_yaw', 'forward_kinematics',
+    'LIMIT_TOLERANCE', 'absolute_from_relative', 'absolute_torque_from_relative',
+    'clamp_to_workspace', 'elbow_position', 'end_effector_velocity', 'end_effector_yaw',
+    'equivalent_within_limits', 'forward_kinematics',
     'forward_kinematics_scalar', 'inverse_kinematics', 'inverse_kinematics_scalar', 'jacobian',
     'jacobian_absolute', 'jacobian_dot', 'joint_torque_from_force', 'joint_velocity',
     'relative_from_absolute', 'relative_torque_from_absolute', 'select_branch', 'wrap_angle',
@@ -52,6 +55,10 @@ DEFAULT_DLS_DAMPING = 0.02
 #: inner radius count as on the boundary and are solved exactly (the cosine is clipped).
 BOUNDARY_TOLERANCE = 1e-12
 
+#: Joint-limit tolerance (rad) of :func:`equivalent_within_limits`: IK clips boundary cosines,
+#: so a solution at a limit can differ from it by rounding only.
+LIMIT_TOLERANCE = 1e-9
+
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _F64 = np.dtype(np.float64)
@@ -65,7 +72,7 @@ class IKReason(enum.IntEnum):
     OK = 0
     BEYOND_REACH = 1  # |target| > l1 + l2
     INSIDE_INNER = 2  # |target| < |l1 - l2|
-    AT_ORIGIN = 3  # target at the base: the direction of link 1 is undefined
+    AT_ORIGIN = 3  # target at the base of an arm with l1 != l2 (inside the hole, no direction)
     NON_FINITE = 4  # a target coordinate is NaN or infinite
 
 
@@ -84,6 +91,9 @@ class IKSolution:
         reachable: ``bool`` (one target) or ``ndarray[bool]`` (batch).
         reason: :class:`IKReason` (one target) or ``ndarray[int8]`` of its values (batch).
         message: ``''`` when every target is reachable, else human-readable text with numbers.
+
+    The base of an arm with ``l1 = l2`` (within :data:`BOUNDARY_TOLERANCE`) is reachable folded,
+    with any q1: the solution is ``q1 = 0``, ``q2 = -pi`` (up) / ``+pi`` (down).
 
     Unreachable entries hold finite placeholder angles, never NaN: the configuration that
     reaches the nearest reachable point (:func:`clamp_to_workspace`), i.e. stretched (beyond
@@ -117,13 +127,13 @@ def _solution(up, down, reachable, reason, message):
 # --------------------------------------------------------------------------- derived constants
 
 class _Constants:
-    """Numbers derived from one ArmParams, computed once and cached by identity."""
+    """Numbers derived from one ArmParams (``p.derived(_Constants)``): made once per arm."""
 
-    __slots__ = ('params', 'l1', 'l2', 'd_over_l2', 'outer_sq', 'inner_sq', 'inv_2l1l2',
-                 'reach_max', 'reach_min', 'r2_max', 'r2_min', 'r2_lo', 'boundary_abs')
+    __slots__ = ('l1', 'l2', 'd_over_l2', 'outer_sq', 'inner_sq', 'inv_2l1l2', 'reach_max',
+                 'reach_min', 'r2_max', 'r2_min', 'r2_lo', 'boundary_abs', 'has_hole',
+                 'lower', 'upper')
 
     def __init__(self, p: ArmParams) -> None:
-        self.params = p
         l1, l2 = p.l1, p.l2
         self.l1, self.l2 = l1, l2
         self.d_over_l2 = (l1 - l2) / l2
@@ -135,83 +145,57 @@ class _Constants:
         tol = BOUNDARY_TOLERANCE * self.reach_max
         self.boundary_abs = tol
         self.r2_max = (self.reach_max + tol) ** 2
-        # No hole when l1 == l2 (or nearly): r2 < -1 never holds.
-        self.r2_min = (self.reach_min - tol) ** 2 if self.reach_min > tol else -1.0
+        # No hole when l1 == l2 (or within the tolerance): r2 < -1 never holds, and the base is
+        # a reachable (folded) target.
+        self.has_hole = self.reach_min > tol
+        self.r2_min = (self.reach_min - tol) ** 2 if self.has_hole else -1.0
         # Lower end of the common IK path: also excludes r2 == 0 (the base, or underflow).
         self.r2_lo = self.r2_min if self.r2_min > 0.0 else 5e-324
+        self.lower = np.array((p.q1_min, p.q2_min))
+        self.upper = np.array((p.q1_max, p.q2_max))
 
 
-#: per-ArmParams constants (see arm2r.model.DerivedConstants); hot paths read _CACHE directly
-_constants = DerivedConstants(_Constants)
-_CACHE: dict[int, _Constants] = _constants.entries
+def _constants(p: ArmParams) -> _Constants:
+    try:
+        return p.derived(_Constants)
+    except AttributeError:
+        raise _not_an_arm(p) from None
+
+
+def _not_an_arm(p) -> TypeError:
+    return TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
 
 
 # --------------------------------------------------------------------------- input parsing
+# Every public function parses its arguments once with arm2r.inputs: one configuration comes
+# back as two floats (the math path), anything batch-shaped as a float64 array (the numpy path).
 
-def _pair(v):
-    """(a, b) plain floats if ``v`` is one pair, else None (the batch path decides)."""
-    t = type(v)
-    if t is np.ndarray:
-        if v.ndim == 1 and v.size == 2 and v.dtype is _F64:
-            return v.tolist()
-        return None
-    if t is tuple or t is list:
-        if len(v) == 2:
-            a, b = v
-            if type(a) is float and type(b) is float:
-                return a, b
-            try:
-                return float(a), float(b)
-            except (TypeError, ValueError):
-                return None
-    return None
-
-
-def _batch(v, name: str) -> np.ndarray:
-    """``v`` as a float64 array of shape (..., 2) with finite entries, or ValueError."""
-    try:
-        arr = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f'{name} must be numeric with shape (2,) or (..., 2): {err}') from None
-    if arr.ndim == 0 or arr.shape[-1] != 2:
-        raise ValueError(f'{name} must have shape (2,) or (..., 2) (got shape {arr.shape})')
-    _require_finite(arr, name)
-    return arr
-
-
-def _require_finite(arr: np.ndarray, name: str) -> None:
-    # One summing pass instead of isfinite().all(): a sum is finite iff every entry is, unless
-    # finite entries overflow it, which the exact check below sorts out.
-    with np.errstate(over='ignore', invalid='ignore'):
-        total = float(np.sum(arr))
-    if total - total != 0.0 and not np.isfinite(arr).all():
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        index = tuple(int(i) for i in bad)
-        raise ValueError(f'{name} must be finite (got {arr[index]!r} at index {index})')
-
-
-def _finite_pair(a: float, b: float, name: str) -> None:
-    # x - x is 0 for every finite x and NaN for NaN and +-inf.
-    if (a - a) + (b - b) != 0.0:
-        raise ValueError(f'{name} must be finite (got ({a!r}, {b!r}))')
-
-
-def _both_pairs(u, v, u_name: str, v_name: str):
-    """Floats (a1, a2, b1, b2) for two single pairs, or two broadcast batch arrays."""
-    a = _pair(u)
-    b = _pair(v)
+def _two_args(u, v, u_name: str, v_name: str):
+    """Two pairs of floats, or two batch arrays broadcast against each other."""
+    a = as_pair(u_name, u)
+    b = as_pair(v_name, v)
     if a is not None and b is not None:
-        _finite_pair(a[0], a[1], u_name)
-        _finite_pair(b[0], b[1], v_name)
-        return a[0], a[1], b[0], b[1]
-    ua = _batch(u, u_name)
-    va = _batch(v, v_name)
-    try:
-        ua, va = np.broadcast_arrays(ua, va)
-    except ValueError:
-        raise ValueError(f'{u_name} of shape {ua.shape} and {v_name} of shape {va.shape} '
-                         'do not broadcast') from None
+        return a, b
+    ua, va = as_batches((u_name, v_name), (u, v))
     return ua, va
+
+
+def _coordinate(name: str, value) -> float:
+    """A target coordinate as a float: NaN and infinities pass (IK reports them by reason)."""
+    if isinstance(value, float):
+        return float(value)
+    return as_number(name, value, finite=False)
+
+
+def _coordinates(name: str, value) -> np.ndarray:
+    """Target coordinates of any shape as float64 (non-finite values pass), or ValueError."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in 'iuf':
+        if arr.dtype.kind != 'O':
+            raise ValueError(f'{name} must be numbers, not an array of {arr.dtype}')
+        flat = [_coordinate(name, v) for v in arr.ravel().tolist()]
+        return np.array(flat, dtype=np.float64).reshape(arr.shape)
+    return arr.astype(np.float64, copy=False)
 
 
 def _stack2(a, b, shape) -> np.ndarray:
@@ -221,21 +205,30 @@ def _stack2(a, b, shape) -> np.ndarray:
     return out
 
 
+class _MathNs:
+    """The few array-namespace functions the shared formulas use, on plain floats."""
+
+    cos = staticmethod(_cos)
+    sin = staticmethod(_sin)
+    sqrt = staticmethod(_sqrt)
+    maximum = staticmethod(max)
+
+
 # --------------------------------------------------------------------------- angle conventions
 
 def wrap_angle(angle):
     """Wrap an angle (rad) into ``(-pi, pi]``: ``angle - 2 pi k`` for the right integer k.
 
-    Accepts a float or an array of any shape.
+    Accepts a finite number or an array of any shape (non-finite entries stay non-finite).
 
     Example:
         >>> round(wrap_angle(3.5 * math.pi), 12), wrap_angle(-math.pi) == math.pi
         (-1.570796326795, True)
     """
-    if isinstance(angle, (float, int)):
-        w = math.remainder(float(angle), _TWO_PI)  # exact, in [-pi, pi]
+    if np.ndim(angle) == 0 and not isinstance(angle, np.ndarray):
+        w = math.remainder(as_number('angle', angle), _TWO_PI)  # exact, in [-pi, pi]
         return _PI if w <= -_PI else w
-    a = np.asarray(angle, dtype=np.float64)
+    a = _coordinates('angle', angle)
     w = np.remainder(a + _PI, _TWO_PI) - _PI  # [-pi, pi)
     return np.where(w <= -_PI, _PI, w)
 
@@ -250,14 +243,11 @@ def absolute_from_relative(q):
         >>> absolute_from_relative((0.5, 0.25)).tolist()
         [0.5, 0.75]
     """
-    a = _pair(q)
+    a = as_pair('q', q)
     if a is not None:
-        _finite_pair(a[0], a[1], 'q')
-        t2 = a[0] + a[1]
-        return _array((a[0], t2))
-    arr = _batch(q, 'q')
-    out = _stack2(arr[..., 0], arr[..., 0] + arr[..., 1], arr.shape[:-1])
-    return out
+        return _array((a[0], a[0] + a[1]))
+    arr = as_batch('q', q)
+    return _stack2(arr[..., 0], arr[..., 0] + arr[..., 1], arr.shape[:-1])
 
 
 def relative_from_absolute(theta):
@@ -269,14 +259,11 @@ def relative_from_absolute(theta):
         >>> relative_from_absolute((0.5, 0.75)).tolist()
         [0.5, 0.25]
     """
-    a = _pair(theta)
+    a = as_pair('theta', theta)
     if a is not None:
-        _finite_pair(a[0], a[1], 'theta')
-        q2 = a[1] - a[0]
-        return _array((a[0], q2))
-    arr = _batch(theta, 'theta')
-    out = _stack2(arr[..., 0], arr[..., 1] - arr[..., 0], arr.shape[:-1])
-    return out
+        return _array((a[0], a[1] - a[0]))
+    arr = as_batch('theta', theta)
+    return _stack2(arr[..., 0], arr[..., 1] - arr[..., 0], arr.shape[:-1])
 
 
 def relative_torque_from_absolute(tau_abs):
@@ -291,14 +278,11 @@ def relative_torque_from_absolute(tau_abs):
         >>> relative_torque_from_absolute((1.0, 2.0)).tolist()
         [3.0, 2.0]
     """
-    a = _pair(tau_abs)
+    a = as_pair('tau_abs', tau_abs)
     if a is not None:
-        _finite_pair(a[0], a[1], 'tau_abs')
-        t1 = a[0] + a[1]
-        return _array((t1, a[1]))
-    arr = _batch(tau_abs, 'tau_abs')
-    out = _stack2(arr[..., 0] + arr[..., 1], arr[..., 1], arr.shape[:-1])
-    return out
+        return _array((a[0] + a[1], a[1]))
+    arr = as_batch('tau_abs', tau_abs)
+    return _stack2(arr[..., 0] + arr[..., 1], arr[..., 1], arr.shape[:-1])
 
 
 def absolute_torque_from_relative(tau):
@@ -310,29 +294,51 @@ def absolute_torque_from_relative(tau):
         >>> absolute_torque_from_relative((3.0, 2.0)).tolist()
         [1.0, 2.0]
     """
-    a = _pair(tau)
+    a = as_pair('tau', tau)
     if a is not None:
-        _finite_pair(a[0], a[1], 'tau')
-        t1 = a[0] - a[1]
-        return _array((t1, a[1]))
-    arr = _batch(tau, 'tau')
-    out = _stack2(arr[..., 0] - arr[..., 1], arr[..., 1], arr.shape[:-1])
-    return out
+        return _array((a[0] - a[1], a[1]))
+    arr = as_batch('tau', tau)
+    return _stack2(arr[..., 0] - arr[..., 1], arr[..., 1], arr.shape[:-1])
 
 
 # --------------------------------------------------------------------------- forward kinematics
-# cos(q1 + q2) and sin(q1 + q2) are always formed as c1 c2 - s1 s2 and s1 c2 + c1 s2: the same
-# four trigonometric calls as cos/sin of the sum, and finite for every finite q (q1 + q2 itself
-# overflows to inf for angles near 1.8e308, and sin(inf) is a math domain error).
+# Each formula below is written once over an array namespace ``xp`` (``math`` or ``_MathNs`` for
+# one configuration, numpy for a batch). cos(q1 + q2) and sin(q1 + q2) are always formed as
+# c1 c2 - s1 s2 and s1 c2 + c1 s2: the same four trigonometric calls as cos/sin of the sum, and
+# finite for every finite q (q1 + q2 itself overflows to inf for angles near 1.8e308, and
+# sin(inf) is a math domain error).
+
+def _trig(q1, q2, xp):
+    """``(c1, s1, c12, s12)`` of relative angles q1, q2 (rad), by the addition theorem."""
+    c1 = xp.cos(q1)
+    s1 = xp.sin(q1)
+    c2 = xp.cos(q2)
+    s2 = xp.sin(q2)
+    return c1, s1, c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+
 
 def _trig_arrays(arr: np.ndarray):
-    q1 = arr[..., 0]
-    q2 = arr[..., 1]
-    c1 = np.cos(q1)
-    s1 = np.sin(q1)
-    c2 = np.cos(q2)
-    s2 = np.sin(q2)
-    return c1, s1, c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+    return _trig(arr[..., 0], arr[..., 1], np)
+
+
+def _tip(k: _Constants, q1, q2, xp):
+    """End effector ``(l1 c1 + l2 c12, l1 s1 + l2 s12)`` (m) at relative angles q1, q2 (rad)."""
+    c1 = xp.cos(q1)
+    s1 = xp.sin(q1)
+    c2 = xp.cos(q2)
+    s2 = xp.sin(q2)
+    return k.l1 * c1 + k.l2 * (c1 * c2 - s1 * s2), k.l1 * s1 + k.l2 * (s1 * c2 + c1 * s2)
+
+
+def _jacobian_entries(k: _Constants, q1, q2, xp):
+    """``(J11, J12, J21, J22)``: ``J = [[-l1 s1 - l2 s12, -l2 s12], [l1 c1 + l2 c12, l2 c12]]``."""
+    c1 = xp.cos(q1)
+    s1 = xp.sin(q1)
+    c2 = xp.cos(q2)
+    s2 = xp.sin(q2)
+    ys = k.l2 * (s1 * c2 + c1 * s2)
+    xs = k.l2 * (c1 * c2 - s1 * s2)
+    return -k.l1 * s1 - ys, -ys, k.l1 * c1 + xs, xs
 
 
 def elbow_position(p: ArmParams, q):
@@ -346,11 +352,10 @@ def elbow_position(p: ArmParams, q):
         [0.0, 1.0]
     """
     k = _constants(p)
-    a = _pair(q)
+    a = as_pair('q', q)
     if a is not None:
-        _finite_pair(a[0], a[1], 'q')
         return _array((k.l1 * _cos(a[0]), k.l1 * _sin(a[0])))
-    arr = _batch(q, 'q')
+    arr = as_batch('q', q)
     q1 = arr[..., 0]
     return _stack2(k.l1 * np.cos(q1), k.l1 * np.sin(q1), arr.shape[:-1])
 
@@ -358,21 +363,18 @@ def elbow_position(p: ArmParams, q):
 def forward_kinematics_scalar(p: ArmParams, q1: float, q2: float) -> tuple[float, float]:
     """Plain-float kernel of :func:`forward_kinematics`: ``(x, y)`` of the end effector (m).
 
-    No validation beyond what ``math`` does (ValueError for infinite angles, NaN propagates).
+    For hot loops that hold floats already: no parsing (``math`` raises for infinite angles,
+    NaN propagates).
 
     Example:
         >>> forward_kinematics_scalar(ArmParams(l1=1.0, l2=0.8), 0.0, 0.0)
         (1.8, 0.0)
     """
-    k = _CACHE.get(id(p))
-    if k is None or k.params is not p:
-        k = _constants(p)
-    c1 = _cos(q1)
-    s1 = _sin(q1)
-    c2 = _cos(q2)
-    s2 = _sin(q2)
-    l2 = k.l2
-    return (k.l1 * c1 + l2 * (c1 * c2 - s1 * s2), k.l1 * s1 + l2 * (s1 * c2 + c1 * s2))
+    try:  # p.derived inline, not through _constants: one call less on the benchmarked paths
+        k = p.derived(_Constants)
+    except AttributeError:
+        raise _not_an_arm(p) from None
+    return _tip(k, q1, q2, math)
 
 
 def forward_kinematics(p: ArmParams, q):
@@ -388,32 +390,16 @@ def forward_kinematics(p: ArmParams, q):
         >>> forward_kinematics(p, np.zeros((3, 2))).shape
         (3, 2)
     """
-    k = _CACHE.get(id(p))
-    if k is None or k.params is not p:
-        k = _constants(p)
-    a = _pair(q)
+    try:
+        k = p.derived(_Constants)
+    except AttributeError:
+        raise _not_an_arm(p) from None
+    a = as_pair('q', q)
     if a is not None:
-        q1, q2 = a
-        if (q1 - q1) + (q2 - q2) != 0.0:
-            _finite_pair(q1, q2, 'q')
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        l1, l2 = k.l1, k.l2
-        return _array((l1 * c1 + l2 * (c1 * c2 - s1 * s2), l1 * s1 + l2 * (s1 * c2 + c1 * s2)))
-    arr = _batch(q, 'q')
-    c1, s1, c12, s12 = _trig_arrays(arr)
-    out = np.empty(arr.shape)
-    x = out[..., 0]
-    y = out[..., 1]
-    np.multiply(k.l1, c1, out=x)
-    c12 *= k.l2
-    x += c12
-    np.multiply(k.l1, s1, out=y)
-    s12 *= k.l2
-    y += s12
-    return out
+        return _array(_tip(k, a[0], a[1], math))
+    arr = as_batch('q', q)
+    x, y = _tip(k, arr[..., 0], arr[..., 1], np)
+    return _stack2(x, y, arr.shape[:-1])
 
 
 def end_effector_yaw(q):
@@ -428,20 +414,19 @@ def end_effector_yaw(q):
         >>> end_effector_yaw((0.5, 0.25))
         0.75
     """
-    a = _pair(q)
+    a = as_pair('q', q)
     if a is not None:
-        _finite_pair(a[0], a[1], 'q')
         yaw = a[0] + a[1]
         if yaw - yaw != 0.0:
-            c1, s1, c2, s2 = _cos(a[0]), _sin(a[0]), _cos(a[1]), _sin(a[1])
-            yaw = _atan2(s1 * c2 + c1 * s2, c1 * c2 - s1 * s2)
+            _c1, _s1, c12, s12 = _trig(a[0], a[1], math)
+            yaw = _atan2(s12, c12)
         return yaw
-    arr = _batch(q, 'q')
+    arr = as_batch('q', q)
     with np.errstate(over='ignore'):
         yaw = arr[..., 0] + arr[..., 1]
     bad = ~np.isfinite(yaw)
     if bad.any():
-        c1, s1, c12, s12 = _trig_arrays(arr[bad])
+        _c1, _s1, c12, s12 = _trig_arrays(arr[bad])
         yaw[bad] = np.arctan2(s12, c12)
     return yaw
 
@@ -459,29 +444,21 @@ def jacobian(p: ArmParams, q):
         >>> jacobian(p, (0.0, math.pi / 2)).round(12).tolist()
         [[-0.8, -0.8], [1.0, 0.0]]
     """
-    k = _CACHE.get(id(p))
-    if k is None or k.params is not p:
-        k = _constants(p)
-    a = _pair(q)
+    try:
+        k = p.derived(_Constants)
+    except AttributeError:
+        raise _not_an_arm(p) from None
+    a = as_pair('q', q)
     if a is not None:
-        q1, q2 = a
-        _finite_pair(q1, q2, 'q')
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        ys = k.l2 * (s1 * c2 + c1 * s2)
-        xs = k.l2 * (c1 * c2 - s1 * s2)
-        return _array(((-k.l1 * s1 - ys, -ys), (k.l1 * c1 + xs, xs)))
-    arr = _batch(q, 'q')
-    c1, s1, c12, s12 = _trig_arrays(arr)
-    ys = k.l2 * s12
-    xs = k.l2 * c12
-    out = np.empty(arr.shape[:-1] + (2, 2))
-    out[..., 0, 0] = -k.l1 * s1 - ys
-    out[..., 0, 1] = -ys
-    out[..., 1, 0] = k.l1 * c1 + xs
-    out[..., 1, 1] = xs
+        j11, j12, j21, j22 = _jacobian_entries(k, a[0], a[1], math)
+        return _array(((j11, j12), (j21, j22)))
+    arr = as_batch('q', q)
+    return _jacobian_array(_jacobian_entries(k, arr[..., 0], arr[..., 1], np), arr.shape[:-1])
+
+
+def _jacobian_array(entries, shape) -> np.ndarray:
+    out = np.empty(shape + (2, 2))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = entries
     return out
 
 
@@ -497,21 +474,25 @@ def jacobian_absolute(p: ArmParams, theta):
         [[-0.0, -0.8], [1.0, 0.0]]
     """
     k = _constants(p)
-    a = _pair(theta)
+    a = as_pair('theta', theta)
     if a is not None:
-        _finite_pair(a[0], a[1], 'theta')
-        t1, t2 = a
-        return _array(((-k.l1 * _sin(t1), -k.l2 * _sin(t2)),
-                       (k.l1 * _cos(t1), k.l2 * _cos(t2))))
-    arr = _batch(theta, 'theta')
-    t1 = arr[..., 0]
-    t2 = arr[..., 1]
-    out = np.empty(arr.shape[:-1] + (2, 2))
-    out[..., 0, 0] = -k.l1 * np.sin(t1)
-    out[..., 0, 1] = -k.l2 * np.sin(t2)
-    out[..., 1, 0] = k.l1 * np.cos(t1)
-    out[..., 1, 1] = k.l2 * np.cos(t2)
-    return out
+        t1, t2, xp, shape = a[0], a[1], _MathNs, None
+    else:
+        arr = as_batch('theta', theta)
+        t1, t2, xp, shape = arr[..., 0], arr[..., 1], np, arr.shape[:-1]
+    entries = (-k.l1 * xp.sin(t1), -k.l2 * xp.sin(t2), k.l1 * xp.cos(t1), k.l2 * xp.cos(t2))
+    if shape is None:
+        return _array((entries[:2], entries[2:]))
+    return _jacobian_array(entries, shape)
+
+
+def _jacobian_dot_entries(k: _Constants, c1, s1, c12, s12, v1, v2):
+    """``dJ/dt`` along ``qd = (v1, v2)``: with ``w12 = v1 + v2``, ``[[-l1 c1 v1 - l2 c12 w12,
+    -l2 c12 w12], [-l1 s1 v1 - l2 s12 w12, -l2 s12 w12]]``."""
+    w12 = v1 + v2
+    xs = k.l2 * c12 * w12
+    ys = k.l2 * s12 * w12
+    return -k.l1 * c1 * v1 - xs, -xs, -k.l1 * s1 * v1 - ys, -ys
 
 
 def jacobian_dot(p: ArmParams, q, qd):
@@ -527,38 +508,19 @@ def jacobian_dot(p: ArmParams, q, qd):
         [[-1.8, -0.8], [-0.0, -0.0]]
     """
     k = _constants(p)
-    v = _both_pairs(q, qd, 'q', 'qd')
-    if len(v) == 4:
-        q1, q2, v1, v2 = v
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        w12 = v1 + v2
-        xs = k.l2 * (c1 * c2 - s1 * s2) * w12
-        ys = k.l2 * (s1 * c2 + c1 * s2) * w12
-        j11 = -k.l1 * c1 * v1 - xs
-        j21 = -k.l1 * s1 * v1 - ys
-        return _array(((j11, -xs), (j21, -ys)))
-    qa, va = v
-    c1, s1, c12, s12 = _trig_arrays(qa)
-    v1 = va[..., 0]
+    a, v = _two_args(q, qd, 'q', 'qd')
+    if type(a) is tuple:
+        e = _jacobian_dot_entries(k, *_trig(a[0], a[1], math), v[0], v[1])
+        return _array((e[:2], e[2:]))
     with np.errstate(over='ignore', invalid='ignore'):
-        w12 = v1 + va[..., 1]
-        xs = k.l2 * c12 * w12
-        ys = k.l2 * s12 * w12
-        out = np.empty(qa.shape[:-1] + (2, 2))
-        out[..., 0, 0] = -k.l1 * c1 * v1 - xs
-        out[..., 0, 1] = -xs
-        out[..., 1, 0] = -k.l1 * s1 * v1 - ys
-        out[..., 1, 1] = -ys
-    return out
+        e = _jacobian_dot_entries(k, *_trig_arrays(a), v[..., 0], v[..., 1])
+        return _jacobian_array(e, a.shape[:-1])
 
 
 def end_effector_velocity(p: ArmParams, q, qd):
     """End-effector linear velocity ``xd = J(q) qd`` (m/s) for joint rates ``qd`` (rad/s).
 
-    ``xd = [-(l1 s1 + l2 s12) qd1 - l2 s12 qd2, (l1 c1 + l2 c12) qd1 + l2 c12 qd2]``.
+    ``xd = [J11 qd1 + J12 qd2, J21 qd1 + J22 qd2]`` with J of :func:`jacobian`.
     Shape ``(2,)`` or ``(..., 2)``.
 
     Example:
@@ -567,25 +529,15 @@ def end_effector_velocity(p: ArmParams, q, qd):
         [-1.6, 1.0]
     """
     k = _constants(p)
-    v = _both_pairs(q, qd, 'q', 'qd')
-    if len(v) == 4:
-        q1, q2, v1, v2 = v
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        w12 = v1 + v2
-        vx = -k.l1 * s1 * v1 - k.l2 * (s1 * c2 + c1 * s2) * w12
-        vy = k.l1 * c1 * v1 + k.l2 * (c1 * c2 - s1 * s2) * w12
-        return _array((vx, vy))
-    qa, va = v
-    c1, s1, c12, s12 = _trig_arrays(qa)
-    v1 = va[..., 0]
+    a, v = _two_args(q, qd, 'q', 'qd')
+    if type(a) is tuple:
+        j11, j12, j21, j22 = _jacobian_entries(k, a[0], a[1], math)
+        return _array((j11 * v[0] + j12 * v[1], j21 * v[0] + j22 * v[1]))
+    j11, j12, j21, j22 = _jacobian_entries(k, a[..., 0], a[..., 1], np)
+    v1 = v[..., 0]
+    v2 = v[..., 1]
     with np.errstate(over='ignore', invalid='ignore'):
-        w12 = v1 + va[..., 1]
-        out = _stack2(-k.l1 * s1 * v1 - k.l2 * s12 * w12, k.l1 * c1 * v1 + k.l2 * c12 * w12,
-                      qa.shape[:-1])
-    return out
+        return _stack2(j11 * v1 + j12 * v2, j21 * v1 + j22 * v2, a.shape[:-1])
 
 
 def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
@@ -609,11 +561,6 @@ def _dls(j11, j12, j21, j22, x1, x2, lam2, xp):
     return num1, num2, denom
 
 
-class _MathNs:
-    sqrt = staticmethod(_sqrt)
-    maximum = staticmethod(max)
-
-
 def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
     """Joint rates (rad/s) for an end-effector velocity ``xd`` (m/s): damped least squares.
 
@@ -631,36 +578,25 @@ def joint_velocity(p: ArmParams, q, xd, damping: float = DEFAULT_DLS_DAMPING):
         >>> joint_velocity(p, (0.0, 0.0), (1.0, 0.0)).tolist()  # stretched: along the link
         [0.0, 0.0]
     """
-    damping = float(damping)
-    if not (damping >= 0.0 and math.isfinite(damping)):
-        raise ValueError(f'damping must be finite and >= 0 (got {damping!r})')
+    damping = as_number('damping', damping)
+    if not damping >= 0.0:
+        raise ValueError(f'damping must be >= 0 (got {damping!r})')
     lam2 = damping * damping
-    v = _both_pairs(q, xd, 'q', 'xd')
-    if len(v) == 4:
-        q1, q2, x1, x2 = v
-        k = _constants(p)
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        ys = k.l2 * (s1 * c2 + c1 * s2)
-        xs = k.l2 * (c1 * c2 - s1 * s2)
-        num1, num2, denom = _dls(-k.l1 * s1 - ys, -ys, k.l1 * c1 + xs, xs, x1, x2, lam2, _MathNs)
+    k = _constants(p)
+    a, v = _two_args(q, xd, 'q', 'xd')
+    if type(a) is tuple:
+        j = _jacobian_entries(k, a[0], a[1], math)
+        num1, num2, denom = _dls(*j, v[0], v[1], lam2, _MathNs)
         # denom == 0 only with damping == 0 at an exact singularity.
         if denom == 0.0:
-            raise ValueError(f'J is singular at q = ({q1!r}, {q2!r}) and damping = 0')
-        qd1 = num1 / denom
-        qd2 = num2 / denom
-        return _array((qd1, qd2))
-    qa, xa = v
-    jac = jacobian(p, qa)
+            raise ValueError(f'J is singular at q = ({a[0]!r}, {a[1]!r}) and damping = 0')
+        return _array((num1 / denom, num2 / denom))
+    j = _jacobian_entries(k, a[..., 0], a[..., 1], np)
     with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
-        num1, num2, denom = _dls(jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0],
-                                 jac[..., 1, 1], xa[..., 0], xa[..., 1], lam2, np)
+        num1, num2, denom = _dls(*j, v[..., 0], v[..., 1], lam2, np)
         if not np.all(denom > 0.0):
             raise ValueError('J is singular at some q of the batch and damping = 0')
-        out = _stack2(num1 / denom, num2 / denom, qa.shape[:-1])
-    return out
+        return _stack2(num1 / denom, num2 / denom, a.shape[:-1])
 
 
 def joint_torque_from_force(p: ArmParams, q, force):
@@ -677,24 +613,15 @@ def joint_torque_from_force(p: ArmParams, q, force):
         [18.0, 8.0]
     """
     k = _constants(p)
-    v = _both_pairs(q, force, 'q', 'force')
-    if len(v) == 4:
-        q1, q2, fx, fy = v
-        c1 = _cos(q1)
-        s1 = _sin(q1)
-        c2 = _cos(q2)
-        s2 = _sin(q2)
-        t2 = k.l2 * (fy * (c1 * c2 - s1 * s2) - fx * (s1 * c2 + c1 * s2))
-        t1 = k.l1 * (fy * c1 - fx * s1) + t2
-        return _array((t1, t2))
-    qa, fa = v
-    c1, s1, c12, s12 = _trig_arrays(qa)
-    fx = fa[..., 0]
-    fy = fa[..., 1]
+    a, f = _two_args(q, force, 'q', 'force')
+    if type(a) is tuple:
+        j11, j12, j21, j22 = _jacobian_entries(k, a[0], a[1], math)
+        return _array((j11 * f[0] + j21 * f[1], j12 * f[0] + j22 * f[1]))
+    j11, j12, j21, j22 = _jacobian_entries(k, a[..., 0], a[..., 1], np)
+    fx = f[..., 0]
+    fy = f[..., 1]
     with np.errstate(over='ignore', invalid='ignore'):
-        t2 = k.l2 * (fy * c12 - fx * s12)
-        out = _stack2(k.l1 * (fy * c1 - fx * s1) + t2, t2, qa.shape[:-1])
-    return out
+        return _stack2(j11 * fx + j21 * fy, j12 * fx + j22 * fy, a.shape[:-1])
 
 
 # --------------------------------------------------------------------------- inverse kinematics
@@ -725,11 +652,8 @@ def _message(k: _Constants, x: float, y: float, reason: int) -> str:
         sr, sl = _fmt_two(r, k.reach_min)
         return (f'target {_fmt_pair(x, y)} is {sr} m from the base, inside the inner radius '
                 f'|l1-l2| = {sl} m')
-    if k.reach_min > k.boundary_abs:
-        return (f'target {_fmt_pair(x, y)} is at the base, inside the inner radius '
-                f'|l1-l2| = {k.reach_min:.3f} m')
-    return (f'target {_fmt_pair(x, y)} is at the base: with l1 = l2 every q1 reaches it '
-            '(q2 = pi), so the direction of link 1 is undefined')
+    return (f'target {_fmt_pair(x, y)} is at the base, inside the inner radius '
+            f'|l1-l2| = {k.reach_min:.3f} m')
 
 
 def _ik_special(k: _Constants, x: float, y: float, r2: float):
@@ -766,6 +690,8 @@ def _ik_floats(k: _Constants, x: float, y: float):
     """
     r2 = x * x + y * y
     if not k.r2_lo <= r2 <= k.r2_max:  # the uncommon cases; also taken for NaN
+        if x == 0.0 and y == 0.0 and not k.has_hole:
+            return 0.0, -_PI, 0.0, _PI, 0  # folded at the base; q1 is free, 0 by convention
         x, y, r2, reason = _ik_special(k, x, y, r2)
         if reason == 4:
             return 0.0, 0.0, 0.0, 0.0, 4
@@ -796,15 +722,15 @@ def _ik_floats(k: _Constants, x: float, y: float):
 def inverse_kinematics_scalar(p: ArmParams, x: float, y: float):
     """Plain-float kernel of :func:`inverse_kinematics`.
 
-    Returns ``(q1_up, q2_up, q1_down, q2_down, reason)`` with ``reason`` an int
-    (:class:`IKReason` value); angles in rad, q1 in ``(-pi, pi]``, placeholders as documented
-    in :class:`IKSolution` when ``reason != 0``.
+    Takes two floats (no parsing) and returns ``(q1_up, q2_up, q1_down, q2_down, reason)`` with
+    ``reason`` an int (:class:`IKReason` value); angles in rad, q1 in ``(-pi, pi]``,
+    placeholders as documented in :class:`IKSolution` when ``reason != 0``.
 
     Example:
         >>> [round(v, 12) for v in inverse_kinematics_scalar(ArmParams(l1=1.0, l2=1.0), 1.0, 1.0)]
         [1.570796326795, -1.570796326795, 0.0, 1.570796326795, 0]
     """
-    return _ik_floats(_constants(p), float(x), float(y))
+    return _ik_floats(_constants(p), x, y)
 
 
 def inverse_kinematics(p: ArmParams, x, y) -> IKSolution:
@@ -816,10 +742,11 @@ def inverse_kinematics(p: ArmParams, x, y) -> IKSolution:
     angles (rad). This is the notes' derivation with their relative angle ``theta2 - theta1``
     as q2, both signs of the arccosine, and ``atan2`` in place of ``tan^-1(y/x)``.
 
-    Targets beyond ``l1 + l2``, inside ``|l1 - l2|``, at the base, or non-finite are reported in
-    ``reason`` / ``message`` with finite placeholder angles (see :class:`IKSolution`); never
-    raises for them. Targets within ``BOUNDARY_TOLERANCE * (l1 + l2)`` of a boundary solve
-    exactly. ``x`` and ``y`` are floats (one target) or broadcastable arrays (a batch).
+    Targets beyond ``l1 + l2``, inside ``|l1 - l2|`` (the base of an arm with ``l1 != l2``), or
+    non-finite are reported in ``reason`` / ``message`` with finite placeholder angles (see
+    :class:`IKSolution`); never raises for them. Targets within ``BOUNDARY_TOLERANCE * (l1 +
+    l2)`` of a boundary solve exactly. ``x`` and ``y`` are numbers (one target) or
+    broadcastable arrays (a batch); anything else is a ValueError naming ``x`` or ``y``.
 
     Example:
         >>> p = ArmParams(l1=1.0, l2=0.8)
@@ -830,18 +757,16 @@ def inverse_kinematics(p: ArmParams, x, y) -> IKSolution:
         >>> bad.reason.name, bad.message
         ('BEYOND_REACH', 'target (2.100, 0.000) is 2.100 m from the base, beyond the reach l1+l2 = 1.800 m')
     """  # noqa: E501 - the doctest output line cannot be wrapped
-    k = _CACHE.get(id(p))
-    if k is None or k.params is not p:
-        k = _constants(p)
+    try:
+        k = p.derived(_Constants)
+    except AttributeError:
+        raise _not_an_arm(p) from None
     if type(x) is float and type(y) is float:
         xf = x
         yf = y
     elif np.ndim(x) == 0 and np.ndim(y) == 0:
-        try:
-            xf = float(x)
-            yf = float(y)
-        except (TypeError, ValueError):
-            raise ValueError(f'target must be numeric (got x={x!r}, y={y!r})') from None
+        xf = _coordinate('x', x)
+        yf = _coordinate('y', y)
     else:
         return _ik_batch(k, x, y)
     q1u, q2u, q1d, q2d, reason = _ik_floats(k, xf, yf)
@@ -869,12 +794,13 @@ _IK_BLOCK = 8192
 
 
 def _ik_batch(k: _Constants, x, y) -> IKSolution:
+    xa = _coordinates('x', x)
+    ya = _coordinates('y', y)
     try:
-        xa = np.asarray(x, dtype=np.float64)
-        ya = np.asarray(y, dtype=np.float64)
         xa, ya = np.broadcast_arrays(xa, ya)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f'target x, y must be numeric and broadcastable: {err}') from None
+    except ValueError:
+        raise ValueError(f'target x of shape {xa.shape} and y of shape {ya.shape} are not '
+                         'broadcastable') from None
     shape = xa.shape
     xf = xa.ravel()  # a copy only when broadcast or non-contiguous
     yf = ya.ravel()
@@ -914,8 +840,9 @@ def _ik_block(k: _Constants, x, y, up, down, reason, work) -> None:
     # propagates through max, so a non-finite entry also takes the slow path.
     hi = r2.max()
     lo = r2.min()
+    base = None
     if not (hi <= k.r2_max and lo >= k.r2_lo):
-        x, y = _ik_classify(k, x, y, r2, reason, hi, lo)
+        x, y, base = _ik_classify(k, x, y, r2, reason, hi, lo)
     # Clamping r2 onto the annulus clips c2 to [-1, 1]: boundary targets (and those within the
     # tolerance outside) solve exactly, unreachable ones give the nearest pose (placeholders).
     np.clip(r2, k.inner_sq, k.outer_sq, out=r2)
@@ -944,6 +871,9 @@ def _ik_block(k: _Constants, x, y, up, down, reason, work) -> None:
     for q1 in (up[:, 0], down[:, 0]):
         if q1.min() == -_PI:
             q1[q1 == -_PI] = _PI
+    if base is not None:  # folded at the base, as in _ik_floats
+        up[base] = (0.0, -_PI)
+        down[base] = (0.0, _PI)
 
 
 def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
@@ -952,7 +882,9 @@ def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
     Returns the (x, y) to solve for: the placeholder target (1, 0) for non-finite entries
     (angles (0, 0)) and the direction +x for the base, as :func:`_ik_special`; finite targets
     whose square overflows are rescaled (only their direction matters). Unreachable entries
-    need nothing here: clamping r2 onto the annulus afterwards makes their placeholders.
+    need nothing here: clamping r2 onto the annulus afterwards makes their placeholders. The
+    third value is the mask of base targets of an arm without a hole (reachable, folded), or
+    None.
     """
     nonfinite = None
     if not hi < math.inf:  # NaN or inf somewhere: rare, take the slow exact route
@@ -975,24 +907,76 @@ def _ik_classify(k: _Constants, x, y, r2, reason, hi: float, lo: float):
         inside = np.less(r2, k.r2_min).view(np.int8)
         reason += inside
         reason += inside
+    base = None
     if lo == 0.0:
         origin = (x == 0.0) & (y == 0.0)
         if origin.any():
             x = x.copy()
             x[origin] = 1.0  # r2 = 0 is clamped to the inner circle: folded along +x
-            reason[origin] = IKReason.AT_ORIGIN
+            if k.has_hole:
+                reason[origin] = IKReason.AT_ORIGIN
+            else:
+                base = origin
     if nonfinite is not None:
         reason[nonfinite] = IKReason.NON_FINITE
-    return x, y
+    return x, y, base
 
 
-def select_branch(solution: IKSolution, branch: str, q_current=None):
+def equivalent_within_limits(angle, reference, lower, upper):
+    """The angle ``angle + 2 pi k`` (rad) closest to ``reference`` inside ``[lower, upper]``.
+
+    Rotations by 2 pi are the same arm configuration, but joint limits are on the unwrapped
+    angle: this picks the representative a joint at ``reference`` reaches with the smallest
+    move without leaving its limits (:data:`LIMIT_TOLERANCE` outside counts as at the limit,
+    and the result is clipped onto it). NaN where no representative is inside. Floats give a
+    float; arrays broadcast (e.g. ``(..., 2)`` angles against per-joint limits of shape ``(2,)``).
+
+    Example:
+        >>> round(equivalent_within_limits(-3.0, 3.0, -6.3, 6.3), 6)
+        3.283185
+        >>> equivalent_within_limits(-2.9, 3.1, -math.pi, math.pi)  # the elbow cannot wrap
+        -2.9
+        >>> math.isnan(equivalent_within_limits(0.5, 0.0, 1.0, 2.0))
+        True
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    # The turn that brings the angle nearest the reference (moved into the limits, so a
+    # reference just outside them still finds its neighbours), then one or two turns either way.
+    near = np.minimum(np.maximum(ref, lo), hi)
+    base = a + _TWO_PI * np.round((near - a) / _TWO_PI)
+    best = np.full(np.broadcast_shapes(a.shape, ref.shape, lo.shape, hi.shape), np.nan)
+    best_move = np.full(best.shape, np.inf)
+    for turns in (0.0, -1.0, 1.0, -2.0, 2.0):
+        candidate = base + _TWO_PI * turns
+        move = np.where((candidate >= lo - LIMIT_TOLERANCE) & (candidate <= hi + LIMIT_TOLERANCE),
+                        np.abs(candidate - ref), np.inf)
+        better = move < best_move
+        best = np.where(better, candidate, best)
+        best_move = np.where(better, move, best_move)
+    out = np.minimum(np.maximum(best, lo), hi)  # NaN stays NaN
+    return float(out) if out.ndim == 0 else out
+
+
+_DEFAULT_ARM = ArmParams()
+
+
+def select_branch(solution: IKSolution, branch: str, q_current=None, *,
+                  p: ArmParams | None = None):
     """Pick one IK branch: ``'up'`` (q2 <= 0), ``'down'`` (q2 >= 0) or ``'nearest'``.
 
-    ``'nearest'`` takes the branch minimising ``max_i |wrap(q_i - q_current_i)|`` (the smallest
-    largest single-joint move, differences wrapped to ``(-pi, pi]``); ties go to elbow up.
+    ``'nearest'`` takes the branch with the smallest largest single-joint move from
+    ``q_current`` within the joint limits of ``p`` (default: those of ``ArmParams()``, q1 in
+    [-2 pi, 2 pi], q2 in [-pi, pi]): joint i moves ``|e_i - q_current_i|`` with ``e_i`` the
+    :func:`equivalent_within_limits` of the branch angle, so a joint turns the short way round
+    only where its limits allow the wrapped angle (the elbow never wraps across +-pi with the
+    default limits), and a branch with no representative inside the limits scores infinity.
+    Ties go to elbow up, in the single and the batch path alike (one computation for both).
     ``q_current`` (rad, shape ``(2,)`` or broadcastable to the batch) is required for it.
-    Returns a new array ``(2,)`` or ``(..., 2)``; check ``solution.reachable`` separately.
+    Returns a new array ``(2,)`` or ``(..., 2)`` of the solution's angles; check
+    ``solution.reachable`` separately.
 
     Example:
         >>> p = ArmParams(l1=1.0, l2=0.8)
@@ -1010,26 +994,22 @@ def select_branch(solution: IKSolution, branch: str, q_current=None):
         raise ValueError(f"branch must be 'up', 'down' or 'nearest' (got {branch!r})")
     if q_current is None:
         raise ValueError("branch 'nearest' needs q_current (the present joint angles)")
-    up = solution.elbow_up
-    down = solution.elbow_down
-    c = _pair(q_current)
-    if c is not None and up.shape == (2,):
-        _finite_pair(c[0], c[1], 'q_current')
-        u1, u2 = up.tolist()
-        d1, d2 = down.tolist()
-        rem = math.remainder
-        move_up = max(abs(rem(u1 - c[0], _TWO_PI)), abs(rem(u2 - c[1], _TWO_PI)))
-        move_down = max(abs(rem(d1 - c[0], _TWO_PI)), abs(rem(d2 - c[1], _TWO_PI)))
-        return np.array((d1, d2) if move_down < move_up else (u1, u2))
-    qc = _batch(q_current, 'q_current')
+    k = _constants(_DEFAULT_ARM if p is None else p)
+    c = as_pair('q_current', q_current)
+    qc = np.array(c) if c is not None else as_batch('q_current', q_current)
+    up = np.asarray(solution.elbow_up, dtype=np.float64)
+    down = np.asarray(solution.elbow_down, dtype=np.float64)
     try:
-        move_up = np.abs(wrap_angle(up - qc)).max(axis=-1)
-        move_down = np.abs(wrap_angle(down - qc)).max(axis=-1)
+        both = np.stack(np.broadcast_arrays(up, down, qc)[:2])
     except ValueError:
         raise ValueError(f'q_current of shape {qc.shape} does not broadcast to the solution '
                          f'of shape {up.shape}') from None
-    pick_down = (move_down < move_up)[..., None]
-    return np.where(pick_down, down, up)
+    reached = equivalent_within_limits(both, qc, k.lower, k.upper)
+    with np.errstate(invalid='ignore'):
+        move = np.abs(reached - qc)
+    move = np.where(np.isnan(move), np.inf, move).max(axis=-1)
+    pick_down = (move[1] < move[0])[..., None]
+    return np.where(pick_down, both[1], both[0])
 
 
 def clamp_to_workspace(p: ArmParams, x, y):
@@ -1038,7 +1018,8 @@ def clamp_to_workspace(p: ArmParams, x, y):
     Points outside are moved radially onto the outer circle, points in the hole onto the inner
     circle; reachable points are returned unchanged. The base itself has no direction: it maps to
     ``(reach_min, 0)`` (itself when l1 = l2), the configuration :func:`inverse_kinematics` gives
-    as its placeholder. Returns ``(x, y)`` as floats or arrays; non-finite input: ValueError.
+    as its placeholder. Returns ``(x, y)`` as floats or arrays; non-numbers and non-finite input:
+    ValueError naming ``x`` or ``y``.
 
     Example:
         >>> p = ArmParams(l1=1.0, l2=0.8)
@@ -1049,9 +1030,8 @@ def clamp_to_workspace(p: ArmParams, x, y):
     """
     k = _constants(p)
     if np.ndim(x) == 0 and np.ndim(y) == 0:
-        xf = float(x)
-        yf = float(y)
-        _finite_pair(xf, yf, 'target')
+        xf = as_number('x', x)
+        yf = as_number('y', y)
         r = _hypot(xf, yf)
         if r > k.reach_max:
             s = k.reach_max / r
@@ -1062,9 +1042,10 @@ def clamp_to_workspace(p: ArmParams, x, y):
             s = k.reach_min / r
             return xf * s, yf * s
         return xf, yf
-    xa, ya = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
-    _require_finite(xa, 'x')
-    _require_finite(ya, 'y')
+    xa, ya = np.broadcast_arrays(_coordinates('x', x), _coordinates('y', y))
+    for name, arr in (('x', xa), ('y', ya)):
+        if not np.isfinite(arr).all():
+            raise ValueError(f'{name} must be finite (got {arr[~np.isfinite(arr)][0]!r})')
     r = np.hypot(xa, ya)
     target_r = np.clip(r, k.reach_min, k.reach_max)
     with np.errstate(divide='ignore', invalid='ignore'):

@@ -18,20 +18,15 @@ from hypothesis import strategies as st
 import arm2r.kinematics as kin
 from arm2r.kinematics import IKReason
 from arm2r.model import ArmParams
+from helpers import angles, assert_close, pairs
+from helpers import arms as any_arms
+from helpers import fk_by_hand as fk_of_lengths
 
-
-def assert_close(actual, desired, rtol=0.0, atol=0.0):
-    """np.testing.assert_allclose without its silent default rtol=1e-7: tolerances explicit."""
-    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol)
-
-angles = st.floats(-math.pi, math.pi)
-pairs = st.tuples(angles, angles)
 rates = st.tuples(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0))
 
 
-@st.composite
-def arms(draw) -> ArmParams:
-    return ArmParams(l1=draw(st.floats(0.1, 2.0)), l2=draw(st.floats(0.1, 2.0)))
+def arms():
+    return any_arms(uniform=True)  # kinematics depends on the lengths only
 
 
 @st.composite
@@ -40,16 +35,13 @@ def reachable_targets(draw):
     p = draw(arms())
     u = draw(st.floats(0.0, 1.0))
     r = p.reach_min + u * (p.reach_max - p.reach_min)
-    assume(r > 0.0)  # the base of an l1 = l2 arm is degenerate (AT_ORIGIN), tested separately
+    assume(r > 0.0)  # the base of an l1 = l2 arm (q1 free) is tested separately
     a = draw(angles)
     return p, r * math.cos(a), r * math.sin(a)
 
 
 def fk_by_hand(p: ArmParams, q) -> tuple[float, float]:
-    # The notes' eq. (1) in absolute angles: theta1 = q1, theta2 = q1 + q2.
-    th1, th2 = q[0], q[0] + q[1]
-    return (p.l1 * math.cos(th1) + p.l2 * math.cos(th2),
-            p.l1 * math.sin(th1) + p.l2 * math.sin(th2))
+    return fk_of_lengths(p.l1, p.l2, q)
 
 
 def wrapped_difference(a, b):
@@ -217,14 +209,8 @@ def test_unreachable_placeholders_reach_the_clamped_point(p, r, a):
         assert_close(fk_by_hand(p, q), nearest, atol=1e-12)
 
 
-def test_base_target_of_equal_links_is_degenerate_not_nan():
+def test_tiny_target_of_equal_links_is_an_ordinary_reachable_one():
     p = ArmParams(l1=0.7, l2=0.7)
-    sol = kin.inverse_kinematics(p, 0.0, 0.0)
-    assert sol.reason is IKReason.AT_ORIGIN and not sol.reachable
-    assert 'every q1 reaches it' in sol.message
-    assert_close(sol.elbow_down, (0.0, math.pi))
-    assert_close(fk_by_hand(p, sol.elbow_down), (0.0, 0.0), atol=1e-15)
-    # a tiny but non-zero target is an ordinary reachable one
     tiny = kin.inverse_kinematics(p, 1e-9, 0.0)
     assert tiny.reachable
     assert_close(fk_by_hand(p, tiny.elbow_up), (1e-9, 0.0), atol=1e-15)
@@ -247,7 +233,7 @@ def test_ik_accepts_numpy_scalars_and_ints():
     a = kin.inverse_kinematics(p, np.float64(1.0), 1)
     b = kin.inverse_kinematics(p, 1.0, 1.0)
     assert a.elbow_up.tolist() == b.elbow_up.tolist() and a.reachable is True
-    with pytest.raises(ValueError, match='target must be numeric'):
+    with pytest.raises(ValueError, match='x must be a real number, not str'):
         kin.inverse_kinematics(p, 'left', 1.0)
 
 
@@ -277,7 +263,8 @@ def test_batch_ik_equals_scalar_ik_entry_by_entry(p, seed):
     assert np.isfinite(sol.elbow_up).all() and np.isfinite(sol.elbow_down).all()
     assert np.all((sol.elbow_up[..., 0] > -math.pi) & (sol.elbow_up[..., 0] <= math.pi))
     n_bad = int((~sol.reachable).sum())
-    assert sol.message.startswith(f'{n_bad} of 35 targets unreachable; first at index (0, 0)')
+    first = '(0, 0)' if p.reach_min > 1e-12 * p.reach_max else '(0, 1)'  # the base: a hole?
+    assert sol.message.startswith(f'{n_bad} of 35 targets unreachable; first at index {first}')
 
 
 def test_batch_ik_spanning_several_blocks_and_broadcasting():
@@ -341,6 +328,18 @@ def test_nearest_branch_minimises_the_largest_wrapped_joint_move():
     assert kin.select_branch(sol2, 'nearest', (0.0, 0.1)).tolist() == [0.5, 0.5]
 
 
+def move_within_limits(p: ArmParams, branch, q_now) -> float:
+    """Largest joint move from q_now to a 2 pi-equivalent of branch inside the limits (by
+    enumeration of turns)."""
+    worst = 0.0
+    for angle, now, lo, hi in ((branch[0], q_now[0], p.q1_min, p.q1_max),
+                               (branch[1], q_now[1], p.q2_min, p.q2_max)):
+        inside = [angle + 2 * math.pi * n for n in range(-5, 6)
+                  if lo - 1e-9 <= angle + 2 * math.pi * n <= hi + 1e-9]
+        worst = max(worst, min((abs(c - now) for c in inside), default=math.inf))
+    return worst
+
+
 @settings(max_examples=30)
 @given(st.integers(0, 2**32 - 1))
 def test_batch_nearest_equals_scalar_nearest(seed):
@@ -355,8 +354,8 @@ def test_batch_nearest_equals_scalar_nearest(seed):
                                 qc[i])
         assert_close(picked[i], one, atol=1e-12)
         sol = kin.inverse_kinematics(p, float(x[i]), float(y[i]))
-        move = [wrapped_difference(b, qc[i]).max() for b in (sol.elbow_up, sol.elbow_down)]
-        assert wrapped_difference(one, qc[i]).max() == pytest.approx(min(move), abs=1e-12)
+        move = [move_within_limits(p, b, qc[i]) for b in (sol.elbow_up, sol.elbow_down)]
+        assert move_within_limits(p, one, qc[i]) == pytest.approx(min(move), abs=1e-12)
 
 
 # --------------------------------------------------------------------------- Jacobians
@@ -566,13 +565,13 @@ def test_bad_shapes_and_values_raise_clear_errors(func):
     with pytest.raises(ValueError, match=r'must have shape \(2,\) or \(\.\.\., 2\) \(got shape '
                                          r'\(3,\)\)'):
         func(p, (0.1, 0.2, 0.3))
-    with pytest.raises(ValueError, match=r'got shape \(\)'):
+    with pytest.raises(ValueError, match=r'must be a pair of numbers or an array of shape'):
         func(p, 0.5)
     with pytest.raises(ValueError, match='must be finite'):
         func(p, (math.nan, 0.0))
     with pytest.raises(ValueError, match='must be finite'):
         func(p, np.array([[0.0, 0.0], [0.0, math.inf]]))
-    with pytest.raises(ValueError, match='numeric'):
+    with pytest.raises(ValueError, match=r'^q must be numbers, not an array of <U1'):
         func(p, ('a', 'b'))
 
 
@@ -580,21 +579,22 @@ def test_non_broadcasting_batches_and_bad_params():
     p = ArmParams()
     with pytest.raises(ValueError, match='do not broadcast'):
         kin.jacobian_dot(p, np.zeros((3, 2)), np.zeros((4, 2)))
-    with pytest.raises(ValueError, match='broadcastable'):
+    with pytest.raises(ValueError, match='not broadcastable'):
         kin.inverse_kinematics(p, np.zeros(3), np.zeros(4))
     with pytest.raises(TypeError, match='ArmParams'):
         kin.forward_kinematics({'l1': 1.0}, (0.0, 0.0))
 
 
-def test_parameter_cache_follows_the_params_object():
+def test_derived_constants_follow_the_params_object():
     a = ArmParams(l1=1.0, l2=0.8)
-    b = a.with_changes(l1=2.0)
     assert_close(kin.forward_kinematics(a, (0.0, 0.0)), (1.8, 0.0))
+    b = a.with_changes(l1=2.0)  # a new object: its own constants
     assert_close(kin.forward_kinematics(b, (0.0, 0.0)), (2.8, 0.0))
-    for _ in range(100):  # many short-lived params: the cache stays bounded and correct
+    assert_close(kin.forward_kinematics(a, (0.0, 0.0)), (1.8, 0.0))
+    for _ in range(100):  # many short-lived params, each correct
         c = ArmParams(l1=0.5, l2=0.5)
         assert_close(kin.forward_kinematics(c, (0.0, 0.0)), (1.0, 0.0))
-    assert len(kin._CACHE) <= 64
+        assert_close(kin.forward_kinematics_scalar(c, 0.0, 0.0), (1.0, 0.0))
 
 
 def test_docstring_examples():
@@ -639,3 +639,87 @@ def test_results_too_large_for_a_float_come_back_as_inf_without_warnings():
                        kin.relative_torque_from_absolute((MAX, MAX)),
                        kin.absolute_from_relative(np.array([MAX, MAX]))):
             assert not np.isfinite(result).all()
+
+
+# --------------------------------------------------------------------------- fixed defects
+
+def test_nearest_branch_does_not_wrap_the_elbow_across_its_limits():
+    # q2 lives in [-pi, pi]: from q2 = 3.1 the elbow reaches -2.9 only the long way (6 rad),
+    # so the branch whose q1 move is 1.42 rad is the nearer one.
+    p = ArmParams(l1=1.0, l2=0.8)
+    sol = kin.inverse_kinematics(p, *fk_by_hand(p, (0.0, 2.9)))
+    q_now = (1.4175, 3.1)
+    assert_close(sol.elbow_down, (0.0, 2.9), atol=1e-12)
+    assert_close(kin.select_branch(sol, 'nearest', q_now, p=p), sol.elbow_down, atol=0.0)
+    assert_close(kin.select_branch(sol, 'nearest', q_now), sol.elbow_down, atol=0.0)
+    batch = kin.inverse_kinematics(p, np.array([fk_by_hand(p, (0.0, 2.9))[0]]),
+                                   np.array([fk_by_hand(p, (0.0, 2.9))[1]]))
+    assert_close(kin.select_branch(batch, 'nearest', np.array([q_now]), p=p)[0],
+                 sol.elbow_down, atol=1e-12)
+    # q1 does wrap when its limits hold the wrapped angle: one turn away is no move at all
+    wide = p.with_changes(q1_min=-10.0, q1_max=10.0)
+    q_turned = (sol.elbow_up[0] + 2 * math.pi, sol.elbow_up[1] + 0.01)
+    assert_close(kin.select_branch(sol, 'nearest', q_turned, p=wide), sol.elbow_up, atol=0.0)
+    # ... and not when they do not (q1 limited to [-1, 7]: sol.elbow_up[0] - 2 pi is outside)
+    narrow = p.with_changes(q1_min=-1.0, q1_max=7.0)
+    q_below = (sol.elbow_up[0] - 2 * math.pi, sol.elbow_up[1])
+    assert q_below[0] < -1.0 and sol.elbow_down[0] + 2 * math.pi > 7.0 - 1.0
+    moves_up = abs(sol.elbow_up[0] - q_below[0])  # the representative inside is sol.elbow_up
+    moves_down = max(abs(sol.elbow_down[0] - q_below[0]), abs(sol.elbow_down[1] - q_below[1]))
+    expected = sol.elbow_down if moves_down < moves_up else sol.elbow_up
+    assert_close(kin.select_branch(sol, 'nearest', q_below, p=narrow), expected, atol=0.0)
+
+
+def test_exact_ties_go_to_elbow_up_in_single_and_batch_paths():
+    p = ArmParams(l1=1.0, l2=0.8)
+    sol = kin.inverse_kinematics(p, 1.2, 0.6)
+    mid = (sol.elbow_up + sol.elbow_down) / 2.0
+    assert kin.select_branch(sol, 'nearest', mid).tolist() == sol.elbow_up.tolist()
+    batch = kin.inverse_kinematics(p, np.array([1.2, 1.2]), np.array([0.6, 0.6]))
+    picked = kin.select_branch(batch, 'nearest', np.array([mid, mid]))
+    assert picked.tolist() == [sol.elbow_up.tolist()] * 2
+
+
+def test_base_of_an_equal_link_arm_is_reachable_folded():
+    p = ArmParams(l1=0.7, l2=0.7)
+    sol = kin.inverse_kinematics(p, 0.0, 0.0)
+    assert sol.reachable is True and sol.reason is IKReason.OK and sol.message == ''
+    assert sol.elbow_up.tolist() == [0.0, -math.pi]
+    assert sol.elbow_down.tolist() == [0.0, math.pi]
+    assert_close(fk_by_hand(p, sol.elbow_up), (0.0, 0.0), atol=1e-15)
+    batch = kin.inverse_kinematics(p, np.array([0.0, 0.5]), np.array([0.0, 0.0]))
+    assert batch.reachable.tolist() == [True, True] and batch.message == ''
+    assert batch.elbow_up[0].tolist() == [0.0, -math.pi]
+    assert batch.elbow_down[0].tolist() == [0.0, math.pi]
+    # with a hole (l1 != l2) the base stays unreachable
+    assert kin.inverse_kinematics(ArmParams(l1=1.0, l2=0.8), 0.0, 0.0).reason \
+        is IKReason.AT_ORIGIN
+
+
+@pytest.mark.parametrize(('call', 'name'), [
+    (lambda p: kin.forward_kinematics(p, (10**400, 0.0)), 'q'),
+    (lambda p: kin.forward_kinematics(p, ('0.3', 0.0)), 'q'),
+    (lambda p: kin.forward_kinematics(p, (True, 0.0)), 'q'),
+    (lambda p: kin.forward_kinematics(p, np.array([[True, False]])), 'q'),
+    (lambda p: kin.forward_kinematics(p, [['0.3', '0.1']]), 'q'),
+    (lambda p: kin.jacobian(p, [10**400, 0]), 'q'),
+    (lambda p: kin.end_effector_yaw((False, 0.2)), 'q'),
+    (lambda p: kin.jacobian_dot(p, (0.0, 0.0), ('1', 0.0)), 'qd'),
+    (lambda p: kin.joint_velocity(p, (0.0, 0.5), (0.0, 1.0), damping='0.1'), 'damping'),
+    (lambda p: kin.joint_velocity(p, (0.0, 0.5), (0.0, True)), 'xd'),
+    (lambda p: kin.joint_torque_from_force(p, np.zeros((3, 2)), [[10**400, 0]]), 'force'),
+    (lambda p: kin.inverse_kinematics(p, '0.3', 0.5), 'x'),
+    (lambda p: kin.inverse_kinematics(p, 0.3, True), 'y'),
+    (lambda p: kin.inverse_kinematics(p, 10**400, 0.5), 'x'),
+    (lambda p: kin.inverse_kinematics(p, np.array(['0.3']), 0.5), 'x'),
+    (lambda p: kin.inverse_kinematics(p, 0.3, np.array([True])), 'y'),
+    (lambda p: kin.clamp_to_workspace(p, '1.0', 0.0), 'x'),
+    (lambda p: kin.clamp_to_workspace(p, 0.0, [10**400]), 'y'),
+    (lambda p: kin.wrap_angle(True), 'angle'),
+    (lambda p: kin.wrap_angle(10**400), 'angle'),
+    (lambda p: kin.select_branch(kin.inverse_kinematics(p, 1.0, 0.5), 'nearest', ('0', 0.0)),
+     'q_current'),
+])
+def test_non_numbers_and_out_of_range_integers_are_value_errors_naming_the_argument(call, name):
+    with pytest.raises(ValueError, match=rf'^{name}\b'):
+        call(ArmParams())
