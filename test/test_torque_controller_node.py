@@ -1,7 +1,10 @@
 """TorqueControllerNode in-process: joint states in from a test publisher, commands captured.
 
-Expected torques are written out by hand here (the notes' absolute-angle statics and the
-gravity torque dV/dq), not computed with arm2r.control.
+The wiring and the contract over DDS: topics, message conversion and rejections, parameters,
+diagnostics, the answer tag, the closed loop. The controller's logic (modes, schedule, hold,
+wrench timeout, time going back) is tested without DDS in test_controller.py. Expected torques
+are written out by hand here (the notes' absolute-angle statics and the gravity torque dV/dq),
+not computed with arm2r.control.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from std_msgs.msg import Float64MultiArray
 
 from arm2r.model import ArmParams
 from arm2r.ros.common import ns_to_stamp
-from arm2r.ros.torque_controller_node import ControllerConfig, TorqueControllerNode
+from arm2r.ros.torque_controller_node import TorqueControllerNode
 
 S = 1_000_000_000
 ARM = ArmParams()  # the node's default arm model: l1 = 1, l2 = 0.8, m1 = 1, m2 = 0.8, rods
@@ -228,43 +231,6 @@ def test_mode_switch_at_runtime_holds_then_follows_the_new_mode(rig_factory):
     np.testing.assert_allclose(tau, statics(q2, (200.0 * 0.1, 0.0)) + gravity(q2), atol=1e-9)
 
 
-def test_wrench_stream_timeout_falls_back_to_holding(rig_factory):
-    rig = rig_factory(mode='wrench', target_timeout=0.1)
-    q = (0.3, 0.9)
-    rig.state(q, t_ns=1 * S)
-    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 10.0)))
-    np.testing.assert_allclose(rig.state(q, t_ns=1 * S + 10_000_000),
-                               statics(q, (0.0, 10.0)) + gravity(q), atol=1e-12)
-    # 0.1 s after the wrench took effect it still applies; beyond that the pose is held.
-    np.testing.assert_allclose(rig.state(q, t_ns=1 * S + 110_000_000),
-                               statics(q, (0.0, 10.0)) + gravity(q), atol=1e-12)
-    q_late = (0.32, 0.9)
-    np.testing.assert_allclose(rig.state(q_late, t_ns=1 * S + 120_000_000), gravity(q_late),
-                               atol=1e-12)
-    assert rig.controller.wrench_timeouts == 1
-    rig.state(q, t_ns=1 * S + 130_000_000)
-    assert rig.controller.wrench_timeouts == 1  # logged once per episode
-
-
-def test_cartesian_mode_at_the_target_returns_gravity(rig_factory):
-    rig = rig_factory(mode='cartesian')
-    q = (0.7, -1.1)
-    rig.state(q, t_ns=0)
-    x = end_effector(q)
-    rig.target(lambda: rig.pose_pub.publish(pose(*x)))
-    np.testing.assert_allclose(rig.state(q, t_ns=10_000_000), gravity(q), atol=1e-12)
-
-
-def test_future_stamped_target_takes_effect_at_its_stamp(rig_factory):
-    rig = rig_factory(mode='wrench')
-    q = (0.3, 0.9)
-    rig.state(q, t_ns=1 * S)
-    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(4.0, 0.0, t_ns=2 * S)))
-    np.testing.assert_allclose(rig.state(q, t_ns=2 * S - 1), gravity(q), atol=1e-12)
-    np.testing.assert_allclose(rig.state(q, t_ns=2 * S), statics(q, (4.0, 0.0)) + gravity(q),
-                               atol=1e-12)
-
-
 def test_targets_sent_before_the_first_joint_state(rig_factory):
     rig = rig_factory(mode='wrench')
     rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 3.0, t_ns=800_000_000)))
@@ -278,73 +244,7 @@ def test_targets_sent_before_the_first_joint_state(rig_factory):
             if k.startswith('~/target_wrench') and r.startswith('stale stamp 0.2 s')]
 
 
-def test_out_of_order_target_older_than_the_one_in_force_is_superseded(rig_factory):
-    rig = rig_factory(mode='wrench')
-    q = (0.3, 0.9)
-    rig.state(q, t_ns=10 * S)
-    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(1.0, 0.0)))  # in force from 10.01 s
-    expected = statics(q, (1.0, 0.0)) + gravity(q)
-    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 10_000_000), expected, atol=1e-12)
-    # Stamped 9.8 s: not stale (0.21 s old), but older than the wrench in force.
-    rig.target(lambda: rig.wrench_pub.publish(rig.wrench(0.0, 9.0, t_ns=9_800_000_000)))
-    np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 20_000_000), expected, atol=1e-12)
-    assert rig.controller.superseded_targets == 1
-
-
-# --------------------------------------------------------------------------- joint moves
-
-def test_far_joint_target_moves_smoothly_without_a_torque_spike(rig_factory):
-    """Closed loop with a plant in the test (the core's RK4 step), 100 Hz control."""
-    from arm2r.dynamics import step
-
-    rig = rig_factory(max_joint_velocity=1.0)
-    q, qd = np.array([0.3, 0.9]), np.zeros(2)
-    goal = (2.8, -1.6)  # 2.5 rad away on both joints: a naive PD step would ask 250 N m
-    period_ns = 10_000_000
-    taus = [rig.state(q, qd, t_ns=0)]
-    rig.target(lambda: rig.joints_pub.publish(joint_state(goal[::-1], names=('joint2',
-                                                                             'joint1'))))
-    t_ns = 0
-    for _ in range(600):  # 6 s: the move takes 15/8 * 2.5 / 1 = 4.69 s
-        for _ in range(10):
-            q, qd = step(ARM, q, qd, taus[-1], 0.001)
-        t_ns += period_ns
-        taus.append(rig.state(q, qd, t_ns=t_ns))
-    taus = np.array(taus)
-    np.testing.assert_allclose(q, goal, atol=2e-3)
-    # Bound: weight (|g_i| <= (m1 r1 + m2 (l1 + r2)) |gvec| for joint 1, m2 r2 |gvec| for 2)
-    # plus inertia times the path's peak acceleration 10/sqrt(3) h/T^2 (M11 <= 2.0 kg m^2,
-    # row sums <= 2.6, 0.7), plus 1 N m for tracking error. Far below max_effort (50, 25).
-    h, duration = 2.5, 15.0 / 8.0 * 2.5
-    peak_acc = 10.0 / math.sqrt(3.0) * h / duration ** 2
-    bound = np.array([(0.5 + 0.8 * 1.4) * 9.81 + 2.6 * peak_acc + 1.0,
-                      0.8 * 0.4 * 9.81 + 0.7 * peak_acc + 1.0])
-    assert np.all(np.max(np.abs(taus), axis=0) <= bound), (np.max(np.abs(taus), axis=0), bound)
-    # Smooth: no jump between consecutive commands larger than the reference can explain.
-    assert np.max(np.abs(np.diff(taus, axis=0))) < 0.5
-
-
-def test_late_joint_target_gives_the_same_commands(rig_factory):
-    """A target stamped t = 1 s and received one cycle late plans from its stamp."""
-    goal = (1.0, 0.2)
-    runs = []
-    for late in (False, True):
-        rig = rig_factory()
-        q = (0.3, 0.9)
-        rig.state(q, t_ns=990_000_000)
-        if not late:
-            rig.target(lambda r=rig: r.joints_pub.publish(joint_state(goal, t_ns=1 * S)))
-        rig.state(q, t_ns=1 * S)
-        if late:
-            rig.target(lambda r=rig: r.joints_pub.publish(joint_state(goal, t_ns=1 * S)))
-        runs.append([rig.state(q, t_ns=1 * S + k * 10_000_000) for k in range(1, 30)])
-        rig.executor.remove_node(rig.controller)
-        rig.executor.remove_node(rig.peer)
-        rig.controller.destroy_node()
-        rig.peer.destroy_node()
-    np.testing.assert_array_equal(runs[0], runs[1])
-    assert not np.array_equal(runs[0][-1], gravity((0.3, 0.9)))  # the move is under way
-
+# --------------------------------------------------------------------------- joint targets
 
 def test_empty_joint_target_is_ignored(rig_factory):
     rig = rig_factory()
@@ -498,14 +398,6 @@ def test_valid_runtime_gain_change_applies_and_joint_names_are_read_only(rig_fac
     assert not rig.param(joint_names=['a', 'b']).successful
 
 
-def test_config_rejects_bad_combinations_by_name():
-    with pytest.raises(ValueError, match="'kd'"):
-        ControllerConfig.from_values({'kd': [1.0, -2.0]})
-    with pytest.raises(ValueError, match="'max_effort'"):
-        ControllerConfig.from_values({'max_effort': [10.0, 10.0], 'tau2_max': 5.0})
-    assert ControllerConfig.from_values({'mode': 'cartesian'}).mode == 'cartesian'
-
-
 # --------------------------------------------------------------------------- staleness, diag
 
 def test_stale_joint_states_warn_once_and_resume(rig_factory):
@@ -522,13 +414,20 @@ def test_stale_joint_states_warn_once_and_resume(rig_factory):
     assert not rig.controller.stale
 
 
-def test_time_going_back_drops_pending_targets_and_holds(rig_factory):
+def test_controller_counters_reach_the_diagnostics(rig_factory):
     rig = rig_factory(mode='wrench')
     rig.state((0.3, 0.9), t_ns=5 * S)
     rig.target(lambda: rig.wrench_pub.publish(rig.wrench(1.0, 0.0, t_ns=6 * S)))
     q = (0.2, 0.8)
-    np.testing.assert_allclose(rig.state(q, t_ns=1 * S), gravity(q), atol=1e-12)
-    assert rig.controller.pending_targets == 0 and rig.controller.time_jumps_back == 1
+    np.testing.assert_allclose(rig.state(q, t_ns=1 * S), gravity(q), atol=1e-12)  # time back
+    assert rig.controller.pending_targets == 0
+    rig.controller.diagnostics.publish()
+    assert spin_until(rig.executor, lambda: rig.diagnostics)
+    values = {kv.key: kv.value for kv in rig.diagnostics[-1].values}
+    assert values['time_jumps_back'] == '1' and values['pending_targets'] == '0'
+    assert values['active'] == 'hold' and values['time'] == '1.000000'
+    assert values['joint_states'] == values['commands'] == '2'
+    assert values['wrench_timeouts'] == values['superseded_targets'] == '0'
 
 
 # --------------------------------------------------------------------------- executable

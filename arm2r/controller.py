@@ -1,0 +1,504 @@
+"""The torque controller of the 2R arm without ROS: one torque per joint state, in one of 3 modes.
+
+:class:`TorqueController` takes stamps (integer ns, sim time) and plain floats and returns plain
+floats; :class:`arm2r.ros.torque_controller_node.TorqueControllerNode` only converts messages
+to these calls and publishes what they return. The behaviour is the contract of
+docs/NODES.md#torque_controller (time and stamps: docs/NODES.md#time-and-stamps). SI units,
+RELATIVE joint angles (rad), forces in ``base_link``.
+
+Modes (``mode``, switchable at runtime; the laws are :mod:`arm2r.control`):
+
+* ``joint``: tau = Kp (q_ref - q) + Kd (qd_ref - qd) + g(q) + M(q) qdd_ref along a
+  :class:`~arm2r.control.MinimumJerkPath` limited by ``max_joint_velocity`` (duration at least
+  ``min_move_duration``). A new target re-plans from the REFERENCE state (position, velocity,
+  acceleration of the current path) at the target's effective time: the reference stays
+  continuous up to the acceleration, so a far target never makes a torque spike.
+* ``wrench``: tau = J(q)^T F (+ g(q) if ``gravity_compensation``).
+* ``cartesian``: F = K (x_d - x) - D xdot, tau = J(q)^T F (+ g(q) if ``gravity_compensation``).
+
+Every torque is clamped to ``max_effort``; a non-finite result is never returned (None, counted
+in ``internal_errors``).
+
+Time: *now* is the stamp of the latest joint state (never a clock of its own), so a lockstep
+loop or a bag replay is deterministic; internally times are seconds since the first joint state
+(float precision with wall-clock stamps). Targets are scheduled by
+:class:`arm2r.schedule.TargetSchedule`: stamp 0 = effective at the next joint state, a future
+stamp waits (bounded queue of :data:`MAX_PENDING`), stale and far-future stamps are rejected
+with the reason. A target's *effective time* is its stamp (the joint state's for stamp 0); a
+joint target's path starts there, so a target that arrives one cycle late gives the commands
+of one on time from the next cycle on. A target that becomes effective with a stamp older than
+the target (or hold) in force arrived out of order: on time it would already have been
+replaced, so it is ignored (``superseded_targets``).
+
+Joint and pose targets are goals (in force until replaced); wrenches are a stream: when the
+wrench in force is older than ``target_timeout`` the controller holds the current pose (logged
+once) until a new wrench takes effect.
+
+Holding the pose: with no target yet, after a mode switch, after a wrench timeout and after time
+went back, the arm holds the position measured at that joint state, q_hold:
+tau = Kp (q_hold - q) - Kd qd + g(q) (the joint law at rest). On a mode switch the targets of
+the new mode that took effect before it are forgotten; a target for an inactive mode is checked
+and scheduled as usual and discarded when it becomes effective. Time going backwards (a
+restarted simulator) drops the pending targets, restarts the time base and holds.
+
+Example (default arm: l1 = 1, l2 = 0.8 m, uniform rods of 1 and 0.8 kg, gravity -9.81 m/s^2 y):
+    >>> c = TorqueController(ControllerConfig.from_values({'mode': 'wrench'}))
+    >>> def show(tau): return tuple(round(v, 6) for v in tau)
+    >>> show(c.on_joint_state(1_000_000_000, (0.0, 0.0), (0.0, 0.0)))   # hold: g(q)
+    (15.8922, 3.1392)
+    >>> c.offer_wrench(0, (0.0, 2.0)) is None                             # accepted
+    True
+    >>> show(c.on_joint_state(1_010_000_000, (0.0, 0.0), (0.0, 0.0)))   # + J^T F = (3.6, 1.6)
+    (19.4922, 4.7392)
+    >>> c.offer_wrench(100_000_000, (1.0, 0.0))
+    'stale stamp 0.1 s: 0.91 s older than now (1.01 s), more than target_timeout 0.5 s'
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from arm2r.control import (
+    MinimumJerkPath,
+    clamp_float,
+    impedance_torque,
+    pd_gravity_torque_floats,
+    wrench_torque,
+)
+from arm2r.model import ArmParams
+from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
+from arm2r.schedule import TargetSchedule
+from arm2r.stamps import format_seconds, seconds_to_ns
+
+__all__ = ['ALL_PARAMETERS', 'MAX_PENDING', 'MODES', 'PARAMETERS', 'ControllerConfig', 'Log',
+           'RecordingLog', 'TorqueController']
+
+MODES = ('wrench', 'joint', 'cartesian')
+#: Bound of each mode's pending target queue (docs/NODES.md#time-and-stamps).
+MAX_PENDING = 1000
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('mode', 'joint', 'control mode (switchable at runtime)', choices=MODES),
+    ParamSpec('gravity_compensation', True, 'add g(q) to the wrench and cartesian laws'),
+    ParamSpec('kp', [100.0, 50.0], 'joint PD stiffness per joint (joint mode and pose hold)',
+              'N m/rad', 0.0, 1e5, length=2),
+    ParamSpec('kd', [25.0, 6.0], 'joint PD damping per joint (joint mode and pose hold)',
+              'N m s/rad', 0.0, 1e4, length=2),
+    ParamSpec('max_joint_velocity', 1.0, 'peak joint speed of a joint-mode move', 'rad/s',
+              1e-3, 100.0),
+    ParamSpec('min_move_duration', 0.2, 'shortest joint-mode move', 's', 1e-3, 3600.0),
+    ParamSpec('cartesian_stiffness', [200.0, 200.0], 'impedance stiffness [Kx, Ky]', 'N/m',
+              0.0, 1e6, length=2),
+    ParamSpec('cartesian_damping', [20.0, 20.0], 'impedance damping [Dx, Dy]', 'N s/m',
+              0.0, 1e5, length=2),
+    ParamSpec('max_effort', [50.0, 25.0],
+              'clamp of every command per joint (at most the arm model tau1_max, tau2_max)',
+              'N m', 0.0, 1e6, length=2),
+    ParamSpec('target_timeout', 0.5,
+              'stale target stamp age; also the wrench stream timeout (sim time)', 's',
+              1e-3, 3600.0),
+    ParamSpec('max_target_lead', 3600.0, 'reject target stamps further ahead of now', 's',
+              0.0, 1e9),
+    ParamSpec('state_timeout', 0.5, 'warn when no joint state arrives for this long (wall)',
+              's', 0.01, 3600.0),
+    ParamSpec('joint_names', ['joint1', 'joint2'], 'names of the joints in joint_states',
+              length=2, read_only=True),
+)
+
+#: The arm model's parameters and the controller's: everything the node declares.
+ALL_PARAMETERS: tuple[ParamSpec, ...] = ARM_PARAMETERS + PARAMETERS
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The validated configuration of the torque controller (all parameters, SI units).
+
+    Example:
+        >>> ControllerConfig.from_values({'mode': 'wrench'}).kp
+        (100.0, 50.0)
+        >>> ControllerConfig.from_values({'max_effort': [60.0, 25.0]})
+        Traceback (most recent call last):
+        ...
+        ValueError: parameter 'max_effort' = [60.0, 25.0]: joint 1 limit 60.0 N m is above the \
+arm's effort limit tau1_max = 50.0 N m
+
+    """
+
+    arm: ArmParams
+    mode: str
+    gravity_compensation: bool
+    kp: tuple[float, float]
+    kd: tuple[float, float]
+    max_joint_velocity: float
+    min_move_duration: float
+    cartesian_stiffness: tuple[float, float]
+    cartesian_damping: tuple[float, float]
+    max_effort: tuple[float, float]
+    target_timeout: float
+    max_target_lead: float
+    state_timeout: float
+    joint_names: tuple[str, str]
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> ControllerConfig:
+        """Validate parameter values (missing ones take defaults); raise ValueError naming one."""
+        arm = arm_params_from_values(values)
+        v = check_values(PARAMETERS, values)
+        max_effort = tuple(v['max_effort'])
+        arm_limits = (arm.tau1_max, arm.tau2_max)
+        for i, (limit, arm_limit) in enumerate(zip(max_effort, arm_limits, strict=True)):
+            if limit > arm_limit:
+                raise ValueError(
+                    f"parameter 'max_effort' = {list(max_effort)!r}: joint {i + 1} limit "
+                    f"{limit!r} N m is above the arm's effort limit tau{i + 1}_max = "
+                    f'{arm_limit!r} N m')
+        return cls(
+            arm=arm, mode=v['mode'], gravity_compensation=v['gravity_compensation'],
+            kp=tuple(v['kp']), kd=tuple(v['kd']), max_joint_velocity=v['max_joint_velocity'],
+            min_move_duration=v['min_move_duration'],
+            cartesian_stiffness=tuple(v['cartesian_stiffness']),
+            cartesian_damping=tuple(v['cartesian_damping']), max_effort=max_effort,
+            target_timeout=v['target_timeout'], max_target_lead=v['max_target_lead'],
+            state_timeout=v['state_timeout'], joint_names=tuple(v['joint_names']))
+
+
+class Log(Protocol):
+    """Where the controller says what it did: an rclpy logger fits (``throttle_duration_sec``
+    is passed for the messages that can repeat every cycle)."""
+
+    def debug(self, message: str, **kwargs: Any) -> Any: ...
+    def info(self, message: str, **kwargs: Any) -> Any: ...
+    def warning(self, message: str, **kwargs: Any) -> Any: ...
+    def error(self, message: str, **kwargs: Any) -> Any: ...
+
+
+class RecordingLog:
+    """A :class:`Log` that keeps the last ``maxlen`` (level, message) pairs in ``records``."""
+
+    def __init__(self, maxlen: int = 1000) -> None:
+        self.records: collections.deque[tuple[str, str]] = collections.deque(maxlen=maxlen)
+
+    def debug(self, message: str, **kwargs: Any) -> None:
+        self.records.append(('debug', message))
+
+    def info(self, message: str, **kwargs: Any) -> None:
+        self.records.append(('info', message))
+
+    def warning(self, message: str, **kwargs: Any) -> None:
+        self.records.append(('warning', message))
+
+    def error(self, message: str, **kwargs: Any) -> None:
+        self.records.append(('error', message))
+
+
+class TorqueController:
+    """Modes, targets and their stamp schedule, the hold, the wrench timeout (module docstring).
+
+    Args:
+        config: the validated configuration (:class:`ControllerConfig`).
+        log: where events are told (default: a :class:`RecordingLog`, ``self.log``).
+        reject: called as ``reject(mode, reason)`` for a target that was accepted before the
+            first joint state (or before time went back) and turns out stale or too far ahead
+            at the next one; by default these are appended to ``self.rejections``.
+
+    Inputs are plain finite floats (the caller parsed its messages once); every ``offer_*``
+    and :meth:`set_mode` returns None when accepted, else the reason (nothing is kept).
+    """
+
+    def __init__(self, config: ControllerConfig, log: Log | None = None,
+                 reject: Callable[[str, str], None] | None = None) -> None:
+        self.log: Log = RecordingLog() if log is None else log
+        #: (mode, reason) of late rejections when no ``reject`` callback was given.
+        self.rejections: collections.deque[tuple[str, str]] = collections.deque(maxlen=1000)
+        self._reject = reject if reject is not None else self._record_rejection
+        self._schedules: dict[str, TargetSchedule] = {
+            mode: TargetSchedule(seconds_to_ns(config.target_timeout),
+                                 seconds_to_ns(config.max_target_lead), MAX_PENDING)
+            for mode in MODES}
+        self._config = config
+        self._load(config)
+        # Time base and control state.
+        self._now_ns: int | None = None       # stamp of the last joint state
+        self._epoch_ns = 0                    # stamp of the first one (times are relative to it)
+        self._mode = config.mode
+        self._switch_pending = True           # (re)establish the hold at the next joint state
+        self._hold_q = (0.0, 0.0)
+        self._path: MinimumJerkPath | None = None
+        self._wrench: tuple[float, float] | None = None
+        self._wrench_ns = 0                   # effective time of the wrench in force
+        self._in_force_ns = 0                 # effective time of the target (or hold) in force
+        self._pose: tuple[float, float] | None = None
+        self._active = 'hold'
+        self.states_processed = 0
+        self.internal_errors = 0
+        self.time_jumps_back = 0
+        self.wrench_timeouts = 0
+        self.superseded_targets = 0
+
+    def _record_rejection(self, mode: str, reason: str) -> None:
+        self.rejections.append((mode, reason))
+
+    # ----------------------------------------------------------------- configuration
+
+    def _load(self, cfg: ControllerConfig) -> None:
+        """Copy what the per-state path needs into plain float attributes."""
+        self._arm = cfg.arm
+        self._kp = (float(cfg.kp[0]), float(cfg.kp[1]))
+        self._kd = (float(cfg.kd[0]), float(cfg.kd[1]))
+        self._max_effort = (float(cfg.max_effort[0]), float(cfg.max_effort[1]))
+        self._stiffness = cfg.cartesian_stiffness
+        self._damping = cfg.cartesian_damping
+        self._gravity_compensation = cfg.gravity_compensation
+        self._target_timeout_ns = seconds_to_ns(cfg.target_timeout)
+        self._q_limits = ((cfg.arm.q1_min, cfg.arm.q1_max), (cfg.arm.q2_min, cfg.arm.q2_max))
+        for schedule in self._schedules.values():
+            schedule.target_timeout_ns = self._target_timeout_ns
+            schedule.max_lead_ns = seconds_to_ns(cfg.max_target_lead)
+
+    def configure(self, config: ControllerConfig) -> str | None:
+        """Apply a new validated configuration from the next joint state; the reason if refused.
+
+        Gains, limits, the arm model and timeouts apply from the next joint state;
+        ``max_joint_velocity`` and ``min_move_duration`` from the next planned move; a new
+        ``mode`` is :meth:`set_mode`. ``joint_names`` cannot change (refused).
+        """
+        if config.joint_names != self._config.joint_names:
+            return (f'joint_names is read-only ({list(self._config.joint_names)!r}, not '
+                    f'{list(config.joint_names)!r})')
+        self._config = config
+        self._load(config)
+        if config.mode != self._mode:
+            self.set_mode(config.mode)
+        return None
+
+    def set_mode(self, mode: str) -> str | None:
+        """Switch the control mode: hold the pose of the next joint state until a target of
+        the new mode takes effect after it. The reason if ``mode`` is not one of MODES."""
+        if mode not in MODES:
+            return f'mode {mode!r} is not one of {list(MODES)!r}'
+        if mode != self._mode:
+            self.log.info(f'mode {self._mode} -> {mode}: holding the current pose until a '
+                          f'{mode} target takes effect')
+            self._mode = mode
+            self._switch_pending = True
+        if self._config.mode != mode:
+            self._config = dataclasses.replace(self._config, mode=mode)
+        return None
+
+    # ----------------------------------------------------------------- targets
+
+    def offer_joint_target(self, stamp_ns: int, q: tuple[float, float]) -> str | None:
+        """A joint-mode goal: absolute joint positions ``q`` (rad, relative angles, not
+        wrapped) inside the arm's joint limits, effective at ``stamp_ns`` (0 = next state)."""
+        if not (math.isfinite(q[0]) and math.isfinite(q[1])):
+            return f'non-finite position {list(q)!r}'
+        names = self._config.joint_names
+        for k, (value, (lo, hi)) in enumerate(zip(q, self._q_limits, strict=True)):
+            if not lo <= value <= hi:
+                return (f'{names[k]} target {value!r} rad is outside the joint limits '
+                        f'[{lo!r}, {hi!r}] rad')
+        return self._offer('joint', stamp_ns, (q[0], q[1]))
+
+    def offer_pose_target(self, stamp_ns: int, position: tuple[float, float]) -> str | None:
+        """A cartesian-mode goal: end-effector ``position`` (x, y) in m in ``base_link``
+        (outside the workspace is accepted: the spring pulls towards it)."""
+        x, y = position
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return f'non-finite position ({x!r}, {y!r})'
+        return self._offer('cartesian', stamp_ns, (x, y))
+
+    def offer_wrench(self, stamp_ns: int, force: tuple[float, float]) -> str | None:
+        """A wrench-mode force (Fx, Fy) in N in ``base_link`` (a stream: see target_timeout)."""
+        fx, fy = force
+        if not (math.isfinite(fx) and math.isfinite(fy)):
+            return f'non-finite force ({fx!r}, {fy!r})'
+        return self._offer('wrench', stamp_ns, (fx, fy))
+
+    def _offer(self, mode: str, stamp_ns: int, values: tuple[float, float]) -> str | None:
+        return self._schedules[mode].offer(stamp_ns, (stamp_ns, values), self._now_ns)
+
+    # ----------------------------------------------------------------- joint states
+
+    def on_joint_state(self, now_ns: int, q: tuple[float, float], qd: tuple[float, float]
+                       ) -> tuple[float, float] | None:
+        """The command (tau1, tau2) in N m answering the joint state stamped ``now_ns`` (ns).
+
+        ``q`` (rad, relative angles) and ``qd`` (rad/s) are finite floats. The torque is
+        computed at ``now_ns`` and clamped to ``max_effort``; None if it is not finite (counted
+        in ``internal_errors``, logged; nothing to publish).
+        """
+        now_before = self._now_ns
+        restarted = now_before is None
+        if restarted:
+            self._epoch_ns = now_ns
+        elif now_ns < now_before:
+            self._time_went_back(now_before, now_ns)
+            restarted = True
+        self._now_ns = now_ns
+        self.states_processed += 1
+        t = (now_ns - self._epoch_ns) * 1e-9
+        if self._switch_pending:
+            # The hold at start-up (or after a clock restart) is no target: targets stamped
+            # before it still take effect. A hold after a mode switch supersedes older ones.
+            self._start_hold(q, t, -1 if restarted else now_ns)
+        self._take_due_targets(now_ns)
+        tau1, tau2 = self._control_law(q, qd, now_ns, t)
+        max1, max2 = self._max_effort
+        tau1 = clamp_float(tau1, max1)
+        tau2 = clamp_float(tau2, max2)
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            self.internal_errors += 1
+            self.log.error(
+                f'non-finite command {[tau1, tau2]!r} for q = {list(q)!r}, qd = {list(qd)!r} '
+                f'in {self._mode} mode: nothing published', throttle_duration_sec=1.0)
+            return None
+        return tau1, tau2
+
+    def _time_went_back(self, before_ns: int, now_ns: int) -> None:
+        dropped = sum(len(s.clear()) for s in self._schedules.values())
+        for schedule in self._schedules.values():
+            schedule.restart_time()
+        self.time_jumps_back += 1
+        self.log.warning(
+            f'joint state time went back from {format_seconds(before_ns)} to '
+            f'{format_seconds(now_ns)} (simulator restarted?): dropped {dropped} pending '
+            'targets, holding the current pose')
+        self._epoch_ns = now_ns
+        self._switch_pending = True
+
+    def _start_hold(self, q: tuple[float, float], t: float, in_force_ns: int) -> None:
+        """Hold the measured pose ``q`` from time ``t`` (s); forget the targets in force.
+
+        Targets effective before ``in_force_ns`` are superseded by the hold.
+        """
+        self._switch_pending = False
+        self._in_force_ns = in_force_ns
+        self._hold_q = q
+        self._path = MinimumJerkPath.hold(q, t0=t)
+        self._wrench = None
+        self._pose = None
+        self._active = 'hold'
+
+    def _take_due_targets(self, now_ns: int) -> None:
+        for mode, schedule in self._schedules.items():
+            if not len(schedule):
+                continue
+            ready = schedule.due(now_ns)
+            for _stamp, _payload, reason in schedule.take_expired():
+                self._reject(mode, reason)
+            if not ready:
+                continue
+            if mode != self._mode:
+                self.log.debug(
+                    f'{len(ready)} {mode} target(s) took effect in {self._mode} mode: ignored')
+                continue
+            for stamp_ns, values in ready:
+                effective_ns = stamp_ns if stamp_ns else now_ns
+                if effective_ns < self._in_force_ns:
+                    # Arrived late with a stamp older than the target (or hold) in force: on
+                    # time it would have been replaced by it already.
+                    self.superseded_targets += 1
+                    self.log.info(
+                        f'{mode} target stamped {format_seconds(stamp_ns)} is older than the '
+                        f'one in force (since {format_seconds(self._in_force_ns)}): '
+                        'superseded, ignored', throttle_duration_sec=1.0)
+                    continue
+                self._in_force_ns = effective_ns
+                if mode == 'joint':
+                    self._plan(values, (effective_ns - self._epoch_ns) * 1e-9)
+                elif mode == 'wrench':
+                    self._wrench = values
+                    self._wrench_ns = effective_ns
+                    self._active = f'wrench {list(values)!r} N'
+                else:
+                    self._pose = values
+                    self._active = f'pose {list(values)!r} m'
+
+    def _plan(self, q_target: tuple[float, float], t_effective: float) -> None:
+        path = self._path
+        assert path is not None  # set by _start_hold at the first joint state
+        t0 = max(t_effective, path.t0)
+        q0, v0, a0 = path.sample(t0)
+        cfg = self._config
+        try:
+            self._path = MinimumJerkPath(q0, q_target, cfg.max_joint_velocity,
+                                         cfg.min_move_duration, t0=t0, v0=v0, a0=a0)
+        except ValueError as err:  # only with a non-finite reference: a bug
+            self.internal_errors += 1
+            self.log.error(f'could not plan a move to {list(q_target)!r}: {err}')
+            return
+        self._active = (f'joint target {list(q_target)!r} rad (move of '
+                        f'{self._path.duration:.3f} s)')
+
+    def _control_law(self, q: tuple[float, float], qd: tuple[float, float], now_ns: int,
+                     t: float) -> tuple[float, float]:
+        """The torque of the mode in force, not yet clamped (plain floats)."""
+        p = self._arm
+        mode = self._mode
+        kp1, kp2 = self._kp
+        kd1, kd2 = self._kd
+        if mode == 'joint':
+            path = self._path
+            assert path is not None
+            (r1, r2), (rd1, rd2), qdd_ref = path.sample_floats(t)
+            # After the end of the move qdd_ref is exactly zero: no M(q) qdd_ref to add.
+            ff = (qdd_ref[0], qdd_ref[1]) if t < path.t_end else None
+            return pd_gravity_torque_floats(p, q[0], q[1], qd[0], qd[1], r1, r2, rd1, rd2,
+                                            kp1, kp2, kd1, kd2, ff)
+        if mode == 'wrench' and self._wrench is not None:
+            if now_ns - self._wrench_ns <= self._target_timeout_ns:
+                return wrench_torque(p, q, self._wrench, self._gravity_compensation).tolist()
+            self.wrench_timeouts += 1
+            self.log.warning(
+                f'no wrench for {format_seconds(now_ns - self._wrench_ns)} (target_timeout '
+                f'{format_seconds(self._target_timeout_ns)}): holding the current pose until '
+                'the next one')
+            self._start_hold(q, t, now_ns)
+        elif mode == 'cartesian' and self._pose is not None:
+            return impedance_torque(p, q, qd, self._pose, self._stiffness, self._damping,
+                                    self._gravity_compensation).tolist()
+        h1, h2 = self._hold_q
+        return pd_gravity_torque_floats(p, q[0], q[1], qd[0], qd[1], h1, h2, 0.0, 0.0, kp1, kp2,
+                                        kd1, kd2, None)
+
+    # ----------------------------------------------------------------- inspection
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._config
+
+    @property
+    def mode(self) -> str:
+        """The mode in force (joint / wrench / cartesian)."""
+        return self._mode
+
+    @property
+    def now_ns(self) -> int | None:
+        """Stamp of the latest joint state (ns), None before the first."""
+        return self._now_ns
+
+    @property
+    def active(self) -> str:
+        """What is in force, for people: ``hold``, ``joint target [...] rad (move of <d> s)``,
+        ``wrench [...] N`` or ``pose [...] m``."""
+        return self._active
+
+    @property
+    def hold_position(self) -> tuple[float, float]:
+        """The position (rad) the arm holds when no target of the mode is in force."""
+        return self._hold_q
+
+    @property
+    def pending_targets(self) -> int:
+        """Targets accepted and not yet effective (all modes)."""
+        return sum(len(s) for s in self._schedules.values())
+
+    @property
+    def reference_path(self) -> MinimumJerkPath | None:
+        """The joint-mode reference path in force (None before the first joint state)."""
+        return self._path

@@ -1,0 +1,393 @@
+"""TorqueController (arm2r.controller) without DDS or rclpy: modes, targets, stamps, the hold.
+
+Expected torques are written out by hand here (the notes' absolute-angle statics and the
+gravity torque dV/dq), not computed with arm2r.control or arm2r.dynamics.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from helpers import assert_close, fk_by_hand
+
+from arm2r.controller import (
+    MAX_PENDING,
+    ControllerConfig,
+    RecordingLog,
+    TorqueController,
+)
+from arm2r.model import ArmParams
+
+S = 1_000_000_000
+MS = 1_000_000
+ARM = ArmParams()  # the default arm model: l1 = 1, l2 = 0.8, m1 = 1, m2 = 0.8, uniform rods
+KP, KD = (100.0, 50.0), (25.0, 6.0)  # the default gains
+REST = (0.0, 0.0)
+
+
+# --------------------------------------------------------------------------- hand formulas
+
+def statics(q, force, p: ArmParams = ARM) -> np.ndarray:
+    """J(q)^T F from the notes: T1 = -l1 Fx sin th1 + l1 Fy cos th1 (absolute angles)."""
+    th1, th2 = q[0], q[0] + q[1]
+    fx, fy = force
+    t1 = -p.l1 * fx * math.sin(th1) + p.l1 * fy * math.cos(th1)
+    t2 = -p.l2 * fx * math.sin(th2) + p.l2 * fy * math.cos(th2)
+    return np.array([t1 + t2, t2])
+
+
+def gravity(q, p: ArmParams = ARM) -> np.ndarray:
+    """g = dV/dq of V = -m1 gvec . p_c1 - m2 gvec . p_c2."""
+    gx, gy = p.gravity
+    th1, th2 = q[0], q[0] + q[1]
+    a = -gx * math.sin(th1) + gy * math.cos(th1)
+    b = -gx * math.sin(th2) + gy * math.cos(th2)
+    return np.array([-p.m1 * p.r1 * a - p.m2 * (p.l1 * a + p.r2 * b), -p.m2 * p.r2 * b])
+
+
+def hold_torque(q, qd, q_hold, kp=KP, kd=KD) -> np.ndarray:
+    """The pose hold: Kp (q_hold - q) - Kd qd + g(q)."""
+    return np.array([kp[i] * (q_hold[i] - q[i]) - kd[i] * qd[i] for i in (0, 1)]) + gravity(q)
+
+
+def controller(**values) -> TorqueController:
+    return TorqueController(ControllerConfig.from_values(values))
+
+
+def levels(c: TorqueController, level: str) -> list[str]:
+    assert isinstance(c.log, RecordingLog)
+    return [text for lv, text in c.log.records if lv == level]
+
+
+# --------------------------------------------------------------------------- the hold
+
+def test_holds_the_first_position_exactly():
+    c = controller()
+    first = (0.3, 0.9)
+    assert_close(c.on_joint_state(5 * S, first, (0.2, -0.1)), hold_torque(first, (0.2, -0.1),
+                                                                           first), atol=1e-12)
+    assert c.hold_position == first and c.active == 'hold'
+    for k, (q, qd) in enumerate([((0.35, 0.8), (0.1, -0.3)), ((0.2, 1.0), (-0.4, 0.5))]):
+        tau = c.on_joint_state(5 * S + (k + 1) * 10 * MS, q, qd)
+        assert type(tau) is tuple and len(tau) == 2
+        assert_close(tau, hold_torque(q, qd, first), atol=1e-12)
+
+
+def test_mode_switch_holds_the_pose_measured_at_the_switch():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.set_mode('wrench') is None and c.mode == 'wrench' and c.config.mode == 'wrench'
+    q1 = (0.31, 0.88)
+    assert_close(c.on_joint_state(10 * MS, q1, REST), gravity(q1), atol=1e-12)
+    q2, qd2 = (0.33, 0.86), (0.2, 0.1)
+    assert_close(c.on_joint_state(20 * MS, q2, qd2), hold_torque(q2, qd2, q1), atol=1e-12)
+    # A switch by configuration does the same.
+    assert c.configure(ControllerConfig.from_values({'mode': 'cartesian'})) is None
+    assert c.mode == 'cartesian'
+    assert_close(c.on_joint_state(30 * MS, q2, qd2), gravity(q2) - np.multiply(KD, qd2),
+                 atol=1e-12)
+    q3 = (0.4, 0.8)
+    assert_close(c.on_joint_state(40 * MS, q3, REST), hold_torque(q3, REST, q2), atol=1e-12)
+    assert any('mode wrench -> cartesian' in t for t in levels(c, 'info'))
+
+
+def test_unknown_mode_and_joint_names_change_are_refused():
+    c = controller()
+    assert 'not one of' in c.set_mode('position')
+    assert c.mode == 'joint'
+    reason = c.configure(ControllerConfig.from_values({'joint_names': ['a', 'b']}))
+    assert 'read-only' in reason and c.config.joint_names == ('joint1', 'joint2')
+
+
+def test_gain_change_applies_from_the_next_joint_state():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.configure(ControllerConfig.from_values({'kp': [10.0, 5.0], 'kd': [1.0, 2.0]})) \
+        is None
+    q, qd = (0.4, 0.9), (0.5, -0.5)
+    assert_close(c.on_joint_state(10 * MS, q, qd),
+                 hold_torque(q, qd, (0.3, 0.9), (10.0, 5.0), (1.0, 2.0)), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- joint targets
+
+def test_joint_target_path_starts_at_its_effective_time():
+    c = controller(max_joint_velocity=1.0)
+    q = (0.3, 0.9)
+    c.on_joint_state(2 * S, q, REST)
+    assert c.offer_joint_target(3 * S, (1.3, 0.4)) is None  # 1 s after the first state
+    assert c.pending_targets == 1
+    c.on_joint_state(3 * S - 1, q, REST)
+    assert c.reference_path.qf.tolist() == list(q)  # not yet
+    # At its first instant the move is at rest at q: zero error, the torque is g(q).
+    assert_close(c.on_joint_state(3 * S, q, REST), gravity(q), atol=1e-12)
+    path = c.reference_path
+    assert path.qf.tolist() == [1.3, 0.4] and c.pending_targets == 0
+    assert path.t0 == 1.0  # its stamp, in seconds since the first joint state
+    assert path.duration == 15.0 / 8.0 * 1.0  # rest-to-rest: 15/8 max |h| / v_max
+    assert c.active.startswith('joint target [1.3, 0.4] rad')
+    # Stamp 0: effective at the next joint state, whose stamp starts the path.
+    assert c.offer_joint_target(0, (0.0, 0.0)) is None
+    c.on_joint_state(3 * S + 20 * MS, q, REST)
+    assert c.reference_path.t0 == pytest.approx(1.02, abs=1e-12)
+    assert c.reference_path.qf.tolist() == [0.0, 0.0]
+
+
+def test_late_joint_target_gives_the_same_commands_as_one_on_time():
+    goal, q = (1.0, 0.2), (0.3, 0.9)
+    runs = []
+    for late in (False, True):
+        c = controller()
+        c.on_joint_state(990 * MS, q, REST)
+        if not late:
+            c.offer_joint_target(1 * S, goal)
+        c.on_joint_state(1 * S, q, REST)
+        if late:
+            c.offer_joint_target(1 * S, goal)
+        runs.append([c.on_joint_state(1 * S + k * 10 * MS, q, REST) for k in range(1, 30)])
+    assert runs[0] == runs[1]
+    assert not np.allclose(runs[0][-1], gravity(q), atol=1e-3)  # the move is under way
+
+
+def test_far_joint_target_moves_smoothly_without_a_torque_spike():
+    """Closed loop with a plant in the test (the core's RK4 step), 100 Hz control."""
+    from arm2r.dynamics import step
+
+    c = controller(max_joint_velocity=1.0)
+    q, qd = np.array([0.3, 0.9]), np.zeros(2)
+    goal = (2.8, -1.6)  # 2.5 rad away on both joints: a naive PD step would ask 250 N m
+    taus = [c.on_joint_state(0, tuple(q), tuple(qd))]
+    assert c.offer_joint_target(0, goal) is None
+    t_ns = 0
+    for _ in range(600):  # 6 s: the move takes 15/8 * 2.5 / 1 = 4.69 s
+        for _ in range(10):
+            q, qd = step(ARM, q, qd, taus[-1], 0.001)
+        t_ns += 10 * MS
+        taus.append(c.on_joint_state(t_ns, (float(q[0]), float(q[1])),
+                                     (float(qd[0]), float(qd[1]))))
+    taus = np.array(taus)
+    assert_close(q, goal, atol=2e-3)
+    # Bound: weight (|g_i| <= (m1 r1 + m2 (l1 + r2)) |gvec| for joint 1, m2 r2 |gvec| for 2)
+    # plus inertia times the path's peak acceleration 10/sqrt(3) h/T^2 (M11 <= 2.0 kg m^2,
+    # row sums <= 2.6, 0.7), plus 1 N m for tracking error. Far below max_effort (50, 25).
+    h, duration = 2.5, 15.0 / 8.0 * 2.5
+    peak_acc = 10.0 / math.sqrt(3.0) * h / duration ** 2
+    bound = np.array([(0.5 + 0.8 * 1.4) * 9.81 + 2.6 * peak_acc + 1.0,
+                      0.8 * 0.4 * 9.81 + 0.7 * peak_acc + 1.0])
+    assert np.all(np.max(np.abs(taus), axis=0) <= bound), (np.max(np.abs(taus), axis=0), bound)
+    assert np.max(np.abs(np.diff(taus, axis=0))) < 0.5
+
+
+def test_joint_target_outside_the_limits_or_not_finite_is_rejected():
+    c = controller(q2_max=2.0)
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    assert c.offer_joint_target(0, (0.1, 2.5)) == (
+        'joint2 target 2.5 rad is outside the joint limits [-3.141592653589793, 2.0] rad')
+    assert c.offer_joint_target(0, (math.nan, 0.0)) == 'non-finite position [nan, 0.0]'
+    assert c.pending_targets == 0
+
+
+# --------------------------------------------------------------------------- the schedule
+
+def test_out_of_order_target_older_than_the_one_in_force_is_superseded():
+    c = controller(mode='wrench')
+    q = (0.3, 0.9)
+    c.on_joint_state(10 * S, q, REST)
+    c.offer_wrench(0, (1.0, 0.0))  # in force from 10.01 s
+    expected = statics(q, (1.0, 0.0)) + gravity(q)
+    assert_close(c.on_joint_state(10 * S + 10 * MS, q, REST), expected, atol=1e-12)
+    # Stamped 9.8 s: not stale (0.21 s old), but older than the wrench in force.
+    assert c.offer_wrench(9_800 * MS, (0.0, 9.0)) is None
+    assert_close(c.on_joint_state(10 * S + 20 * MS, q, REST), expected, atol=1e-12)
+    assert c.superseded_targets == 1 and c.pending_targets == 0
+    # After a mode switch the hold is in force from the switch: older targets are superseded.
+    c.set_mode('cartesian')
+    c.on_joint_state(10 * S + 30 * MS, q, REST)
+    assert c.offer_pose_target(10 * S + 25 * MS, (1.0, 1.0)) is None
+    assert_close(c.on_joint_state(10 * S + 40 * MS, q, REST), gravity(q), atol=1e-12)
+    assert c.superseded_targets == 2
+
+
+def test_target_for_an_inactive_mode_is_discarded_when_it_takes_effect():
+    c = controller()  # joint mode
+    q = (0.3, 0.9)
+    c.on_joint_state(0, q, REST)
+    assert c.offer_wrench(0, (5.0, 5.0)) is None and c.pending_targets == 1
+    assert_close(c.on_joint_state(10 * MS, q, REST), gravity(q), atol=1e-12)
+    assert c.pending_targets == 0
+    assert any('took effect in joint mode: ignored' in t for t in levels(c, 'debug'))
+    # It is gone: switching to wrench mode later holds, it does not apply the old wrench.
+    c.set_mode('wrench')
+    c.on_joint_state(20 * MS, q, REST)
+    assert_close(c.on_joint_state(30 * MS, q, REST), gravity(q), atol=1e-12)
+
+
+def test_stamp_zero_is_the_next_joint_state_and_a_future_stamp_waits_for_it():
+    c = controller(mode='wrench', target_timeout=2.0)
+    q = (0.3, 0.9)
+    c.on_joint_state(S, q, REST)
+    assert c.offer_wrench(2 * S, (4.0, 0.0)) is None
+    assert c.offer_wrench(0, (0.0, 1.0)) is None
+    assert_close(c.on_joint_state(S + 10 * MS, q, REST), statics(q, (0.0, 1.0)) + gravity(q),
+                 atol=1e-12)
+    assert_close(c.on_joint_state(2 * S - 1, q, REST), statics(q, (0.0, 1.0)) + gravity(q),
+                 atol=1e-12)
+    assert_close(c.on_joint_state(2 * S, q, REST), statics(q, (4.0, 0.0)) + gravity(q),
+                 atol=1e-12)
+
+
+def test_stale_and_far_future_stamps_are_rejected_with_the_reason():
+    c = controller(mode='wrench', target_timeout=0.5, max_target_lead=10.0)
+    c.on_joint_state(20 * S, (0.3, 0.9), REST)
+    assert c.offer_wrench(19 * S, (1.0, 0.0)) == (
+        'stale stamp 19 s: 1 s older than now (20 s), more than target_timeout 0.5 s')
+    assert c.offer_pose_target(31 * S, (1.0, 0.0)) == (
+        'future stamp 31 s: 11 s ahead of now (20 s), more than max_target_lead 10 s')
+    assert c.offer_joint_target(19_500 * MS, (0.0, 0.0)) is None  # exactly target_timeout old
+    assert c.offer_wrench(-1, (1.0, 0.0)) == 'negative stamp -1 ns'
+    assert c.pending_targets == 1
+
+
+def test_targets_before_the_first_joint_state_are_checked_at_it():
+    rejected = []
+    c = TorqueController(ControllerConfig.from_values({'mode': 'wrench'}),
+                         reject=lambda mode, reason: rejected.append((mode, reason)))
+    assert c.offer_wrench(800 * MS, (0.0, 3.0)) is None
+    assert c.offer_wrench(200 * MS, (5.0, 0.0)) is None  # no *now* yet: accepted for now
+    q = (0.3, 0.9)
+    # At 1 s the 0.2 s stamp is 0.8 s old (> target_timeout 0.5 s): rejected then; the 0.8 s
+    # one applies from the first joint state on.
+    assert_close(c.on_joint_state(S, q, REST), statics(q, (0.0, 3.0)) + gravity(q), atol=1e-12)
+    assert len(rejected) == 1 and rejected[0][0] == 'wrench'
+    assert rejected[0][1].startswith('stale stamp 0.2 s')
+    # Without a callback the late rejections are kept on the controller.
+    c = controller()
+    c.offer_joint_target(100 * MS, (0.0, 0.0))
+    c.on_joint_state(S, q, REST)
+    assert [m for m, _ in c.rejections] == ['joint']
+
+
+def test_pending_queue_is_bounded():
+    c = controller()
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    for k in range(MAX_PENDING):
+        assert c.offer_joint_target((100 + k) * S, (0.5, 0.5)) is None
+    assert 'queue full' in c.offer_joint_target(2000 * S, (0.5, 0.5))
+    assert c.offer_wrench(0, (1.0, 0.0)) is None  # one queue per mode
+    assert c.pending_targets == MAX_PENDING + 1
+
+
+def test_time_going_back_drops_pending_targets_and_holds():
+    c = controller(mode='wrench')
+    c.on_joint_state(5 * S, (0.3, 0.9), REST)
+    c.offer_wrench(6 * S, (1.0, 0.0))
+    c.offer_wrench(0, (2.0, 0.0))
+    q, qd = (0.2, 0.8), (0.1, 0.2)
+    assert_close(c.on_joint_state(1 * S, q, qd), gravity(q) - np.multiply(KD, qd), atol=1e-12)
+    assert c.pending_targets == 0 and c.time_jumps_back == 1 and c.hold_position == q
+    assert c.now_ns == 1 * S
+    assert any('went back from 5 s to 1 s' in t and 'dropped 2 pending' in t
+               for t in levels(c, 'warning'))
+    # Targets stamped after the restart work as on a fresh controller.
+    c.offer_wrench(1_100 * MS, (0.0, 2.0))
+    assert_close(c.on_joint_state(1_100 * MS, q, REST), statics(q, (0.0, 2.0)) + gravity(q),
+                 atol=1e-12)
+
+
+# --------------------------------------------------------------------------- wrench, cartesian
+
+def test_wrench_law_with_and_without_gravity_compensation():
+    c = controller(mode='wrench')
+    c.on_joint_state(0, (0.0, 0.0), REST)
+    c.offer_wrench(0, (3.0, -7.5))
+    for k, q in enumerate([(0.3, 0.9), (-1.2, 2.0), (2.5, -0.4), (0.0, 0.0)]):
+        tau = c.on_joint_state((k + 1) * 10 * MS, q, (0.4, -0.2))
+        assert_close(tau, statics(q, (3.0, -7.5)) + gravity(q), atol=1e-12)
+    c.configure(ControllerConfig.from_values({'mode': 'wrench', 'gravity_compensation': False}))
+    assert_close(c.on_joint_state(60 * MS, (0.7, 0.1), REST), statics((0.7, 0.1), (3.0, -7.5)),
+                 atol=1e-12)
+    assert c.offer_wrench(0, (math.inf, 0.0)) == 'non-finite force (inf, 0.0)'
+
+
+def test_wrench_timeout_falls_back_to_the_hold_once_and_a_new_wrench_resumes():
+    c = controller(mode='wrench', target_timeout=0.1)
+    q = (0.3, 0.9)
+    c.on_joint_state(S, q, REST)
+    c.offer_wrench(0, (0.0, 10.0))
+    wrench = statics(q, (0.0, 10.0)) + gravity(q)
+    assert_close(c.on_joint_state(S + 10 * MS, q, REST), wrench, atol=1e-12)
+    # 0.1 s after the wrench took effect it still applies; beyond that the pose is held.
+    assert_close(c.on_joint_state(S + 110 * MS, q, REST), wrench, atol=1e-12)
+    q_late = (0.32, 0.9)
+    assert_close(c.on_joint_state(S + 120 * MS, q_late, REST), gravity(q_late), atol=1e-12)
+    assert c.wrench_timeouts == 1 and c.active == 'hold' and c.hold_position == q_late
+    q_now = (0.33, 0.91)
+    assert_close(c.on_joint_state(S + 130 * MS, q_now, REST), hold_torque(q_now, REST, q_late),
+                 atol=1e-12)
+    assert c.wrench_timeouts == 1  # logged once per episode
+    assert len([t for t in levels(c, 'warning') if t.startswith('no wrench for')]) == 1
+    c.offer_wrench(0, (2.0, 0.0))
+    assert_close(c.on_joint_state(S + 140 * MS, q, REST), statics(q, (2.0, 0.0)) + gravity(q),
+                 atol=1e-12)
+
+
+def test_cartesian_mode_is_a_spring_at_the_end_effector():
+    c = controller(mode='cartesian')
+    q = (0.7, -1.1)
+    c.on_joint_state(0, q, REST)
+    x = fk_by_hand(ARM.l1, ARM.l2, q)
+    assert c.offer_pose_target(0, x) is None
+    assert_close(c.on_joint_state(10 * MS, q, REST), gravity(q), atol=1e-12)
+    c.offer_pose_target(0, (x[0] + 0.1, x[1]))  # K = 200 N/m: 20 N along +x
+    assert_close(c.on_joint_state(20 * MS, q, REST), statics(q, (20.0, 0.0)) + gravity(q),
+                 atol=1e-9)
+    assert c.active == f'pose {[x[0] + 0.1, x[1]]!r} m'
+    assert c.offer_pose_target(0, (0.0, math.nan)) == 'non-finite position (0.0, nan)'
+
+
+# --------------------------------------------------------------------------- output
+
+def test_commands_are_clamped_and_a_non_finite_one_is_none():
+    c = controller(max_effort=[5.0, 2.0])
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.on_joint_state(10 * MS, (-0.7, 0.9), REST) == (5.0, 2.0)  # 100 N m asked
+    assert c.on_joint_state(20 * MS, (1.3, 1.9), REST) == (-5.0, -2.0)
+    # Finite but absurd: kp (0.3 - 1e308) = -inf and kd (0 + 1e308) = +inf sum to NaN.
+    assert c.on_joint_state(30 * MS, (1e308, 0.9), (-1e308, 0.0)) is None
+    assert c.internal_errors == 1 and c.states_processed == 4
+    assert any(t.startswith('non-finite command') for t in levels(c, 'error'))
+    assert_close(c.on_joint_state(40 * MS, (0.3, 0.9), REST), np.minimum(gravity((0.3, 0.9)),
+                                                                        (5.0, 2.0)), atol=1e-12)
+
+
+def test_config_rejects_bad_combinations_by_name():
+    with pytest.raises(ValueError, match="'kd'"):
+        ControllerConfig.from_values({'kd': [1.0, -2.0]})
+    with pytest.raises(ValueError, match="'max_effort'"):
+        ControllerConfig.from_values({'max_effort': [10.0, 10.0], 'tau2_max': 5.0})
+    with pytest.raises(ValueError, match='not one of'):
+        ControllerConfig.from_values({'mode': 'position'})
+    assert ControllerConfig.from_values({'mode': 'cartesian'}).mode == 'cartesian'
+
+
+def test_doctests():
+    import doctest
+
+    import arm2r.controller
+
+    result = doctest.testmod(arm2r.controller)
+    assert result.attempted > 0 and result.failed == 0
+
+
+def test_import_works_without_rclpy():
+    code = ("import sys; sys.modules['rclpy'] = None\n"
+            'import arm2r.controller\n'
+            "assert 'rclpy' not in [m for m in sys.modules if sys.modules[m] is not None]\n"
+            "print('ok')")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0 and result.stdout.strip() == 'ok', result.stderr
