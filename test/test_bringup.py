@@ -146,7 +146,7 @@ def _record_answers(controller, tagged: bool = True) -> dict[int, tuple[float, f
     publish = controller._command_pub.publish
 
     def recording(msg) -> None:
-        answers[controller._now_ns] = (msg.data[0], msg.data[1])
+        answers[controller.controller.now_ns] = (msg.data[0], msg.data[1])
         if not tagged:
             msg.layout.dim = []
         publish(msg)
