@@ -61,7 +61,6 @@ LIMIT_TOLERANCE = 1e-9
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-_F64 = np.dtype(np.float64)
 _array = np.array
 _sin, _cos, _atan2, _sqrt, _hypot = math.sin, math.cos, math.atan2, math.sqrt, math.hypot
 
@@ -131,7 +130,7 @@ class _Constants:
 
     __slots__ = ('l1', 'l2', 'd_over_l2', 'outer_sq', 'inner_sq', 'inv_2l1l2', 'reach_max',
                  'reach_min', 'r2_max', 'r2_min', 'r2_lo', 'boundary_abs', 'has_hole',
-                 'lower', 'upper')
+                 'q1_min', 'q1_max', 'q2_min', 'q2_max')
 
     def __init__(self, p: ArmParams) -> None:
         l1, l2 = p.l1, p.l2
@@ -151,8 +150,8 @@ class _Constants:
         self.r2_min = (self.reach_min - tol) ** 2 if self.has_hole else -1.0
         # Lower end of the common IK path: also excludes r2 == 0 (the base, or underflow).
         self.r2_lo = self.r2_min if self.r2_min > 0.0 else 5e-324
-        self.lower = np.array((p.q1_min, p.q2_min))
-        self.upper = np.array((p.q1_max, p.q2_max))
+        self.q1_min, self.q1_max = p.q1_min, p.q1_max
+        self.q2_min, self.q2_max = p.q2_min, p.q2_max
 
 
 def _constants(p: ArmParams) -> _Constants:
@@ -205,13 +204,29 @@ def _stack2(a, b, shape) -> np.ndarray:
     return out
 
 
+def _integral(rounding):
+    # math.ceil/floor/round return ints and refuse infinities (infinite joint limits).
+    def as_float(v: float) -> float:
+        return float(rounding(v)) if v - v == 0.0 else v
+    return staticmethod(as_float)
+
+
 class _MathNs:
     """The few array-namespace functions the shared formulas use, on plain floats."""
 
     cos = staticmethod(_cos)
     sin = staticmethod(_sin)
     sqrt = staticmethod(_sqrt)
+    abs = staticmethod(abs)
     maximum = staticmethod(max)
+    minimum = staticmethod(min)
+    ceil = _integral(math.ceil)
+    floor = _integral(math.floor)
+    rint = _integral(round)  # half to even, as numpy
+
+    @staticmethod
+    def where(condition: bool, a: float, b: float) -> float:
+        return a if condition else b
 
 
 # --------------------------------------------------------------------------- angle conventions
@@ -939,25 +954,31 @@ def equivalent_within_limits(angle, reference, lower, upper):
         >>> math.isnan(equivalent_within_limits(0.5, 0.0, 1.0, 2.0))
         True
     """
-    a = np.asarray(angle, dtype=np.float64)
-    ref = np.asarray(reference, dtype=np.float64)
-    lo = np.asarray(lower, dtype=np.float64)
-    hi = np.asarray(upper, dtype=np.float64)
-    # The turn that brings the angle nearest the reference (moved into the limits, so a
-    # reference just outside them still finds its neighbours), then one or two turns either way.
-    near = np.minimum(np.maximum(ref, lo), hi)
-    base = a + _TWO_PI * np.round((near - a) / _TWO_PI)
-    best = np.full(np.broadcast_shapes(a.shape, ref.shape, lo.shape, hi.shape), np.nan)
-    best_move = np.full(best.shape, np.inf)
-    for turns in (0.0, -1.0, 1.0, -2.0, 2.0):
-        candidate = base + _TWO_PI * turns
-        move = np.where((candidate >= lo - LIMIT_TOLERANCE) & (candidate <= hi + LIMIT_TOLERANCE),
-                        np.abs(candidate - ref), np.inf)
-        better = move < best_move
-        best = np.where(better, candidate, best)
-        best_move = np.where(better, move, best_move)
-    out = np.minimum(np.maximum(best, lo), hi)  # NaN stays NaN
-    return float(out) if out.ndim == 0 else out
+    if all(np.ndim(v) == 0 for v in (angle, reference, lower, upper)):
+        return _equivalent(as_number('angle', angle), as_number('reference', reference),
+                           as_number('lower', lower, finite=False),
+                           as_number('upper', upper, finite=False), _MathNs)
+    return _equivalent(*(_coordinates(name, v) for name, v in (
+        ('angle', angle), ('reference', reference), ('lower', lower), ('upper', upper))), np)
+
+
+def _equivalent(a, ref, lo, hi, xp):
+    """:func:`equivalent_within_limits` over ``xp``: the representatives inside the limits are
+    a + 2 pi n for n from ``first`` to ``last``; the nearest of them to the reference is the
+    overall nearest one clipped to that range."""
+    first = a + _TWO_PI * xp.ceil((lo - LIMIT_TOLERANCE - a) / _TWO_PI)
+    last = a + _TWO_PI * xp.floor((hi + LIMIT_TOLERANCE - a) / _TWO_PI)
+    nearest = a + _TWO_PI * xp.rint((ref - a) / _TWO_PI)
+    out = xp.minimum(xp.maximum(nearest, first), last)
+    return xp.where(first <= last, xp.minimum(xp.maximum(out, lo), hi), math.nan)
+
+
+def _largest_move(b1, b2, c1, c2, k: _Constants, xp):
+    """max_i |e_i - c_i| from joint angles (c1, c2) to branch (b1, b2), e_i the equivalent of
+    b_i within the joint limits; infinity where a joint has none."""
+    m1 = xp.abs(_equivalent(b1, c1, k.q1_min, k.q1_max, xp) - c1)
+    m2 = xp.abs(_equivalent(b2, c2, k.q2_min, k.q2_max, xp) - c2)
+    return xp.maximum(xp.where(m1 == m1, m1, math.inf), xp.where(m2 == m2, m2, math.inf))
 
 
 _DEFAULT_ARM = ArmParams()
@@ -995,21 +1016,27 @@ def select_branch(solution: IKSolution, branch: str, q_current=None, *,
     if q_current is None:
         raise ValueError("branch 'nearest' needs q_current (the present joint angles)")
     k = _constants(_DEFAULT_ARM if p is None else p)
+    up = solution.elbow_up
+    down = solution.elbow_down
     c = as_pair('q_current', q_current)
-    qc = np.array(c) if c is not None else as_batch('q_current', q_current)
-    up = np.asarray(solution.elbow_up, dtype=np.float64)
-    down = np.asarray(solution.elbow_down, dtype=np.float64)
+    if c is not None and np.shape(up) == (2,):
+        u1, u2 = up.tolist()
+        d1, d2 = down.tolist()
+        pick_down = _largest_move(d1, d2, c[0], c[1], k, _MathNs) < _largest_move(
+            u1, u2, c[0], c[1], k, _MathNs)
+        return np.array((d1, d2) if pick_down else (u1, u2))
+    qc = as_batch('q_current', q_current)
     try:
-        both = np.stack(np.broadcast_arrays(up, down, qc)[:2])
+        up, down, qc = np.broadcast_arrays(up, down, qc)
     except ValueError:
         raise ValueError(f'q_current of shape {qc.shape} does not broadcast to the solution '
                          f'of shape {up.shape}') from None
-    reached = equivalent_within_limits(both, qc, k.lower, k.upper)
+    c1 = qc[..., 0]
+    c2 = qc[..., 1]
     with np.errstate(invalid='ignore'):
-        move = np.abs(reached - qc)
-    move = np.where(np.isnan(move), np.inf, move).max(axis=-1)
-    pick_down = (move[1] < move[0])[..., None]
-    return np.where(pick_down, both[1], both[0])
+        pick_down = _largest_move(down[..., 0], down[..., 1], c1, c2, k, np) < _largest_move(
+            up[..., 0], up[..., 1], c1, c2, k, np)
+    return np.where(pick_down[..., None], down, up)
 
 
 def clamp_to_workspace(p: ArmParams, x, y):

@@ -1,0 +1,155 @@
+"""arm2r.ik: the IK request policy (branch choice, unreachable targets, joint limits), no DDS.
+
+Expected angles come from the geometry by hand (helpers.fk_by_hand, the law of cosines written
+here), never from the code under test.
+"""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import arm2r.ik
+from arm2r.ik import solve_ik_request
+from arm2r.kinematics import equivalent_within_limits
+from arm2r.model import ArmParams
+from helpers import angles, assert_close, fk_by_hand
+
+P = ArmParams(l1=1.0, l2=0.8)
+
+
+def elbow_angle(p: ArmParams, x: float, y: float) -> float:
+    """|q2| by the law of cosines."""
+    return math.acos((x * x + y * y - p.l1 ** 2 - p.l2 ** 2) / (2 * p.l1 * p.l2))
+
+
+@pytest.mark.parametrize('branch', ['up', 'down'])
+def test_fixed_branches_reach_the_target_on_their_side(branch):
+    answer = solve_ik_request(P, 1.0, 0.6, branch, (0.0, 0.0))
+    assert answer.reason == 'ok' and answer.text == '' and answer.clamped_to is None
+    assert_close(fk_by_hand(P.l1, P.l2, answer.q), (1.0, 0.6), atol=1e-12)
+    expected_q2 = elbow_angle(P, 1.0, 0.6) * (-1.0 if branch == 'up' else 1.0)
+    assert answer.q[1] == pytest.approx(expected_q2, abs=1e-12)
+
+
+@settings(max_examples=50)
+@given(angles, st.floats(0.05, math.pi - 0.05), st.booleans())
+def test_nearest_returns_the_configuration_it_starts_near(q1, q2_abs, up):
+    q = (q1, -q2_abs if up else q2_abs)
+    x, y = fk_by_hand(P.l1, P.l2, q)
+    answer = solve_ik_request(P, x, y, 'nearest', (q[0] + 0.01, q[1] - 0.01))
+    assert answer.reason == 'ok'
+    assert_close(answer.q, q, atol=1e-8 / math.sin(q2_abs))
+
+
+def test_answer_takes_the_short_way_round_within_the_limits():
+    # down solution of (1.0, 0.8) is (0, pi/2); from q1 = 6.0 the equivalent 2 pi is nearer
+    answer = solve_ik_request(P, 1.0, 0.8, 'down', (6.0, 0.0))
+    assert_close(answer.q, (2 * math.pi, math.pi / 2), atol=1e-12)
+    # with q1 limited to [-1, 4] the same start has to come back to 0
+    narrow = P.with_changes(q1_min=-1.0, q1_max=4.0)
+    assert_close(solve_ik_request(narrow, 1.0, 0.8, 'down', (6.0, 0.0)).q,
+                 (0.0, math.pi / 2), atol=1e-12)
+
+
+def test_nearest_does_not_wrap_the_elbow():
+    # the case of the tracker: from (1.4175, 3.1) to FK(0, 2.9) the elbow moves 0.2 rad, not 6
+    x, y = fk_by_hand(P.l1, P.l2, (0.0, 2.9))
+    answer = solve_ik_request(P, x, y, 'nearest', (1.4175, 3.1))
+    assert_close(answer.q, (0.0, 2.9), atol=1e-9)
+
+
+def test_joint_limits_exclude_a_branch_and_nearest_falls_back():
+    elbow_down_only = P.with_changes(q2_min=0.0)
+    up = solve_ik_request(elbow_down_only, 1.0, 0.6, 'up', (0.0, 0.0))
+    assert up.q is None and up.reason == 'joint_limits'
+    assert 'no up solution inside the joint limits' in up.text
+    # from q2 = -1 the up branch is nearer, but outside the limits: down is the answer
+    nearest = solve_ik_request(elbow_down_only, 1.0, 0.6, 'nearest', (0.5, -1.0))
+    assert nearest.reason == 'ok' and nearest.q[1] == pytest.approx(elbow_angle(P, 1.0, 0.6))
+
+
+@pytest.mark.parametrize(('target', 'reason', 'fragment'), [
+    ((2.5, 0.0), 'beyond_reach', 'beyond the reach'),
+    ((0.1, 0.05), 'inside_inner', 'inside the inner radius'),
+    ((0.0, 0.0), 'at_origin', 'at the base'),
+    ((math.nan, 0.0), 'non_finite', 'not finite'),
+    ((0.0, math.inf), 'non_finite', 'not finite'),
+])
+@pytest.mark.parametrize('unreachable', ['reject', 'clamp'])
+def test_unreachable_targets(target, reason, fragment, unreachable):
+    answer = solve_ik_request(P, *target, 'nearest', (0.0, 0.0), unreachable)
+    if unreachable == 'reject' or reason == 'non_finite':
+        assert answer.q is None and answer.reason == reason and fragment in answer.text
+        assert answer.clamped_to is None
+        return
+    # clamped: the nearest point of the annulus, by hand (the base goes to (|l1 - l2|, 0))
+    r = math.hypot(*target)
+    rc = min(max(r, 0.2), 1.8)
+    point = (rc * target[0] / r, rc * target[1] / r) if r > 0 else (0.2, 0.0)
+    assert answer.reason == 'ok'
+    assert_close(answer.clamped_to, point, atol=1e-12)
+    assert_close(fk_by_hand(P.l1, P.l2, answer.q), point, atol=1e-9)
+
+
+@pytest.mark.parametrize(('branch', 'q_now', 'expected'), [
+    ('nearest', (1.2, 3.0), (1.2, math.pi)),
+    ('nearest', (-0.4, -2.0), (-0.4, -math.pi)),
+    ('up', (1.2, -3.0), (0.0, -math.pi)),
+    # -pi and pi are one pose, both inside [-pi, pi]: the elbow does not swing through 0
+    ('up', (1.2, 3.0), (0.0, math.pi)),
+    ('down', (6.0, 0.0), (2 * math.pi, math.pi)),
+])
+def test_base_of_an_equal_link_arm_is_answered_folded(branch, q_now, expected):
+    p = ArmParams(l1=0.6, l2=0.6)
+    answer = solve_ik_request(p, 0.0, 0.0, branch, q_now)
+    assert answer.reason == 'ok'
+    assert_close(answer.q, expected, atol=1e-12)
+    assert_close(fk_by_hand(p.l1, p.l2, answer.q), (0.0, 0.0), atol=1e-12)
+
+
+def test_bad_arguments_are_value_errors_naming_them():
+    with pytest.raises(ValueError, match='^branch'):
+        solve_ik_request(P, 1.0, 0.5, 'left', (0.0, 0.0))
+    with pytest.raises(ValueError, match='^unreachable'):
+        solve_ik_request(P, 1.0, 0.5, 'up', (0.0, 0.0), 'ignore')
+    with pytest.raises(ValueError, match='^x must be a real number'):
+        solve_ik_request(P, '1.0', 0.5, 'up', (0.0, 0.0))
+    with pytest.raises(ValueError, match='^q_current'):
+        solve_ik_request(P, 1.0, 0.5, 'up', (math.nan, 0.0))
+    with pytest.raises(ValueError, match='^q_current'):
+        solve_ik_request(P, 1.0, 0.5, 'up', np.zeros((3, 2)))
+
+
+def test_equivalent_within_limits():
+    assert equivalent_within_limits(-3.0, 3.0, -7.0, 7.0) == pytest.approx(-3.0 + 2 * math.pi)
+    assert equivalent_within_limits(-3.0, 3.0, -7.0, 3.1) == pytest.approx(-3.0)
+    assert math.isnan(equivalent_within_limits(0.5, 0.0, 1.0, 2.0))
+    assert equivalent_within_limits(0.5, 0.0, -1.0, 1.0) == 0.5
+    # a reference far outside the limits still finds the representative inside them
+    assert equivalent_within_limits(0.5, 100.0, -1.0, 1.0) == 0.5
+    # infinite limits: the nearest turn, however far
+    assert equivalent_within_limits(0.5, 100.0, -math.inf, math.inf) == pytest.approx(
+        0.5 + 16 * 2 * math.pi)
+    # at a limit within the tolerance: clipped onto it
+    assert equivalent_within_limits(math.pi + 1e-10, 3.0, -math.pi, math.pi) == math.pi
+    # arrays broadcast against per-joint limits, with the same values as floats
+    a = np.array([[-3.0, 0.5], [2.9, -2.9]])
+    ref = np.array([[3.0, 0.0], [-3.0, 3.1]])
+    got = equivalent_within_limits(a, ref, np.array([-7.0, -math.pi]), np.array([7.0, math.pi]))
+    for i in range(2):
+        for j in range(2):
+            one = equivalent_within_limits(float(a[i, j]), float(ref[i, j]),
+                                           (-7.0, -math.pi)[j], (7.0, math.pi)[j])
+            assert got[i, j] == one
+    assert_close(got, [[-3.0 + 2 * math.pi, 0.5], [2.9 - 2 * math.pi, -2.9]], atol=1e-15)
+
+
+def test_docstring_examples():
+    result = doctest.testmod(arm2r.ik)
+    assert result.attempted >= 2 and result.failed == 0
