@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import arm2r.dynamics as dyn
+import arm2r.dynamics_fast as fast
 from arm2r.model import ArmParams
 
 
@@ -335,7 +336,7 @@ def test_saturate_effort():
     assert dyn.saturate_effort(p, [-9.0, 3.0]).tolist() == [-5.0, 2.0]
     batch = dyn.saturate_effort(p, np.array([[6.0, -3.0], [1.0, 1.0]]))
     assert batch.tolist() == [[5.0, -2.0], [1.0, 1.0]]
-    with pytest.raises(ValueError, match='tau must be finite'):
+    with pytest.raises(ValueError, match=r'tau\[0\] must be finite'):
         dyn.saturate_effort(p, (math.nan, 0.0))
 
 
@@ -438,20 +439,24 @@ def test_simulate_is_the_composition_saturate_step_limits():
     p = FREE.with_changes(tau1_max=3.0, q2_min=-0.2, q2_max=0.2, b1=0.1)
     tau = (10.0, -4.0)
     for method in dyn.METHODS:
-        # the batch path is exactly the composition (impacts only, no resting contact)
         q_traj, qd_traj = dyn.simulate(p, [(0.1, 0.0)], [(0.0, 0.0)], tau, 2e-3, 300, method)
         assert q_traj.shape == (301, 1, 2) and q_traj[0, 0].tolist() == [0.1, 0.0]
+        # up to the first touch of a stop a step is saturate, step, impact
         q, qd = np.array([0.1, 0.0]), np.zeros(2)
         for i in range(300):
+            if q[1] == -0.2:
+                break
             t = dyn.saturate_effort(p, tau)
             q, qd = dyn.step(p, q, qd, t, 2e-3, method)
             q, qd, _ = dyn.apply_joint_limits(p, q, qd)
             assert_close(q_traj[i + 1, 0], q, atol=1e-12)
             assert_close(qd_traj[i + 1, 0], qd, atol=1e-11)
-        assert q_traj[:, 0, 1].min() == -0.2  # the stop was hit and held
-        # the single-configuration path (the simulator's) also holds the stop
-        q_one, _ = dyn.simulate(p, (0.1, 0.0), (0.0, 0.0), tau, 2e-3, 300, method)
-        assert q_one[:, 1].min() == -0.2 and q_one[-1, 1] == -0.2
+        assert 0 < i < 299  # the stop was reached ...
+        assert (q_traj[i:, 0, 1] == -0.2).all() and (qd_traj[i + 1:, 0, 1] == 0.0).all()  # held
+        # one configuration (the simulator's path) and a batch share the stop model
+        q_one, qd_one = dyn.simulate(p, (0.1, 0.0), (0.0, 0.0), tau, 2e-3, 300, method)
+        assert_close(q_traj[:, 0], q_one, atol=1e-12)
+        assert_close(qd_traj[:, 0], qd_one, atol=1e-11)
 
 
 @pytest.mark.parametrize('method', dyn.METHODS)
@@ -468,6 +473,12 @@ def test_a_joint_pressed_on_its_stop_rests_and_the_other_velocity_is_its_own(met
     step_velocity = qd[1:, 1] if method == 'symplectic_euler' else 0.5 * (qd[1:, 1] + qd[:-1, 1])
     assert np.abs(finite_difference - step_velocity).max() < 1e-3
     assert np.abs(qd[:, 1]).max() > 0.1  # link 2 does move
+    # a batch rests on the stops the same way (one stop model for both paths)
+    qb, qdb = dyn.simulate(p, [(1.0, -0.5), (0.0, 0.0)], np.zeros((2, 2)), (40.0, 0.0), dt, 1500,
+                           method)
+    assert (qb[:, 0, 0] == 1.0).all() and (qdb[:, 0, 0] == 0.0).all()
+    assert_close(qb[:, 0], q, atol=1e-9)
+    assert_close(qdb[:, 0], qd, atol=1e-9)
 
 
 def test_simulate_with_a_torque_callable_and_a_batch():
@@ -494,15 +505,14 @@ def test_physics_step_scalar_matches_simulate():
     q_traj, qd_traj = dyn.simulate(p, state[:2], state[2:], (40.0, 3.0), 1e-3, 100)
     hits = []
     for i in range(100):
-        *state, at1, at2 = dyn.physics_step_scalar(p, *state, 40.0, 3.0, 1e-3)
-        hits.append(at1)
+        *state, tau1, tau2 = dyn.physics_step_scalar(p, *state, 40.0, 3.0, 1e-3)
+        assert (tau1, tau2) == (40.0, 1.0)  # as applied: joint 2 saturated at tau2_max
         assert tuple(state) == (*q_traj[i + 1], *qd_traj[i + 1])
-        if at1:  # on the upper stop: the outward (positive) velocity was removed
-            assert state[0] == 0.05 and state[2] <= 0.0
+        hits.append(state[0] == 0.05)
+        if hits[-1]:  # on the upper stop: the outward (positive) velocity was removed
+            assert state[2] <= 0.0
     assert any(hits) and q_traj[:, 0].max() == 0.05
 
-
-# --------------------------------------------------------------------------- errors
 
 def test_bad_inputs_raise_clear_errors():
     p = FREE
@@ -511,7 +521,7 @@ def test_bad_inputs_raise_clear_errors():
         dyn.mass_matrix(p, (0.1, 0.2, 0.3))
     with pytest.raises(ValueError, match=r'tau must have shape'):
         dyn.forward_dynamics(p, (0.0, 0.0), (0.0, 0.0), (1.0,))
-    with pytest.raises(ValueError, match='qd must be finite'):
+    with pytest.raises(ValueError, match=r'qd\[0\] must be finite'):
         dyn.forward_dynamics(p, (0.0, 0.0), (math.inf, 0.0), (0.0, 0.0))
     with pytest.raises(ValueError, match='q must be finite'):
         dyn.gravity_vector(p, np.array([[0.0, math.nan]]))
@@ -613,23 +623,25 @@ def test_results_too_large_for_a_float_come_back_as_inf_but_steps_refuse():
         dyn.step(p, np.array([[0.1, 0.2]]), huge, (0.0, 0.0), 1e-3)
 
 
-@pytest.mark.parametrize('n', [dyn._BLOCK_MIN, dyn._BLOCK + 3])
+@pytest.mark.parametrize('n', [fast.BLOCK_MIN, fast.BLOCK + 3])
 @pytest.mark.parametrize('speed', [2.0, 50.0])
-def test_blocked_batch_rk4_agrees_with_the_whole_batch_formula(n, speed):
-    # Large (N, 2) batches are stepped block by block with work arrays. With small stage
+def test_blocked_batch_rk4_agrees_with_the_reference_batch_formula(n, speed):
+    # Large (N, 2) batches are stepped block by block (arm2r.dynamics_fast). With small stage
     # offsets (|dt v| <= 1/64: speed 2) the stage sines come from the angle-addition formula,
-    # a few 1e-16 from _rk4_arrays' np.sin(q + d); with larger ones (speed 50: every block has
-    # some) np.sin(q + d) itself, so the same bits.
+    # a few 1e-16 from the reference np.sin(q + d); with larger ones (speed 50: every block has
+    # some) np.sin(q + d) itself, so the same bits. The reference: the same batch in chunks
+    # smaller than BLOCK_MIN (the whole-array RK4 over the reference terms).
     rng = np.random.default_rng(n)
     p = ArmParams(b1=0.1, fc1=0.3, fc2=0.2, gravity=(1.0, -9.0))
     q = rng.uniform(-4.0, 4.0, (n, 2))
     qd = rng.normal(0.0, speed, (n, 2))
     tau = rng.normal(0.0, 20.0, (n, 2))
-    k = dyn._constants(p)
-    comps = (q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau[:, 0], tau[:, 1])
-    n1, n2, w1, w2 = dyn._rk4_arrays(k, *comps, 0.002)
+    chunk = fast.BLOCK_MIN - 1
+    parts = [dyn.step(p, q[i:i + chunk], qd[i:i + chunk], tau[i:i + chunk], 0.002)
+             for i in range(0, n, chunk)]
+    q_ref = np.concatenate([a for a, _ in parts])
+    qd_ref = np.concatenate([b for _, b in parts])
     q_next, qd_next = dyn.step(p, q, qd, tau, 0.002)
-    q_ref, qd_ref = np.stack((n1, n2), axis=-1), np.stack((w1, w2), axis=-1)
     if speed > 10.0:
         assert q_next.tobytes() == q_ref.tobytes() and qd_next.tobytes() == qd_ref.tobytes()
     else:
@@ -637,22 +649,34 @@ def test_blocked_batch_rk4_agrees_with_the_whole_batch_formula(n, speed):
         np.testing.assert_allclose(q_next, q_ref, rtol=0, atol=4e-16 * np.abs(q_ref).max())
         np.testing.assert_allclose(qd_next, qd_ref, rtol=0, atol=4e-15 * np.abs(qd_ref).max())
     q_b, qd_b = dyn.step(p, q[0], qd, tau[:1], 0.002)  # broadcast inputs take the same path
-    n1, n2, w1, w2 = dyn._rk4_arrays(k, q[0, 0], q[0, 1], qd[:, 0], qd[:, 1], tau[0, 0],
-                                     tau[0, 1], 0.002)
-    np.testing.assert_allclose(q_b, np.stack((n1, n2), axis=-1), rtol=0, atol=1e-14)
-    np.testing.assert_allclose(qd_b, np.stack((w1, w2), axis=-1), rtol=0, atol=1e-12)
+    parts = [dyn.step(p, q[0], qd[i:i + chunk], tau[:1], 0.002) for i in range(0, n, chunk)]
+    np.testing.assert_allclose(q_b, np.concatenate([a for a, _ in parts]), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(qd_b, np.concatenate([b for _, b in parts]), rtol=0, atol=1e-12)
 
 
 @settings(max_examples=500, deadline=None)
-@given(q=st.floats(-100.0, 100.0), d=st.floats(-dyn._SMALL_SHIFT, dyn._SMALL_SHIFT))
+@given(q=st.floats(-100.0, 100.0), d=st.floats(-fast.SMALL_SHIFT, fast.SMALL_SHIFT))
 def test_shifted_sine_and_cosine_are_as_exact_as_numpy_of_the_sum(q, d):
     # sin/cos(q + d) by angle addition (the blocked RK4's stage positions) against the exact
     # value of the real sum, in extended precision: within 2 ulp of 1 (np.sin of the rounded
     # sum q + d is off by up to |cos| ulp(q) / 2 more: 7e-15 at q = 100).
-    s_out, c_out, u, w = (np.empty(1) for _ in range(4))
     qa, da = np.array([q]), np.array([d])
-    dyn._shift_into(np.sin(qa), np.cos(qa), da, s_out, c_out, u, w)
+    s_out, c_out = fast.shifted_trig(np.sin(qa), np.cos(qa), da)
     exact = np.longdouble(q) + np.longdouble(d)
     tol = 2.0 * np.spacing(1.0)
     assert abs(np.longdouble(s_out[0]) - np.sin(exact)) <= tol
     assert abs(np.longdouble(c_out[0]) - np.cos(exact)) <= tol
+
+
+@settings(max_examples=300)
+@given(arms(friction=True), pairs, st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+       rates, torques)
+def test_the_float_kernel_is_bit_identical_to_the_composed_terms(p, q, d, qd, tau):
+    # arm2r.dynamics_fast.qdd_kernel (terms inlined, constants bound) against the reference
+    # composition of mass, Coriolis, gravity and friction terms, on the same plain floats
+    k = p.derived(dyn._Terms)
+    kernel = fast.qdd_kernel(k)
+    args = (*q, *d, *qd, *tau)
+    assert kernel(*args) == dyn._qdd(k, dyn._FLOATS, *args)
+    assert dyn.forward_dynamics_scalar(p, *q, *qd, *tau) == dyn._qdd(k, dyn._FLOATS, *q, 0.0,
+                                                                       0.0, *qd, *tau)
