@@ -1,11 +1,14 @@
-"""The IK request policy: one target in, one joint-space answer (or the reason there is none).
+"""IK requests, ROS-free: the policy, the queue of requests waiting for their joint state, and
+the kinematics node's configuration (docs/NODES.md#kinematics).
 
-This is what the kinematics node does with an ``ik_request`` (docs/NODES.md#kinematics), with
-no ROS in it: solve both branches (:func:`arm2r.kinematics.inverse_kinematics`), optionally
-clamp an unreachable target onto the workspace boundary, choose the branch, and express each
-joint angle as the 2 pi-equivalent nearest the current joint angle inside the joint limits
+:func:`solve_ik_request` is one target in, one joint-space answer (or the reason there is
+none): solve both branches (:func:`arm2r.kinematics.inverse_kinematics`), optionally clamp an
+unreachable target onto the workspace boundary, choose the branch, and express each joint angle
+as the 2 pi-equivalent nearest the current joint angle inside the joint limits
 (:func:`arm2r.kinematics.equivalent_within_limits`), so the controller moves the short way
 round and never past a limit. Relative angles (rad), positions in m in ``base_link``.
+:class:`IKRequests` schedules requests by stamp (:class:`arm2r.schedule.TargetSchedule`),
+answers them at their joint state and counts the outcomes.
 
 Example:
     >>> from arm2r.model import ArmParams
@@ -18,12 +21,20 @@ Example:
 
 from __future__ import annotations
 
+import collections
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
 
 from arm2r import kinematics as kin
 from arm2r.inputs import as_number, as_pair
 from arm2r.model import ArmParams
+from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
+from arm2r.schedule import TargetSchedule
+from arm2r.stamps import seconds_to_ns
+
+RequestT = TypeVar('RequestT')
 
 #: Values of the ``branch`` option: elbow up (q2 <= 0), elbow down (q2 >= 0), or the branch
 #: nearer the current joint angles (:func:`arm2r.kinematics.select_branch`).
@@ -32,8 +43,59 @@ BRANCHES = ('up', 'down', 'nearest')
 UNREACHABLE = ('reject', 'clamp')
 
 #: Reason keys of :attr:`IKAnswer.reason` besides ``'ok'``: the :class:`arm2r.kinematics.IKReason`
-#: names in lower case (unreachable targets) and ``'joint_limits'`` (no branch inside them).
-REASONS = ('beyond_reach', 'inside_inner', 'at_origin', 'non_finite', 'joint_limits')
+#: names in lower case (unreachable targets), ``'joint_limits'`` (no branch inside them) and
+#: ``'clock_jumped_back'`` (pending when the clock was reset, :meth:`IKRequests.drop_all`).
+REASONS = ('beyond_reach', 'inside_inner', 'at_origin', 'non_finite', 'joint_limits',
+           'clock_jumped_back')
+
+#: Parameters of the kinematics node besides the arm's (:data:`arm2r.params.ARM_PARAMETERS`).
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('joint_names', ['joint1', 'joint2'],
+              'names of joint 1 and joint 2 in joint_states and ik_solution', length=2,
+              read_only=True),
+    ParamSpec('branch', 'nearest',
+              'IK branch: up (q2 <= 0), down (q2 >= 0) or nearest to the current joint state',
+              choices=BRANCHES),
+    ParamSpec('unreachable', 'reject',
+              'IK target out of reach: reject (empty answer) or clamp to the workspace boundary',
+              choices=UNREACHABLE),
+    ParamSpec('marker_rate', 30.0, 'maximum publication rate of ~/markers (wall time)', 'Hz',
+              0.1, 1000.0),
+    ParamSpec('target_timeout', 0.5,
+              'an ik_request stamped more than this before now is stale; a force target is '
+              'drawn for this long', 's', 0.0, 3600.0),
+    ParamSpec('max_target_lead', 3600.0,
+              'an ik_request stamped more than this after now is rejected', 's', 0.0, 1e6),
+    ParamSpec('force_arrow_scale', 0.02, 'length of the force target arrow per newton', 'm/N',
+              0.0, 10.0),
+)
+
+ALL_PARAMETERS = ARM_PARAMETERS + PARAMETERS
+
+
+@dataclass(frozen=True)
+class KinematicsConfig:
+    """Validated configuration of the kinematics node (see :data:`PARAMETERS`)."""
+
+    arm: ArmParams
+    joint_names: tuple[str, str]
+    branch: str
+    unreachable: str
+    marker_rate: float
+    target_timeout: float
+    max_target_lead: float
+    force_arrow_scale: float
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> KinematicsConfig:
+        """Build from ROS parameter values; raises ``ValueError`` naming the parameter."""
+        v = check_values(PARAMETERS, values)
+        arm = arm_params_from_values(values)
+        return cls(arm=arm, joint_names=(v['joint_names'][0], v['joint_names'][1]),
+                   branch=v['branch'], unreachable=v['unreachable'],
+                   marker_rate=v['marker_rate'], target_timeout=v['target_timeout'],
+                   max_target_lead=v['max_target_lead'],
+                   force_arrow_scale=v['force_arrow_scale'])
 
 
 @dataclass(frozen=True)
@@ -115,4 +177,80 @@ def solve_ik_request(p: ArmParams, x: float, y: float, branch: str, q_current,
         f'q2 in [{p.q2_min:.4f}, {p.q2_max:.4f}] (branches {candidates})'), clamped)
 
 
-__all__ = ['BRANCHES', 'IKAnswer', 'REASONS', 'UNREACHABLE', 'solve_ik_request']
+class IKRequests(Generic[RequestT]):
+    """IK requests between arrival and answer, and the counts of their outcomes (sim time, ns).
+
+    A request is any payload (the node keeps the message) with its target ``(x, y)``. It is
+    scheduled by its stamp (:class:`arm2r.schedule.TargetSchedule`: 0 = at the next joint state)
+    and answered by :func:`solve_ik_request` at the joint state that makes it due, from that
+    state's joint angles. Every request offered is answered exactly once: accepted ones by
+    :meth:`answer_due` or :meth:`drop_all`, rejected ones by the reason :meth:`offer` returns.
+
+    Example:
+        >>> requests = IKRequests(KinematicsConfig.from_values({}))
+        >>> requests.offer(0, 'r1', (1.0, 0.8), now_ns=None) is None
+        True
+        >>> answers, expired = requests.answer_due(1_000_000, (0.0, 1.0))
+        >>> [(r, [round(v, 6) for v in a.q]) for r, a in answers], expired, requests.solved
+        ([('r1', [0.0, 1.570796])], [], 1)
+    """
+
+    def __init__(self, config: KinematicsConfig) -> None:
+        self._schedule: TargetSchedule[tuple[RequestT, tuple[float, float]]] = TargetSchedule(
+            seconds_to_ns(config.target_timeout), seconds_to_ns(config.max_target_lead))
+        self.configure(config)
+        self.solved = 0
+        self.clamped = 0
+        #: answered without joint angles, by :attr:`IKAnswer.reason`
+        self.unsolved: collections.Counter[str] = collections.Counter()
+
+    def configure(self, config: KinematicsConfig) -> None:
+        """Use ``config`` (arm, branch, unreachable, timeouts) from now on."""
+        self._config = config
+        self._schedule.target_timeout_ns = seconds_to_ns(config.target_timeout)
+        self._schedule.max_lead_ns = seconds_to_ns(config.max_target_lead)
+
+    def __len__(self) -> int:
+        """Requests accepted and waiting for their joint state."""
+        return len(self._schedule)
+
+    def offer(self, stamp_ns: int, request: RequestT, target: tuple[float, float],
+              now_ns: int | None) -> str | None:
+        """Queue ``request`` for ``target`` (m); None if accepted, else the rejection reason."""
+        return self._schedule.offer(stamp_ns, (request, target), now_ns)
+
+    def answer_due(self, now_ns: int, q_now: tuple[float, float]
+                   ) -> tuple[list[tuple[RequestT, IKAnswer]], list[tuple[RequestT, str]]]:
+        """Answers to the requests due at a joint state stamped ``now_ns`` with angles ``q_now``,
+        and the requests queued before the first joint state that were stale by then, with the
+        rejection reason (answer them as rejected on arrival)."""
+        c = self._config
+        answers = []
+        for request, (x, y) in self._schedule.due(now_ns):
+            answer = solve_ik_request(c.arm, x, y, c.branch, q_now, c.unreachable)
+            self.clamped += answer.clamped_to is not None
+            self._count(answer)
+            answers.append((request, answer))
+        expired = [(request, reason)
+                    for _stamp, (request, _target), reason in self._schedule.take_expired()]
+        return answers, expired
+
+    def drop_all(self) -> list[tuple[RequestT, IKAnswer]]:
+        """The clock was reset (a joint state stamped before the previous one): every pending
+        request is answered without angles, and scheduling restarts from the next stamp."""
+        dropped = self._schedule.clear()
+        self._schedule.restart_time()
+        answer = IKAnswer(None, 'clock_jumped_back', 'the clock jumped back')
+        for _ in dropped:
+            self._count(answer)
+        return [(request, answer) for request, _target in dropped]
+
+    def _count(self, answer: IKAnswer) -> None:
+        if answer.q is None:
+            self.unsolved[answer.reason] += 1
+        else:
+            self.solved += 1
+
+
+__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'IKAnswer', 'IKRequests', 'KinematicsConfig',
+           'PARAMETERS', 'REASONS', 'UNREACHABLE', 'solve_ik_request']

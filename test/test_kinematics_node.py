@@ -19,11 +19,12 @@ from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from helpers import fk_by_hand
 from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from arm2r.ros.kinematics_node import KinematicsNode, equivalent_within_limits
+from arm2r.ros.kinematics_node import KinematicsNode
 from arm2r.ros.common import ns_to_stamp, stamp_to_ns
 
 L1, L2 = 1.0, 0.8
@@ -34,7 +35,7 @@ _namespaces = itertools.count()
 
 
 def fk(q1: float, q2: float) -> tuple[float, float]:
-    return L1 * math.cos(q1) + L2 * math.cos(q1 + q2), L1 * math.sin(q1) + L2 * math.sin(q1 + q2)
+    return fk_by_hand(L1, L2, (q1, q2))
 
 
 def elbow(q1: float) -> tuple[float, float]:
@@ -231,13 +232,6 @@ def test_ik_answer_takes_the_short_way_round(rig, executor):
     assert fk(q1, q2) == pytest.approx(target, abs=1e-9)
 
 
-def test_equivalent_within_limits():
-    assert equivalent_within_limits(-3.0, 3.0, -7.0, 7.0) == pytest.approx(-3.0 + 2 * math.pi)
-    assert equivalent_within_limits(-3.0, 3.0, -7.0, 3.1) == pytest.approx(-3.0)
-    assert equivalent_within_limits(0.5, 0.0, 1.0, 2.0) is None
-    assert equivalent_within_limits(0.5, 0.0, -1.0, 1.0) == 0.5
-
-
 def test_ik_respects_joint_limits(rig, executor):
     """With q2 >= 0 only, 'up' (q2 < 0) is unsolvable and 'nearest' falls back to 'down'."""
     node, probe = rig(branch='up', q2_min=0.0)
@@ -286,6 +280,16 @@ def test_unreachable_request_gets_an_empty_answer(rig, executor, target, reason)
     assert stamp_to_ns(answer.header.stamp) == NS + 5 and answer.header.frame_id == ''
     assert node.ik_unsolved == {reason: 1}
     assert node.diagnostics.rejected_total == 0  # a valid request, just not solvable
+
+
+def test_base_of_an_equal_link_arm_is_answered_with_the_current_q1(rig, executor):
+    node, probe = rig(l2=L1)  # no hole: the base is reached folded, with any q1
+    send_state(executor, probe, (0.3, 2.9), NS)
+    send_request(executor, node, probe, 0.0, 0.0)
+    send_state(executor, probe, (0.3, 2.9), 2 * NS)
+    _spin_for(executor, lambda: probe.answers)
+    assert tuple(probe.answers[0].position) == pytest.approx((0.3, math.pi), abs=1e-12)
+    assert sum(node.ik_unsolved.values()) == 0
 
 
 @pytest.mark.parametrize(('target', 'boundary'), [
