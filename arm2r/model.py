@@ -20,10 +20,15 @@ Conventions (used by every module of arm2r):
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from typing import TypeVar
+
+from arm2r.inputs import as_number
+
+#: Smallest accepted min_q det M(q) / ((I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2)): below it M is
+#: singular somewhere or too ill-conditioned to invert in floating point.
+MASS_MATRIX_RATIO_MIN = 1e-12
 
 _NAN = float('nan')
 DerivedT = TypeVar('DerivedT')
@@ -77,27 +82,21 @@ class ArmParams:
         if _is_nan(self.r2):
             object.__setattr__(self, 'r2', _num('l2', self.l2) / 2.0)
         if _is_nan(self.I1):
-            object.__setattr__(self, 'I1', _num('m1', self.m1) * _num('l1', self.l1) ** 2 / 12.0)
+            object.__setattr__(self, 'I1', _rod_inertia('1', self.m1, self.l1))
         if _is_nan(self.I2):
-            object.__setattr__(self, 'I2', _num('m2', self.m2) * _num('l2', self.l2) ** 2 / 12.0)
+            object.__setattr__(self, 'I2', _rod_inertia('2', self.m2, self.l2))
         self._validate()
 
     def _validate(self) -> None:
         for f in fields(self):
-            if f.name == 'gravity':
-                continue
-            value = _num(f.name, getattr(self, f.name))
-            limit_field = f.name.startswith(('q1_', 'q2_'))
-            if math.isnan(value) or (math.isinf(value) and not limit_field):
-                raise ValueError(f'ArmParams.{f.name} must be finite (got {value!r})')
+            if f.name != 'gravity':
+                limit_field = f.name.startswith(('q1_', 'q2_'))
+                object.__setattr__(self, f.name, _num(f.name, getattr(self, f.name),
+                                                      finite=not limit_field))
         g = self.gravity
-        try:
-            gx, gy = (float(v) for v in g)
-        except (TypeError, ValueError):
-            raise ValueError(f'ArmParams.gravity must be a pair (gx, gy) (got {g!r})') from None
-        if not (math.isfinite(gx) and math.isfinite(gy)):
-            raise ValueError(f'ArmParams.gravity must be finite (got {g!r})')
-        object.__setattr__(self, 'gravity', (gx, gy))
+        if isinstance(g, str | bytes) or not hasattr(g, '__len__') or len(g) != 2:
+            raise ValueError(f'ArmParams.gravity must be a pair (gx, gy) (got {g!r})')
+        object.__setattr__(self, 'gravity', (_num('gravity[0]', g[0]), _num('gravity[1]', g[1])))
         for name in ('l1', 'l2', 'm1', 'm2', 'tau1_max', 'tau2_max', 'coulomb_eps'):
             _require(name, getattr(self, name), getattr(self, name) > 0, '> 0')
         for name in ('I1', 'I2', 'b1', 'b2', 'fc1', 'fc2'):
@@ -106,17 +105,29 @@ class ArmParams:
         _require('r2', self.r2, 0 <= self.r2 <= self.l2, f'in [0, l2={self.l2}]')
         _require('q1_min', self.q1_min, self.q1_min < self.q1_max, f'< q1_max={self.q1_max}')
         _require('q2_min', self.q2_min, self.q2_min < self.q2_max, f'< q2_max={self.q2_max}')
+        self._check_mass_matrix()
+
+    def _check_mass_matrix(self) -> None:
         # det M(q) = (I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2) - (m2 l1 r2 cos q2)^2 is smallest at
-        # cos q2 = +-1, where it equals (I1 + m1 r1^2)(I2 + m2 r2^2) + m2 l1^2 I2: with zero it
-        # the mass matrix is singular there (e.g. point masses at the joints), so reject it.
-        det_min = (self.I1 + self.m1 * self.r1 ** 2) * (self.I2 + self.m2 * self.r2 ** 2) \
-            + self.m2 * self.l1 ** 2 * self.I2
-        scale = (self.m1 + self.m2) ** 2 * (self.l1 + self.l2) ** 4
-        if not det_min > 1e-12 * scale:
+        # cos q2 = +-1, where it equals (I1 + m1 r1^2)(I2 + m2 r2^2) + m2 l1^2 I2 (no
+        # cancellation). Relative to the product of the diagonal terms this is the scale-free
+        # ratio below (each fraction in [0, 1], no product that could under- or overflow):
+        # 0 for a singular M (e.g. point masses at the joints), small for an ill-conditioned one.
+        own1 = self.I1 + self.m1 * self.r1 * self.r1
+        elbow = self.m2 * self.l1 * self.l1
+        j1 = own1 + elbow
+        a3 = self.I2 + self.m2 * self.r2 * self.r2
+        ratio = own1 / j1 + elbow / j1 * (self.I2 / a3) if a3 > 0.0 else 0.0
+        if not ratio > MASS_MATRIX_RATIO_MIN:
             raise ValueError(
-                'ArmParams.I1 must give a non-singular mass matrix: (I1 + m1 r1^2)(I2 + m2 r2^2)'
-                f' + m2 l1^2 I2 = {det_min!r} (with I1={self.I1!r}, r1={self.r1!r}, '
-                f'I2={self.I2!r}, r2={self.r2!r})')
+                'ArmParams.I1 must give a non-singular mass matrix: min over q of det M / '
+                f'((I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2)) = {ratio!r} (with I1={self.I1!r}, '
+                f'r1={self.r1!r}, I2={self.I2!r}, r2={self.r2!r})')
+        a2 = self.m2 * self.l1 * self.r2
+        if not math.isfinite(own1 * a3 + elbow * self.I2 + a2 * a2 + j1 + a3):
+            raise ValueError(
+                f'ArmParams.l1, l2, m1, m2 are too large for a float: det M overflows (l1='
+                f'{self.l1!r}, l2={self.l2!r}, m1={self.m1!r}, m2={self.m2!r})')
 
     @property
     def reach_max(self) -> float:
@@ -160,7 +171,7 @@ class ArmParams:
     def _rod_value(self, name: str) -> float:
         return {
             'r1': self.l1 / 2.0, 'r2': self.l2 / 2.0,
-            'I1': self.m1 * self.l1 ** 2 / 12.0, 'I2': self.m2 * self.l2 ** 2 / 12.0,
+            'I1': self.m1 * self.l1 * self.l1 / 12.0, 'I2': self.m2 * self.l2 * self.l2 / 12.0,
         }[name]
 
 
@@ -168,10 +179,18 @@ def _is_nan(value: object) -> bool:
     return isinstance(value, float) and math.isnan(value)
 
 
-def _num(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'ArmParams.{name} must be a real number (got {value!r})')
-    return float(value)
+def _num(name: str, value: object, finite: bool = True) -> float:
+    return as_number(f'ArmParams.{name}', value, finite=finite)
+
+
+def _rod_inertia(index: str, mass: object, length: object) -> float:
+    """``m l^2 / 12`` (kg m^2) of a uniform rod; ValueError naming ``l`` if it overflows."""
+    m, l = _num(f'm{index}', mass), _num(f'l{index}', length)  # noqa: E741
+    inertia = m * l * l / 12.0
+    if inertia - inertia != 0.0:
+        raise ValueError(f'ArmParams.l{index} = {l!r} is too large: the uniform-rod inertia '
+                         f'm{index} l{index}^2 / 12 overflows a float')
+    return inertia
 
 
 def _require(name: str, value: float, ok: bool, what: str) -> None:

@@ -680,3 +680,34 @@ def test_the_float_kernel_is_bit_identical_to_the_composed_terms(p, q, d, qd, ta
     assert kernel(*args) == dyn._qdd(k, dyn._FLOATS, *args)
     assert dyn.forward_dynamics_scalar(p, *q, *qd, *tau) == dyn._qdd(k, dyn._FLOATS, *q, 0.0,
                                                                        0.0, *qd, *tau)
+
+
+@pytest.mark.parametrize('bad', ['0.3', True, 10**400, math.nan])
+def test_one_parse_for_every_entry_point(bad):
+    # strings and bools are not numbers, 10**400 is beyond the float range, NaN is not finite:
+    # a ValueError naming the argument everywhere (before: OverflowError, or silently accepted)
+    p = FREE
+    cases = [
+        (lambda: dyn.mass_matrix(p, (bad, 0.0)), r'q(\[0\])?'),
+        (lambda: dyn.forward_dynamics(p, (0.0, 0.0), (bad, 0.0), (0.0, 0.0)), r'qd(\[0\])?'),
+        (lambda: dyn.inverse_dynamics(p, (0.0, 0.0), (0.0, 0.0), (0.0, bad)), r'qdd(\[1\])?'),
+        (lambda: dyn.step_scalar(p, bad, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3), 'q1'),
+        (lambda: dyn.physics_step_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, bad, 1e-3), 'tau2'),
+        (lambda: dyn.forward_dynamics_scalar(p, 0.0, 0.0, 0.0, bad, 0.0, 0.0), 'qd2'),
+        (lambda: dyn.step(p, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), bad), 'dt'),
+        (lambda: dyn.saturate_effort_scalar(p, bad, 0.0), 'tau1'),
+        (lambda: dyn.gravity_vector_scalar(p, 0.0, bad), 'q2'),
+    ]
+    if not isinstance(bad, bool):  # (numpy turns a bool inside a list into 1.0: as_batch's rule)
+        cases.append((lambda: dyn.gravity_vector(p, [(0.0, bad)]), 'q'))
+    for call, name in cases:
+        with pytest.raises(ValueError, match=f'^{name} '):
+            call()
+
+
+def test_float_forms_equal_the_array_functions():
+    p = ArmParams(b1=0.1, fc2=0.2, gravity=(1.0, -9.0))
+    assert dyn.gravity_vector_scalar(p, 0.3, -1.1) == tuple(dyn.gravity_vector(p, (0.3, -1.1)))
+    m = dyn.mass_matrix(p, (0.0, 0.7))
+    assert dyn.mass_matrix_scalar(p, 0.7) == (m[0, 0], m[0, 1], m[1, 1])
+    assert dyn.saturate_effort_scalar(p, 80.0, -3.0) == (50.0, -3.0)

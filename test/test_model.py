@@ -42,7 +42,7 @@ def test_invalid_field_named_in_error(field, value, fragment):
 
 
 def test_invalid_gravity_and_crossed_limits():
-    with pytest.raises(ValueError, match='gravity must be finite'):
+    with pytest.raises(ValueError, match=r'gravity(\[1\])? must be finite'):
         ArmParams(gravity=(0.0, float('inf')))
     with pytest.raises(ValueError, match='gravity must be a pair'):
         ArmParams(gravity=(1.0, 2.0, 3.0))
@@ -70,3 +70,32 @@ def test_singular_mass_matrix_rejected():
     with pytest.raises(ValueError, match='non-singular mass matrix'):
         ArmParams(r1=0.0, I1=0.0, I2=0.0)
     ArmParams(r1=0.0, I1=0.0, I2=1e-3)  # a little inertia on link 2 makes it regular
+
+
+def test_huge_and_tiny_links_are_judged_by_the_mass_matrix_not_by_overflow():
+    # 1e77 m links: every derived constant is a finite float, so the arm is valid (before: an
+    # OverflowError from (l1 + l2)**4 in the singularity check)
+    big = ArmParams(l1=1e77, l2=1e77)
+    assert big.reach_max == 2e77
+    # links so long that det M overflows: a ValueError naming the field, not OverflowError
+    with pytest.raises(ValueError, match='ArmParams.l1'):
+        ArmParams(l1=1e200, l2=1e200)
+    # a 1e-12 m link 2 on a 1 m link 1: det M > 0 (min over q: (I1 + m1 r1^2)(I2 + m2 r2^2)
+    # + m2 l1^2 I2, about 0.47 of (I1 + m1 r1^2 + m2 l1^2)(I2 + m2 r2^2)): regular (before:
+    # called singular by an absolute bound)
+    tiny = ArmParams(l1=1.0, l2=1e-12)
+    assert tiny.l2 == 1e-12
+    ArmParams(l1=1e-9, l2=1e-9, m1=1e-6, m2=1e-6)  # scale-free: a tiny uniform arm is regular
+
+
+@pytest.mark.parametrize('gravity', [('0.3', -9.81), (True, -9.81), (0.0, 10**400)])
+def test_gravity_components_are_numbers(gravity):
+    # strings and bools are not numbers; an integer beyond the float range is out of range
+    with pytest.raises(ValueError, match='ArmParams.gravity'):
+        ArmParams(gravity=gravity)
+
+
+@pytest.mark.parametrize('value', [10**400, -10**400])
+def test_integers_beyond_the_float_range_are_a_value_error(value):
+    with pytest.raises(ValueError, match='ArmParams.l1'):
+        ArmParams(l1=value)
