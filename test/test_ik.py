@@ -15,17 +15,27 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import arm2r.ik
-from arm2r.ik import solve_ik_request
+from arm2r.ik import IKRequests, KinematicsConfig, solve_ik_request
 from arm2r.kinematics import equivalent_within_limits
 from arm2r.model import ArmParams
 from helpers import angles, assert_close, fk_by_hand
 
 P = ArmParams(l1=1.0, l2=0.8)
+NS = 1_000_000_000
 
 
 def elbow_angle(p: ArmParams, x: float, y: float) -> float:
     """|q2| by the law of cosines."""
     return math.acos((x * x + y * y - p.l1 ** 2 - p.l2 ** 2) / (2 * p.l1 * p.l2))
+
+
+def by_hand_branches(p: ArmParams, x: float, y: float):
+    """(up, down) by the law of cosines and atan2 (q1 in (-pi, pi] for these targets)."""
+    out = []
+    for q2 in (-elbow_angle(p, x, y), elbow_angle(p, x, y)):
+        q1 = math.atan2(y, x) - math.atan2(p.l2 * math.sin(q2), p.l1 + p.l2 * math.cos(q2))
+        out.append((q1, q2))
+    return tuple(out)
 
 
 @pytest.mark.parametrize('branch', ['up', 'down'])
@@ -153,3 +163,69 @@ def test_equivalent_within_limits():
 def test_docstring_examples():
     result = doctest.testmod(arm2r.ik)
     assert result.attempted >= 2 and result.failed == 0
+
+
+# --------------------------------------------------------------------------- the request queue
+
+def config(**values) -> KinematicsConfig:
+    return KinematicsConfig.from_values(values)
+
+
+def test_requests_are_answered_at_their_joint_state_from_its_angles():
+    requests = IKRequests(config(branch='nearest'))
+    assert requests.offer(0, 'now', (1.0, 0.6), now_ns=NS) is None
+    assert requests.offer(3 * NS, 'later', (1.0, 0.6), now_ns=NS) is None
+    assert len(requests) == 2
+    up, down = by_hand_branches(P, 1.0, 0.6)
+    answers, expired = requests.answer_due(2 * NS, up)  # near up: the zero stamp is due
+    assert [r for r, _ in answers] == ['now'] and expired == []
+    assert_close(answers[0][1].q, up, atol=1e-12)
+    answers, _ = requests.answer_due(3 * NS, down)  # the stamped one, near down
+    assert [r for r, _ in answers] == ['later']
+    assert_close(answers[0][1].q, down, atol=1e-12)
+    assert requests.solved == 2 and requests.unsolved == {} and len(requests) == 0
+
+
+def test_request_outcomes_are_counted_by_reason():
+    requests = IKRequests(config(unreachable='clamp', q2_min=0.0, branch='up'))
+    for name, target in (('hole', (0.0, -0.1)), ('nan', (math.nan, 0.0)), ('ok', (1.0, 0.6))):
+        assert requests.offer(0, name, target, now_ns=None) is None
+    answers, _ = requests.answer_due(NS, (0.0, 0.0))
+    reasons = {r: a.reason for r, a in answers}
+    # clamped onto the inner circle: folded, q2 = -pi is pi inside q2 >= 0; 'up' of (1.0, 0.6)
+    # has q2 < 0: outside
+    assert reasons == {'hole': 'ok', 'nan': 'non_finite', 'ok': 'joint_limits'}
+    assert requests.clamped == 1 and requests.solved == 1
+    assert requests.unsolved == {'non_finite': 1, 'joint_limits': 1}
+
+
+def test_rejections_and_expiry_come_back_as_reasons():
+    requests = IKRequests(config(target_timeout=0.5, max_target_lead=10.0))
+    assert 'stale stamp' in requests.offer(NS, 'old', (1.0, 0.6), now_ns=5 * NS)
+    assert 'future stamp' in requests.offer(100 * NS, 'far', (1.0, 0.6), now_ns=5 * NS)
+    # queued before the first joint state, stale by then: expired with the reason, not counted
+    fresh = IKRequests(config(target_timeout=0.5))
+    assert fresh.offer(NS, 'early', (1.0, 0.6), now_ns=None) is None
+    answers, expired = fresh.answer_due(5 * NS, (0.0, 0.0))
+    assert answers == [] and [r for r, _ in expired] == ['early']
+    assert 'stale stamp' in expired[0][1]
+    assert fresh.solved == 0 and fresh.unsolved == {}
+
+
+def test_a_clock_reset_answers_every_pending_request_empty():
+    requests = IKRequests(config())
+    requests.offer(7 * NS, 'a', (1.0, 0.6), now_ns=5 * NS)
+    requests.offer(0, 'b', (1.0, 0.6), now_ns=5 * NS)
+    dropped = requests.drop_all()
+    assert [r for r, _ in dropped] == ['a', 'b']
+    assert all(a.q is None and a.reason == 'clock_jumped_back' for _, a in dropped)
+    assert requests.unsolved == {'clock_jumped_back': 2} and len(requests) == 0
+
+
+def test_configure_changes_the_policy_and_the_timeouts():
+    requests = IKRequests(config(branch='up'))
+    requests.configure(config(branch='down', target_timeout=2.0))
+    requests.offer(0, 'r', (1.0, 0.6), now_ns=None)
+    (_, answer), = requests.answer_due(NS, (0.0, 0.0))[0]
+    assert answer.q[1] > 0.0  # down
+    assert requests.offer(NS, 'one second old', (1.0, 0.6), now_ns=2 * NS) is None
