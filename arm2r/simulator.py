@@ -206,9 +206,8 @@ class Simulator:
         self.late_answers = 0  # lockstep: tagged commands answering a superseded state
         self.resets = 0
         self.internal_errors = 0
-        # Held command: raw (re-saturated when the arm changes) and saturated.
+        # Held command (N m, saturated by each physics step with the arm of that step).
         self._cmd1 = self._cmd2 = 0.0
-        self._sat1 = self._sat2 = 0.0
         self.has_command = False
         self._cmd_ns = 0  # sim time of the last valid command, or of the start / last reset
         self.watchdog_timed_out = False
@@ -239,11 +238,8 @@ class Simulator:
         """Use a new (validated) configuration: the arm from the next physics step, dt /
         publish rate / integrator / command_timeout from the next period, ``initial_*`` at the
         next reset."""
-        arm_changed = config.arm != self._arm
         self.config = config
         self._load(config)
-        if arm_changed and self.has_command:
-            self._hold(self._cmd1, self._cmd2)
 
     @property
     def period_ns(self) -> int:
@@ -269,12 +265,6 @@ class Simulator:
 
     # ----------------------------------------------------------------- inputs
 
-    def _hold(self, tau1: float, tau2: float) -> None:
-        # ValueError for a non-finite torque, before anything changed.
-        self._sat1, self._sat2 = dynamics.saturate_effort(self._arm, (tau1, tau2)).tolist()
-        self._cmd1 = tau1
-        self._cmd2 = tau2
-
     def command(self, tau1: float, tau2: float, answers_ns: int | None = None) -> bool:
         """A valid command ``[tau1, tau2]`` (N m, finite; ValueError otherwise) arrived at the
         current sim time, answering the state stamped ``answers_ns`` (None: untagged).
@@ -283,7 +273,10 @@ class Simulator:
         the answer to the last state and not paused (see the class docstring); returns True
         when it did (a new state to publish).
         """
-        self._hold(tau1, tau2)
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            raise ValueError(f'non-finite effort: [{tau1}, {tau2}]')
+        self._cmd1 = tau1
+        self._cmd2 = tau2
         self._cmd_ns = self.t_ns
         self.has_command = True
         self.commands += 1
@@ -329,8 +322,8 @@ class Simulator:
         """
         t_ns = self.t_ns
         if self.has_command and t_ns - self._cmd_ns < self._timeout_ns:
-            tau1 = self._sat1
-            tau2 = self._sat2
+            tau1 = self._cmd1
+            tau2 = self._cmd2
         else:
             tau1 = tau2 = 0.0
             if not self.watchdog_timed_out and t_ns - self._cmd_ns >= self._timeout_ns:
@@ -346,16 +339,18 @@ class Simulator:
         method = self._method
         n = self._steps
         step = dynamics.physics_step_scalar
+        applied1 = applied2 = 0.0
         try:
             for _ in range(n):
-                q1, q2, qd1, qd2, _, _ = step(p, q1, q2, qd1, qd2, tau1, tau2, dt, method)
+                q1, q2, qd1, qd2, applied1, applied2 = step(p, q1, q2, qd1, qd2, tau1, tau2,
+                                                            dt, method)
         except ValueError as err:  # the kernels refuse to return a diverged (non-finite) state
             return self._fail(f'physics step failed after t = {format_seconds(t_ns)}: {err}')
         if not math.isfinite(q1 + q2 + qd1 + qd2):
             return self._fail(f'the state became non-finite after t = {format_seconds(t_ns)}')
         self.q1, self.q2, self.qd1, self.qd2 = q1, q2, qd1, qd2
-        self.tau1 = tau1
-        self.tau2 = tau2
+        self.tau1 = applied1
+        self.tau2 = applied2
         self.t_ns = t_ns + n * self._dt_ns
         self.physics_steps += n
         self.periods += 1
@@ -382,7 +377,7 @@ class Simulator:
         self.tau1 = self.tau2 = 0.0
         self.t_ns += self._period_ns
         self.has_command = False
-        self._cmd1 = self._cmd2 = self._sat1 = self._sat2 = 0.0
+        self._cmd1 = self._cmd2 = 0.0
         self._cmd_ns = self.t_ns
         self.watchdog_timed_out = False
         self.resets += 1
