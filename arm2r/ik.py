@@ -252,5 +252,49 @@ class IKRequests(Generic[RequestT]):
             self.solved += 1
 
 
-__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'IKAnswer', 'IKRequests', 'KinematicsConfig',
-           'PARAMETERS', 'REASONS', 'UNREACHABLE', 'solve_ik_request']
+class ForceArrow:
+    """The force target the kinematics node draws at the end effector, and for how long.
+
+    A wrench stamped ``s > 0`` is in force from ``s``, one stamped 0 from the node's *now* (the
+    next joint state's stamp if none has arrived yet); it is drawn until it is older than
+    ``target_timeout`` (the wrench stream's expiry at the controller) or the clock is reset.
+    Units: N for the force, m/N for the arrow scale, integer ns of sim time.
+
+    Example:
+        >>> arrow = ForceArrow()
+        >>> arrow.offer(10.0, -5.0, stamp_ns=0, now_ns=None)
+        >>> arrow.end((1.8, 0.0), now_ns=1_000, timeout_ns=500, scale=0.02)
+        (2.0, -0.1)
+        >>> arrow.end((1.8, 0.0), now_ns=1_501, timeout_ns=500, scale=0.02) is None
+        True
+    """
+
+    def __init__(self) -> None:
+        # (fx, fy, in force since ns, or None: from the next joint state)
+        self._force: tuple[float, float, int | None] | None = None
+
+    def offer(self, fx: float, fy: float, stamp_ns: int, now_ns: int | None) -> None:
+        """A new force target (fx, fy) stamped ``stamp_ns`` (0 = now) replaces the last one."""
+        self._force = (fx, fy, stamp_ns if stamp_ns > 0 else now_ns)
+
+    def clear(self) -> None:
+        """Forget the force target (the clock was reset)."""
+        self._force = None
+
+    def end(self, tip: tuple[float, float], now_ns: int, timeout_ns: int, scale: float
+            ) -> tuple[float, float] | None:
+        """Where the arrow from the end effector ``tip`` ends (``tip + scale * F``, m), or None
+        when there is nothing to draw (no force, a zero force or scale, expired)."""
+        if self._force is None:
+            return None
+        fx, fy, since = self._force
+        if since is None:
+            since = now_ns
+            self._force = (fx, fy, since)
+        if now_ns - since > timeout_ns or scale <= 0.0 or not (fx or fy):
+            return None
+        return tip[0] + scale * fx, tip[1] + scale * fy
+
+
+__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'ForceArrow', 'IKAnswer', 'IKRequests',
+           'KinematicsConfig', 'PARAMETERS', 'REASONS', 'UNREACHABLE', 'solve_ik_request']

@@ -987,7 +987,7 @@ def test_overflowing_joint_angles_do_not_crash_the_nodes(executor, ros_context, 
         output = (PoseStamped, f'{ns}/kinematics/end_effector_pose')
 
         def handled() -> int:
-            return monitor.count(output[1]) + node._internal_errors
+            return monitor.count(output[1]) + node.internal_errors
     monitor = Monitor(ros_context, [output])
     peer = Node('fuzz_peer', context=ros_context)
     pub = peer.create_publisher(JointState, f'{ns}/joint_states', DEEP)

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import arm2r.ik
-from arm2r.ik import IKRequests, KinematicsConfig, solve_ik_request
+from arm2r.ik import ForceArrow, IKRequests, KinematicsConfig, solve_ik_request
 from arm2r.kinematics import equivalent_within_limits
 from arm2r.model import ArmParams
 from helpers import angles, assert_close, fk_by_hand
@@ -162,7 +162,7 @@ def test_equivalent_within_limits():
 
 def test_docstring_examples():
     result = doctest.testmod(arm2r.ik)
-    assert result.attempted >= 2 and result.failed == 0
+    assert result.attempted >= 6 and result.failed == 0
 
 
 # --------------------------------------------------------------------------- the request queue
@@ -229,3 +229,25 @@ def test_configure_changes_the_policy_and_the_timeouts():
     (_, answer), = requests.answer_due(NS, (0.0, 0.0))[0]
     assert answer.q[1] > 0.0  # down
     assert requests.offer(NS, 'one second old', (1.0, 0.6), now_ns=2 * NS) is None
+
+
+# --------------------------------------------------------------------------- the force arrow
+
+def test_force_arrow_is_drawn_from_its_stamp_until_it_expires():
+    arrow = ForceArrow()
+    assert arrow.end((1.0, 0.0), now_ns=NS, timeout_ns=NS // 2, scale=0.1) is None  # none yet
+    arrow.offer(10.0, -5.0, stamp_ns=2 * NS, now_ns=NS)
+    assert arrow.end((1.0, 0.0), now_ns=2 * NS, timeout_ns=NS // 2, scale=0.1) == (2.0, -0.5)
+    assert arrow.end((1.0, 0.0), now_ns=2 * NS + NS // 2, timeout_ns=NS // 2, scale=0.1) \
+        == (2.0, -0.5)  # exactly target_timeout old: still drawn
+    assert arrow.end((1.0, 0.0), now_ns=2 * NS + NS // 2 + 1, timeout_ns=NS // 2,
+                     scale=0.1) is None
+    arrow.offer(1.0, 0.0, stamp_ns=0, now_ns=None)  # before any joint state: from the next one
+    assert arrow.end((0.0, 0.0), now_ns=7 * NS, timeout_ns=NS // 2, scale=1.0) == (1.0, 0.0)
+    assert arrow.end((0.0, 0.0), now_ns=7 * NS + NS, timeout_ns=NS // 2, scale=1.0) is None
+    arrow.offer(0.0, 0.0, stamp_ns=0, now_ns=8 * NS)  # a zero force: nothing to draw
+    assert arrow.end((0.0, 0.0), now_ns=8 * NS, timeout_ns=NS, scale=1.0) is None
+    arrow.offer(1.0, 1.0, stamp_ns=0, now_ns=8 * NS)
+    assert arrow.end((0.0, 0.0), now_ns=8 * NS, timeout_ns=NS, scale=0.0) is None
+    arrow.clear()
+    assert arrow.end((0.0, 0.0), now_ns=8 * NS, timeout_ns=NS, scale=1.0) is None

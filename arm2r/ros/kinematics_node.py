@@ -2,9 +2,10 @@
 
 The contract (topics, the one-answer-per-request rule, scheduling by stamp, rejections,
 diagnostics, parameters) is docs/NODES.md#kinematics (and #time-and-stamps, #rejections,
-#diagnostics, #parameters). The node converts messages: forward kinematics from
-:mod:`arm2r.kinematics`, the IK policy from :func:`arm2r.ik.solve_ik_request`, request
-scheduling from :class:`arm2r.schedule.TargetSchedule`.
+#diagnostics, #parameters). The node converts messages, owns the parameters, publishers and
+diagnostics; the computing is ROS-free: forward kinematics in :mod:`arm2r.kinematics`, the IK
+requests (scheduling by stamp, the policy, the counts) in :class:`arm2r.ik.IKRequests`, the
+force arrow's expiry in :class:`arm2r.ik.ForceArrow`.
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
@@ -25,22 +25,16 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r import kinematics as kin
-from arm2r.ik import ALL_PARAMETERS, PARAMETERS, IKAnswer, IKRequests, KinematicsConfig
-from arm2r.ros.common import (
-    NodeDiagnostics,
-    ParameterBinding,
-    parse_cli,
-    run_node,
-    stamp_to_ns,
-)
+from arm2r.ik import ALL_PARAMETERS, PARAMETERS, ForceArrow, IKAnswer, IKRequests, KinematicsConfig
+from arm2r.ros.common import NodeDiagnostics, ParameterBinding, parse_cli, run_node, stamp_to_ns
 from arm2r.stamps import NS_PER_S, seconds_to_ns
 
 FRAME = 'base_link'
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
 
-@dataclass(frozen=True)
-class _JointSample:
+
+class _JointSample(NamedTuple):
     q: tuple[float, float]
     qd: tuple[float, float] | None  # None: the joint state had no velocities
 
@@ -62,8 +56,7 @@ class KinematicsNode(Node):
         self._internal_errors = 0
         self._internal_errors_reported = 0
         self._clock_jumps = 0
-        # Latest force target for display: (fx, fy, effective stamp ns or None = next state).
-        self._force: tuple[float, float, int | None] | None = None
+        self._force = ForceArrow()
         self._last_markers_wall: float | None = None
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -89,6 +82,11 @@ class KinematicsNode(Node):
         self._requests.configure(config)
 
     # ------------------------------------------------------------------ diagnostics
+
+    @property
+    def internal_errors(self) -> int:
+        """Outputs suppressed because they were not finite."""
+        return self._internal_errors
 
     def _status(self) -> dict[str, Any]:
         status: dict[str, Any] = {
@@ -169,7 +167,7 @@ class KinematicsNode(Node):
             f'joint state stamp {stamp_ns / NS_PER_S:.6f} s is before the previous one '
             f'({self._now_ns / NS_PER_S:.6f} s): clock reset; answering {len(dropped)} pending '
             'IK request(s) empty')
-        self._force = None
+        self._force.clear()
         for request, answer in dropped:
             self._publish_ik(request, answer)
 
@@ -273,9 +271,7 @@ class KinematicsNode(Node):
         if not _all_finite((f.x, f.y, f.z, t.x, t.y, t.z)):
             self.diagnostics.reject('torque_controller/target_wrench', 'non-finite wrench')
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        effective = stamp_ns if stamp_ns > 0 else self._now_ns
-        self._force = (float(f.x), float(f.y), effective)
+        self._force.offer(float(f.x), float(f.y), stamp_to_ns(msg.header.stamp), self._now_ns)
 
     def _maybe_publish_markers(self, header: Header, sample: _JointSample) -> None:
         wall = time.monotonic()
@@ -289,27 +285,13 @@ class KinematicsNode(Node):
         self._last_markers_wall = wall
         self._marker_pub.publish(markers)
 
-    def _current_force(self) -> tuple[float, float] | None:
-        if self._force is None:
-            return None
-        fx, fy, effective = self._force
-        if effective is None:  # arrived before any joint state: effective now
-            effective = self._now_ns
-            self._force = (fx, fy, effective)
-        if self._now_ns - effective > seconds_to_ns(self.config.target_timeout):
-            return None
-        return fx, fy
-
     def build_markers(self, header: Header, q: tuple[float, float]) -> MarkerArray | None:
         """The arm drawn at joint angles ``q`` (None if any coordinate is not finite)."""
         config = self.config
         elbow = tuple(float(v) for v in kin.elbow_position(config.arm, q))
         tip = tuple(float(v) for v in kin.forward_kinematics(config.arm, q))
-        force = self._current_force()
-        arrow_end = None
-        if force is not None and config.force_arrow_scale > 0.0 and any(force):
-            arrow_end = (tip[0] + config.force_arrow_scale * force[0],
-                         tip[1] + config.force_arrow_scale * force[1])
+        arrow_end = self._force.end(tip, self._now_ns, seconds_to_ns(config.target_timeout),
+                                    config.force_arrow_scale)
         if not _all_finite(elbow + tip + (arrow_end or ())):
             return None
         stamp = header.stamp
