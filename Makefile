@@ -1,11 +1,12 @@
-# The two commands of the README: `make demo` and `make test`. Each creates (or reuses) .venv.
+# The commands of the README: `make demo`, `make test`, `make test-fast`. Each creates (or
+# reuses) .venv.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: all demo test lint pytest bench bags soak clean venv
+.PHONY: all demo test test-fast lint pytest bench bags soak clean venv
 
 all: test
 
@@ -26,6 +27,14 @@ pytest: $(STAMP)
 	$(PY) -m pytest
 
 test: lint pytest
+
+# The tests that need no DDS and start no process (conftest marks the others `dds`), with 25
+# seeded examples per property test instead of 100 (ARM2R_TEST_FAST). Two sessions side by
+# side, one per core: the sympy derivation of test_symbolic.py alone is a third of the time.
+test-fast: $(STAMP)
+	ARM2R_TEST_FAST=1 $(PY) -m pytest -q -m 'not dds' test/test_symbolic.py & symbolic=$$!; \
+	ARM2R_TEST_FAST=1 $(PY) -m pytest -q -m 'not dds' --ignore=test/test_symbolic.py; \
+	rest=$$?; wait $$symbolic && exit $$rest
 
 $(BENCH_STAMP): $(STAMP) bench/requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r bench/requirements.txt
