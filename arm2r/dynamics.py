@@ -68,6 +68,10 @@ def _where_floats(condition, a, b):
     return a if condition else b
 
 
+def _clip_floats(x, lo, hi):
+    return lo if x < lo else hi if x > hi else x
+
+
 def _where_tuples(condition, a, b):
     return a if condition else b
 
@@ -78,10 +82,10 @@ def _where_array_tuples(condition, a, b):
 
 #: The array namespaces the terms are written over: plain floats and numpy arrays.
 _FLOATS = SimpleNamespace(sin=math.sin, cos=math.cos, tanh=math.tanh, abs=abs, any=bool,
-                          all=bool, not_=lambda x: not x, where=_where_floats,
+                          all=bool, not_=lambda x: not x, where=_where_floats, clip=_clip_floats,
                           where_all=_where_tuples)
 _ARRAYS = SimpleNamespace(sin=np.sin, cos=np.cos, tanh=np.tanh, abs=np.abs, any=np.any,
-                          all=np.all, not_=np.logical_not, where=np.where,
+                          all=np.all, not_=np.logical_not, where=np.where, clip=np.clip,
                           where_all=_where_array_tuples)
 
 
@@ -271,6 +275,11 @@ def _check_method(method) -> None:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
 
 
+_FLOAT = float
+#: Stands for "not all plain floats" in the hot paths' one-expression check (x - x is NaN).
+_NOT_FLOATS = math.nan
+#: The result of a step whose stage math overflowed (math.sin(inf) raises).
+_DIVERGED = (math.inf,) * 4
 _STEP_NAMES = ('q1', 'q2', 'qd1', 'qd2', 'tau1', 'tau2')
 
 
@@ -416,7 +425,9 @@ def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2:
         (0.0, 0.0)
     """
     k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
-    if not _all_floats(q1, q2, qd1, qd2, tau1, tau2):
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 if _FLOAT is type(q1) is type(q2) is type(qd1) is type(
+        qd2) is type(tau1) is type(tau2) else _NOT_FLOATS
+    if x - x != 0.0:
         q1, q2, qd1, qd2, tau1, tau2 = _step_floats(q1, q2, qd1, qd2, tau1, tau2, 1.0)[:6]
     return k.qdd(q1, q2, 0.0, 0.0, qd1, qd2, tau1, tau2)
 
@@ -545,8 +556,7 @@ def total_energy(p: ArmParams, q, qd):
 
 def _saturate(k: _Terms, xp, t1, t2):
     m1, m2 = k.tau1_max, k.tau2_max
-    return (xp.where(t1 > m1, m1, xp.where(t1 < -m1, -m1, t1)),
-            xp.where(t2 > m2, m2, xp.where(t2 < -m2, -m2, t2)))
+    return xp.clip(t1, -m1, m1), xp.clip(t2, -m2, m2)
 
 
 def saturate_effort(p: ArmParams, tau):
@@ -823,14 +833,20 @@ def _guarded(step: Callable, args: tuple, state: tuple):
     except _StepError:
         raise
     except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
-        out = (math.inf,) * 4
+        out = _DIVERGED
     x = out[0] + out[1] + out[2] + out[3]
-    if x - x != 0.0 and not all(map(math.isfinite, out[:4])):  # (a sum of huge ones overflows)
+    if x - x != 0.0:
+        _check_finite(out, state)
+    return out
+
+
+def _check_finite(out: tuple, state: tuple) -> None:
+    """ValueError unless the four state entries of ``out`` are finite (their sum may overflow)."""
+    if not all(map(math.isfinite, out[:4])):
         q1, q2, v1, v2, t1, t2, dt = state
         raise _StepError(f'the integration step diverged to non-finite values from q = '
                          f'({q1!r}, {q2!r}), qd = ({v1!r}, {v2!r}), tau = ({t1!r}, {t2!r}); '
                          f'dt = {dt!r} s is too large for this state and torque')
-    return out
 
 
 def _guarded_arrays(step: Callable, args: tuple, dt: float):
@@ -858,10 +874,18 @@ def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
         (0.5, 0.0, 1.0, 0.0)
     """
     k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
-    if not (_all_floats(q1, q2, qd1, qd2, tau1, tau2, dt) and dt > 0.0):
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt if _FLOAT is type(q1) is type(q2) is type(
+        qd1) is type(qd2) is type(tau1) is type(tau2) is type(dt) else _NOT_FLOATS
+    if x - x != 0.0 or not dt > 0.0:
         q1, q2, qd1, qd2, tau1, tau2, dt = _step_floats(q1, q2, qd1, qd2, tau1, tau2, dt)
-    state = (q1, q2, qd1, qd2, tau1, tau2, dt)
-    return _guarded(_rk4, (k.qdd, *state), state)
+    try:
+        out = _rk4(k.qdd, q1, q2, qd1, qd2, tau1, tau2, dt)
+    except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
+        out = _DIVERGED
+    x = out[0] + out[1] + out[2] + out[3]
+    if x - x != 0.0:
+        _check_finite(out, (q1, q2, qd1, qd2, tau1, tau2, dt))
+    return out
 
 
 def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
@@ -950,7 +974,9 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
     k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
     if method != 'rk4':
         _check_method(method)
-    if not (_all_floats(q1, q2, qd1, qd2, tau1, tau2, dt) and dt > 0.0):
+    x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt if _FLOAT is type(q1) is type(q2) is type(
+        qd1) is type(qd2) is type(tau1) is type(tau2) is type(dt) else _NOT_FLOATS
+    if x - x != 0.0 or not dt > 0.0:
         q1, q2, qd1, qd2, tau1, tau2, dt = _step_floats(q1, q2, qd1, qd2, tau1, tau2, dt)
     state = (q1, q2, qd1, qd2, tau1, tau2, dt)
     return _guarded(_physics_step, (k, _FLOATS, method, *state, saturate, limits), state)
