@@ -342,7 +342,9 @@ def _tip(k: _Constants, q1, q2, xp):
     s1 = xp.sin(q1)
     c2 = xp.cos(q2)
     s2 = xp.sin(q2)
-    return k.l1 * c1 + k.l2 * (c1 * c2 - s1 * s2), k.l1 * s1 + k.l2 * (s1 * c2 + c1 * s2)
+    l1 = k.l1
+    l2 = k.l2
+    return l1 * c1 + l2 * (c1 * c2 - s1 * s2), l1 * s1 + l2 * (s1 * c2 + c1 * s2)
 
 
 def _jacobian_entries(k: _Constants, q1, q2, xp):
@@ -379,7 +381,10 @@ def forward_kinematics_scalar(p: ArmParams, q1: float, q2: float) -> tuple[float
     """Plain-float kernel of :func:`forward_kinematics`: ``(x, y)`` of the end effector (m).
 
     For hot loops that hold floats already: no parsing (``math`` raises for infinite angles,
-    NaN propagates).
+    NaN propagates). This and the single-configuration path of :func:`forward_kinematics` are
+    the module's one scalar fast path besides IK: the formula of ``_tip`` written inline (a
+    call less is ~10 % of a call here, and both are benchmarked), pinned to ``_tip`` by
+    test_kinematics (equal but for the last bit numpy's and math's sine may differ in).
 
     Example:
         >>> forward_kinematics_scalar(ArmParams(l1=1.0, l2=0.8), 0.0, 0.0)
@@ -389,7 +394,13 @@ def forward_kinematics_scalar(p: ArmParams, q1: float, q2: float) -> tuple[float
         k = p.derived(_Constants)
     except AttributeError:
         raise _not_an_arm(p) from None
-    return _tip(k, q1, q2, math)
+    c1 = _cos(q1)
+    s1 = _sin(q1)
+    c2 = _cos(q2)
+    s2 = _sin(q2)
+    l1 = k.l1
+    l2 = k.l2
+    return l1 * c1 + l2 * (c1 * c2 - s1 * s2), l1 * s1 + l2 * (s1 * c2 + c1 * s2)
 
 
 def forward_kinematics(p: ArmParams, q):
@@ -411,7 +422,14 @@ def forward_kinematics(p: ArmParams, q):
         raise _not_an_arm(p) from None
     a = as_pair('q', q)
     if a is not None:
-        return _array(_tip(k, a[0], a[1], math))
+        q1, q2 = a  # the scalar fast path (see forward_kinematics_scalar)
+        c1 = _cos(q1)
+        s1 = _sin(q1)
+        c2 = _cos(q2)
+        s2 = _sin(q2)
+        l1 = k.l1
+        l2 = k.l2
+        return _array((l1 * c1 + l2 * (c1 * c2 - s1 * s2), l1 * s1 + l2 * (s1 * c2 + c1 * s2)))
     arr = as_batch('q', q)
     x, y = _tip(k, arr[..., 0], arr[..., 1], np)
     return _stack2(x, y, arr.shape[:-1])

@@ -69,6 +69,16 @@ def test_forward_kinematics_matches_notes_absolute_formula(p, q):
                                atol=1e-14)
 
 
+@given(arms(), st.lists(pairs, min_size=1, max_size=5))
+def test_forward_kinematics_fast_path_is_the_shared_formula(p, qs):
+    batch = kin.forward_kinematics(p, np.array(qs))  # the array-namespace form
+    scale = 2.5e-16 * (p.l1 + p.l2)  # numpy's and math's sine may differ in the last bit
+    for i, q in enumerate(qs):
+        assert_close(kin.forward_kinematics(p, q), batch[i], atol=scale)
+        assert_close(kin.forward_kinematics_scalar(p, *q), batch[i], atol=scale)
+        assert kin.forward_kinematics(p, q).tolist() == list(kin.forward_kinematics_scalar(p, *q))
+
+
 @given(arms(), pairs)
 def test_elbow_is_l1_from_base_and_l2_from_end_effector(p, q):
     elbow = kin.elbow_position(p, q)
