@@ -608,35 +608,73 @@ def test_a_lost_answer_in_lockstep_costs_one_timeout_not_every_cycle(executor, r
     assert states == sorted(set(states))
 
 
-def test_a_signal_while_a_callback_publishes_is_a_quiet_exit_0(tmp_path):
-    """SIGINT/SIGTERM shut rclpy's context down at any moment, also in the middle of a callback
-    that is about to publish (a free-running simulator is inside one most of the time): the
-    publish then raises RCLError ("publisher's context is invalid"). run_node must treat that as
-    the normal end: exit 0, no traceback (BUG-6b: 2 of 30 signalled dynamics_node processes at
-    real_time_factor 10 exited 1 with that traceback). Reproduced deterministically here: the
-    callback shuts the context down itself, then publishes, as the signal handler would."""
+_BUSY_NODE = (
+    'import sys, time\n'
+    'from rclpy.node import Node\n'
+    'from std_msgs.msg import Float64MultiArray\n'
+    'from arm2r.ros.common import run_node\n'
+    'class Busy(Node):\n'
+    '    def __init__(self):\n'
+    "        super().__init__('busy')\n"
+    "        self.pub = self.create_publisher(Float64MultiArray, 'x', 10)\n"
+    '        self.create_timer(0.002, self.tick)\n'
+    "        print('spinning', flush=True)\n"
+    '    def tick(self):\n'
+    '        end = time.perf_counter() + 0.0015  # most of the time inside a callback\n'
+    '        while time.perf_counter() < end:\n'
+    '            pass\n'
+    '        self.pub.publish(Float64MultiArray(data=[1.0]))\n'
+    '{destroy}'
+    'sys.exit(run_node(Busy, sys.argv))\n')
+
+
+def _signal_script(tmp_path, body: str, signum: int, executor: str, delay: float):
+    """Run ``body``, send ``signum`` ``delay`` s after it spins; (exit code, seconds, output)."""
     script = tmp_path / 'node.py'
-    script.write_text(
-        'import sys\n'
-        'import rclpy\n'
-        'from rclpy.node import Node\n'
-        'from std_msgs.msg import Float64MultiArray\n'
-        'from arm2r.ros.common import run_node\n'
-        'class Busy(Node):\n'
-        '    def __init__(self):\n'
-        "        super().__init__('busy')\n"
-        "        self.pub = self.create_publisher(Float64MultiArray, 'x', 10)\n"
-        '        self.create_timer(0.01, self.tick)\n'
-        '    def tick(self):\n'
-        '        rclpy.shutdown()  # what the SIGINT handler does, between two lines of code\n'
-        '        self.pub.publish(Float64MultiArray(data=[1.0]))\n'
-        'sys.exit(run_node(Busy, sys.argv))\n')
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO), *filter(None, [os.environ.get('PYTHONPATH')])]))
-    result = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True,
-                            text=True, timeout=60, env=env)
-    assert 'Traceback' not in result.stderr, result.stderr[-2000:]
-    assert result.returncode == 0
+    script.write_text(body)
+    env = dict(os.environ, ARM2R_EXECUTOR=executor, PYTHONUNBUFFERED='1',
+               PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get(
+                   'PYTHONPATH')])]))
+    process = subprocess.Popen([sys.executable, str(script)], cwd=REPO, env=env, text=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    assert process.stdout.readline().strip() == 'spinning'
+    time.sleep(delay)
+    start = time.monotonic()
+    process.send_signal(signum)
+    try:
+        out, _ = process.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return process.returncode, time.monotonic() - start, out
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_a_signal_inside_a_busy_callback_is_a_clean_exit_0(tmp_path, executor):
+    """SIGINT / SIGTERM land at any moment, most likely inside a callback that is about to
+    publish (here 75 % of the time is spent in one). Raised there (Python's KeyboardInterrupt)
+    they abort the process from inside pybind11 on the EventsExecutor ('terminate called',
+    exit -6); shutting the context down there (rclpy's handler) makes the publish raise. The
+    signal is a flag (arm2r.ros.process.StopSignals): exit 0, no traceback, within 2 s."""
+    for k, signum in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGINT)):
+        code, seconds, out = _signal_script(tmp_path, _BUSY_NODE.format(destroy=''), signum,
+                                            executor, 0.2 + 0.13 * k)
+        assert code == 0 and 'Traceback' not in out and 'terminate' not in out, out[-2000:]
+        assert seconds < 2.0, f'{signal.Signals(signum).name}: exit after {seconds:.2f} s'
+
+
+def test_a_hung_shutdown_is_bounded(tmp_path):
+    """The middleware can hang while the node is torn down (Fast DDS destroy_participant): the
+    process still exits 0, SHUTDOWN_BOUND_S after the signal, with its output flushed."""
+    from arm2r.ros.common import SHUTDOWN_BOUND_S
+
+    hang = ('    def destroy_node(self):\n'
+            "        print('destroying', flush=True)\n"
+            '        time.sleep(60)\n')
+    code, seconds, out = _signal_script(tmp_path, _BUSY_NODE.format(destroy=hang),
+                                        signal.SIGINT, 'events', 0.2)
+    assert code == 0 and 'destroying' in out, out[-2000:]
+    assert SHUTDOWN_BOUND_S <= seconds < SHUTDOWN_BOUND_S + 1.5
 
 
 def _run_script(tmp_path, body: str) -> subprocess.CompletedProcess:
@@ -649,8 +687,7 @@ def _run_script(tmp_path, body: str) -> subprocess.CompletedProcess:
 
 
 _RAISING_NODE = (
-    'import sys, threading\n'
-    'import rclpy\n'
+    'import sys\n'
     'from rclpy.node import Node\n'
     'from arm2r.ros.common import run_node\n'
     'class Raising(Node):\n'
@@ -658,26 +695,13 @@ _RAISING_NODE = (
     "        super().__init__('raising')\n"
     '        self.create_timer(0.01, self.tick)\n'
     '    def tick(self):\n'
-    '{before}'
     "        raise RuntimeError('Unable to convert call argument 0 to Python object')\n"
     'sys.exit(run_node(Raising, sys.argv))\n')
 
 
-def test_an_exception_just_before_a_deferred_shutdown_is_a_quiet_exit_0(tmp_path):
-    """rclpy shuts the context down from its signal-handler thread, a moment after the signal:
-    an exception the signal causes inside spin_once can come while rclpy.ok() is still True
-    (CI, rclpy 7.1.6: a torque_controller_node exited 1 on SIGINT with RuntimeError 'Unable to
-    convert call argument' out of EventsExecutor.spin_once). Reproduced here: the callback
-    starts a shutdown 0.2 s away, then raises."""
-    result = _run_script(tmp_path, _RAISING_NODE.format(
-        before='        threading.Timer(0.2, rclpy.shutdown).start()\n'))
-    assert 'Traceback' not in result.stderr, result.stderr[-2000:]
-    assert result.returncode == 0
-
-
-def test_an_exception_with_no_shutdown_is_still_a_crash(tmp_path):
-    """The grace for a shutdown must not hide real errors: the same exception with no shutdown
-    coming is reported with its traceback and a non-zero exit."""
-    result = _run_script(tmp_path, _RAISING_NODE.format(before=''))
+def test_an_exception_in_a_callback_is_still_a_crash(tmp_path):
+    """The clean exit on a signal must not hide real errors: an exception out of a callback is
+    reported with its traceback and a non-zero exit."""
+    result = _run_script(tmp_path, _RAISING_NODE)
     assert 'Unable to convert call argument' in result.stderr, result.stderr[-2000:]
     assert result.returncode != 0

@@ -10,7 +10,8 @@ Kept thin on purpose: the maths is in the ROS-free core, the validation rules in
 * :class:`NodeDiagnostics` counts every rejected input by reason, warns (throttled) naming what
   was wrong, and publishes ``/diagnostics`` at 1 Hz of wall time.
 * :func:`run_node` is the body of every executable's ``main``: ``--help``, one-line start-up
-  errors with exit code 1 (no traceback), clean shutdown on SIGINT.
+  errors with exit code 1 (no traceback), a bounded clean exit 0 on SIGINT / SIGTERM
+  (:mod:`arm2r.ros.process`).
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ from __future__ import annotations
 import argparse
 import collections
 import re
+import difflib
 import sys
-import time
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -36,6 +37,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from arm2r.params import ParamSpec, check_value
+
+if TYPE_CHECKING:
+    from arm2r.ros.graph import GraphWatch
 
 ConfigT = TypeVar('ConfigT')
 
@@ -72,6 +76,27 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]
     return values
 
 
+#: Parameters rclpy itself declares on every node (or may, for QoS overrides).
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def check_overrides(node: Node, specs: Sequence[ParamSpec]) -> None:
+    """Raise ValueError naming the closest known name for a parameter given to ``node`` (in a
+    ``--params-file`` section or ``-p``) that it does not have: a typo (``intergrator``) must
+    not be ignored silently."""
+    known = [s.name for s in specs] + list(RCLPY_PARAMETERS)
+    # rclpy keeps the overrides rcl parsed for this node only here (no public accessor).
+    given = getattr(node, '_parameter_overrides', {})
+    for name in sorted(given):
+        if name in known or name.startswith('qos_overrides.'):
+            continue
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ''
+        raise ValueError(f"unknown parameter '{name[:80]}' for node "
+                         f"{node.get_fully_qualified_name()}{hint}; "
+                         '--help of its executable lists its parameters')
+
+
 class ParameterBinding(Generic[ConfigT]):
     """A node's parameters bound to its validated config dataclass.
 
@@ -88,6 +113,7 @@ class ParameterBinding(Generic[ConfigT]):
         self._build = build
         self._on_change = on_change
         self.values = declare_parameters(node, specs)
+        check_overrides(node, specs)
         self.config: ConfigT = build(dict(self.values))
         self._pending: tuple[dict[str, Any], ConfigT] | None = None
         node.add_on_set_parameters_callback(self._validate)
@@ -125,6 +151,20 @@ class ParameterBinding(Generic[ConfigT]):
 # --------------------------------------------------------------------------- diagnostics
 
 MAX_REASON_KEYS = 32
+#: Longest rejection reason kept or logged (a reason may quote the input: a 10 MB frame_id
+#: must not become a 10 MB log line or diagnostics value).
+MAX_REASON_CHARS = 200
+
+
+def truncate(text: str, limit: int = MAX_REASON_CHARS) -> str:
+    """``text`` cut to ``limit`` characters, saying how long it was.
+
+    Example:
+        >>> truncate('x' * 1000, 20)
+        'xxxxxxxxxxxxxxxxxxxx... (1000 chars)'
+    """
+    return text if len(text) <= limit else f'{text[:limit]}... ({len(text)} chars)'
+
 _NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|\b(nan|inf)\b')
 
 
@@ -152,6 +192,7 @@ class NodeDiagnostics:
                  period: float = 1.0) -> None:
         self._node = node
         self._status = status
+        self.graph: GraphWatch | None = None
         self.rejections: collections.Counter[str] = collections.Counter()
         #: the latest full reason text per count key (the example a human wants to see)
         self.last_reason: dict[str, str] = {}
@@ -161,6 +202,15 @@ class NodeDiagnostics:
         # Wall clock on purpose: a lockstep simulation runs sim time far faster than real time.
         self._timer = node.create_timer(
             period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def watch_graph(self, inputs: Sequence[str] = (), outputs: Sequence[str] = ()) -> GraphWatch:
+        """Watch the graph for conflicting sources (:class:`arm2r.ros.graph.GraphWatch`): while
+        there is a problem the status is ERROR naming the sources, published at once when the
+        problem appears or clears."""
+        from arm2r.ros.graph import GraphWatch
+
+        self.graph = GraphWatch(self._node, inputs, outputs, lambda _: self.publish())
+        return self.graph
 
     @property
     def rejected_total(self) -> int:
@@ -174,6 +224,7 @@ class NodeDiagnostics:
         new key, and at most MAX_REASON_KEYS keys exist (the rest count under 'other'): the
         counters and every /diagnostics message stay bounded however much bad input arrives.
         """
+        reason = truncate(reason)
         key = f'{topic}: {reason_category(reason)}'
         if key not in self.rejections and len(self.rejections) >= MAX_REASON_KEYS:
             key = f'{topic}: other'
@@ -186,6 +237,14 @@ class NodeDiagnostics:
     def publish(self) -> None:
         extra = self._status() if self._status is not None else {}
         level, message = extra.pop('__level__', (self.level, self.message))
+        if self.graph is not None:
+            problems = self.graph.problems
+            extra['graph'] = '; '.join(problems) if problems else 'ok'
+            if problems:
+                more = f' (+{len(problems) - 1} more)' if len(problems) > 1 else ''
+                graph = f'graph: {problems[0]}{more}'
+                message = f'{message}; {graph}' if level == DiagnosticStatus.ERROR else graph
+                level = DiagnosticStatus.ERROR
         status = DiagnosticStatus(
             level=level, name=self._node.get_fully_qualified_name(), message=message,
             hardware_id='arm2r')
@@ -225,10 +284,18 @@ def parse_cli(prog: str, description: str, argv: Sequence[str] | None,
               ) -> tuple[argparse.Namespace, list[str]]:
     """Parse an executable's own options (``--help``), leaving ``--ros-args ...`` for rclpy.
 
-    Returns (options, argv for rclpy.init).
+    Returns (options, argv for rclpy.init). Invalid ``--ros-args`` end the process here: one
+    line on stderr, exit code 1.
     """
+    from arm2r.ros.process import check_ros_args
+
     argv = list(sys.argv if argv is None else argv)
-    own = rclpy.utilities.remove_ros_args(args=argv)[1:]
+    try:
+        check_ros_args(argv)
+        own = rclpy.utilities.remove_ros_args(args=argv)[1:]
+    except Exception as err:  # ValueError, or rcl's RCLInvalidROSArgsError: one line, exit 1
+        print(f'error: {_one_line(err)}', file=sys.stderr)
+        raise SystemExit(1) from None
     parser = argparse.ArgumentParser(
         prog=prog, description=description, epilog=parameter_help(specs) if specs else None,
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -307,65 +374,63 @@ def answered_stamp(dims: Sequence[Any]) -> int | str | None:
     return int(digits)
 
 
-#: How long an exception out of spin may precede the context's shutdown and still count as one.
-SHUTDOWN_GRACE_S = 2.0
+#: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS
+#: teardown) gets this long, then the process exits anyway (process.hard_exit_after).
+SHUTDOWN_BOUND_S = 1.5
 
 
-def _shuts_down_within(timeout_s: float) -> bool:
-    """True when the default context is, or within ``timeout_s`` becomes, shut down."""
-    deadline = time.monotonic() + timeout_s
-    while rclpy.ok():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.01)
-    return True
+def _one_line(err: BaseException) -> str:
+    """An rcl error as one line: its first sentence, without rcl's source locations."""
+    text = ' '.join(str(err).split())
+    for prefix in ('failed to initialize rcl: ', 'Failed to parse ROS arguments: '):
+        text = text.removeprefix(prefix)
+    return text.split(', at /')[0][:300]
 
 
 def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -> int:
-    """Init rclpy, build the node(s), spin until SIGINT/shutdown; return the exit code.
+    """Init rclpy, build the node(s), spin until SIGINT / SIGTERM; return the exit code.
 
-    A ``ValueError`` (invalid parameter) or a ROS parameter exception raised while building the
-    nodes is printed as one line on stderr and gives exit code 1, with no traceback.
+    Start-up errors (bad ``--ros-args``, a missing or malformed ``--params-file``, an unknown
+    or invalid parameter) are one line on stderr and exit code 1, no traceback. A stop signal
+    (:class:`arm2r.ros.process.StopSignals`) ends the spin loop between callbacks; the shutdown
+    is bounded by SHUTDOWN_BOUND_S, and the exit code is 0.
     """
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=list(argv))
-    nodes: list[Node] = []
+    from arm2r.ros import process
+
     try:
+        process.check_ros_args(argv)
+    except ValueError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 1
+    with process.EARLY_STOP or process.StopSignals() as stop:
+        stop.exit_at_once = False  # from here on there is ROS to shut down
         try:
-            made = make_nodes()
-        except (ValueError, ParameterException, TypeError) as err:
-            print(f'error: {err}', file=sys.stderr)
+            rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as err:  # rcl's RCLError / UnknownROSArgsError: bad arguments
+            print(f'error: {_one_line(err)}', file=sys.stderr)
             return 1
-        except Exception:
-            # A SIGINT/SIGTERM during start-up shuts the context down under the constructor
-            # (rclpy's handler), which then fails creating an entity: a normal, quiet exit.
-            if not rclpy.ok():
-                return 0
-            raise
-        nodes = made if isinstance(made, list) else [made]
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
+        nodes: list[Node] = []
         try:
-            # spin_once in a loop, not spin(): EventsExecutor.spin() does not return when the
-            # SIGINT handler shuts the context down (measured on rclpy 7.1.6).
-            while rclpy.ok():
+            try:
+                made = make_nodes()
+            except (ValueError, ParameterException, TypeError) as err:
+                print(f'error: {err}', file=sys.stderr)
+                return 1
+            nodes = made if isinstance(made, list) else [made]
+            executor = make_executor()
+            for node in nodes:
+                executor.add_node(node)
+            # spin_once in a loop, not spin(): the loop must see the stop flag (and
+            # EventsExecutor.spin() does not return when the context shuts down, rclpy 7.1.6).
+            while not stop.is_set and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception:
-            # A signal that lands while a callback publishes shuts the context down under it
-            # (the publish then raises): that is a normal, quiet exit too. rclpy shuts the
-            # context down from its deferred signal-handler thread, so the exception can come
-            # before rclpy.ok() turns False: a RuntimeError 'Unable to convert call argument'
-            # out of EventsExecutor.spin_once on SIGINT (rclpy 7.1.6, seen in CI). Give the
-            # shutdown a moment to show before calling the exception a crash.
-            if not _shuts_down_within(SHUTDOWN_GRACE_S):
-                raise
-        return 0
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            return 0
+        finally:
+            bound = process.hard_exit_after(SHUTDOWN_BOUND_S, 0 if stop.is_set else 1)
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown()
+            bound.cancel()

@@ -1,0 +1,216 @@
+"""The life of an arm2r executable's process: its ROS arguments, its signals, its exit.
+
+* :func:`check_ros_args` validates the ``--ros-args`` section before rcl sees it, so a missing
+  or malformed ``--params-file``, a ``-p`` without ``:=`` or an unknown flag is one line and
+  exit code 1 (rcl would print its own log line and raise a multi-line error).
+* :class:`StopSignals` turns SIGINT and SIGTERM into a flag the spin loop polls. Nothing is
+  raised from the handler, so a signal that lands inside an executor callback (in C++ on the
+  EventsExecutor) can neither abort the process (``terminate called ... KeyboardInterrupt``)
+  nor shut the context down under a callback that is publishing. rclpy's own handlers are
+  therefore not installed (``SignalHandlerOptions.NO``).
+* :func:`hard_exit_after` bounds the shutdown: if destroying the nodes and the context (DDS
+  participant teardown) does not finish in time, the process flushes its output and exits with
+  the code it was going to return (Fast DDS can hang in ``destroy_participant``).
+
+Example:
+    >>> check_ros_args(['prog', '--ros-args', '-p', 'dt:=0.002', '-r', '__ns:=/left'])
+    >>> check_ros_args(['prog', '--ros-args', '-p', 'dt'])
+    Traceback (most recent call last):
+    ...
+    ValueError: --ros-args: '-p dt' must be name:=value (e.g. -p dt:=0.002)
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+#: ROS argument flags that take a value (rcl's arguments.c, Jazzy).
+_WITH_VALUE = {
+    '-p': 'name:=value', '--param': 'name:=value', '-r': 'from:=to', '--remap': 'from:=to',
+    '--params-file': 'FILE', '-e': 'ENCLAVE', '--enclave': 'ENCLAVE',
+    '--log-level': 'LEVEL', '--log-file-name': 'NAME', '--log-config-file': 'FILE',
+}
+_FLAGS = {
+    '--enable-rosout-logs', '--disable-rosout-logs', '--enable-stdout-logs',
+    '--disable-stdout-logs', '--enable-external-lib-logs', '--disable-external-lib-logs',
+}
+_EXAMPLES = {'-p': '-p dt:=0.002', '--param': '--param dt:=0.002',
+             '-r': '-r __ns:=/left_arm', '--remap': '--remap __ns:=/left_arm'}
+
+
+def _ros_sections(argv: Sequence[str]) -> list[list[str]]:
+    sections, current = [], None
+    for arg in argv:
+        if arg == '--ros-args':
+            current = []
+            sections.append(current)
+        elif arg == '--':
+            current = None
+        elif current is not None:
+            current.append(arg)
+    return sections
+
+
+def check_ros_args(argv: Sequence[str]) -> None:
+    """Raise ValueError (one line) for a ``--ros-args`` section rcl would refuse."""
+    for args in _ros_sections(argv):
+        i = 0
+        while i < len(args):
+            flag = args[i]
+            if flag in _FLAGS:
+                i += 1
+                continue
+            if flag not in _WITH_VALUE:
+                raise ValueError(f'--ros-args: unknown argument {flag!r} (see '
+                                 f'https://docs.ros.org/en/jazzy/How-To-Guides/'
+                                 f'Node-arguments.html)')
+            if i + 1 >= len(args):
+                raise ValueError(f'--ros-args: {flag} needs a value ({_WITH_VALUE[flag]})')
+            value = args[i + 1]
+            if flag in ('-p', '--param', '-r', '--remap'):
+                name, sep, _ = value.partition(':=')
+                if not sep or not name:
+                    raise ValueError(f'--ros-args: {flag + " " + value!r} must be '
+                                     f'{_WITH_VALUE[flag]} (e.g. {_EXAMPLES[flag]})')
+            elif flag == '--params-file':
+                check_params_file(value)
+            i += 2
+
+
+def check_params_file(path: str) -> None:
+    """Raise ValueError (one line) unless ``path`` is a readable ROS 2 parameters YAML file:
+    a mapping of node names to ``{ros__parameters: {...}}``."""
+    import yaml
+
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f'--params-file {path}: no such file')
+    try:
+        data = yaml.safe_load(file.read_text())
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f'--params-file {path}: cannot be read ({err})') from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        problem = getattr(err, 'problem', None) or type(err).__name__
+        raise ValueError(f'--params-file {path}: not valid YAML{where}: {problem}') from None
+    if data is None:
+        return
+    if not isinstance(data, dict):
+        raise ValueError(f'--params-file {path}: must map node names to '
+                         f'{{ros__parameters: ...}} (got {type(data).__name__})')
+    _check_sections(path, data, depth=0)
+
+
+def _check_sections(path: str, data: dict, depth: int) -> None:
+    # A section is a node ({ros__parameters: {...}}) or a namespace level holding sections.
+    for key, section in data.items():
+        ok = isinstance(section, dict) and depth < 16
+        if ok and 'ros__parameters' in section:
+            ok = isinstance(section['ros__parameters'], dict | None)
+        elif ok:
+            _check_sections(path, section, depth + 1)
+        if not ok:
+            raise ValueError(f'--params-file {path}: section {str(key)[:80]!r} must hold '
+                             f'ros__parameters: {{name: value, ...}}')
+
+
+class StopSignals:
+    """SIGINT / SIGTERM recorded as a flag (``is_set``), never raised; a context manager that
+    installs the handlers and restores the previous ones.
+
+    Further signals change nothing: Ctrl-C on ``ros2 launch`` reaches each node twice (from
+    the terminal's process group and forwarded by launch), and the bounded shutdown
+    (:func:`hard_exit_after`) already guarantees the exit.
+    """
+
+    def __init__(self, exit_at_once: bool = False) -> None:
+        self.event = threading.Event()
+        self.signal_name = ''
+        #: True while there is nothing to shut down (the process is still importing): a
+        #: signal then ends the process at once, exit code 0.
+        self.exit_at_once = exit_at_once
+        self._previous: dict[int, object] = {}
+
+    @property
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.exit_at_once:
+            flush_and_exit(0)
+        if self.event.is_set():
+            return
+        self.signal_name = signal.Signals(signum).name
+        self.event.set()
+
+    def __enter__(self) -> StopSignals:
+        if not self._previous:  # entered once (catch_signals_from_start, then run_node)
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+
+#: The console scripts of setup.py that run :func:`arm2r.ros.common.run_node` (``ros2 run arm2r
+#: <name>``, ``.venv/bin/<name>``); ``bag`` and ``demo`` handle their signals themselves.
+EXECUTABLES = ('dynamics_node', 'kinematics_node', 'torque_controller_node', 'bringup')
+#: The stop flag of this process once :func:`catch_signals_from_start` installed it.
+EARLY_STOP: StopSignals | None = None
+
+
+def started_as_executable() -> bool:
+    """True when this process is one of :data:`EXECUTABLES`: its console script, or ``python -m
+    arm2r.ros.<module>``."""
+    argv = getattr(sys, 'orig_argv', sys.argv)
+    if '-m' in argv[1:-1]:
+        return argv[argv.index('-m') + 1].removeprefix('arm2r.ros.') in EXECUTABLES
+    return Path(sys.argv[0]).name in EXECUTABLES
+
+
+def catch_signals_from_start() -> None:
+    """In an arm2r executable, record SIGINT / SIGTERM as a stop flag from the first import on.
+
+    A Ctrl-C while the process still imports numpy and rclpy (~1-3 s on a loaded machine)
+    would otherwise end it with a KeyboardInterrupt traceback and exit status -2; until
+    :func:`arm2r.ros.common.run_node` starts ROS, a signal ends the process at once with exit
+    code 0 (there is nothing to shut down yet). A library user's process (tests, notebooks)
+    keeps its own handlers.
+    """
+    global EARLY_STOP
+    if EARLY_STOP is None and threading.current_thread() is threading.main_thread() \
+            and started_as_executable():
+        EARLY_STOP = StopSignals(exit_at_once=True).__enter__()
+
+
+def flush_and_exit(code: int) -> None:
+    """Flush stdout / stderr and end the process now (no interpreter teardown)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # noqa: BLE001, S110 - a closed pipe must not keep us alive
+            pass
+    os._exit(code)
+
+
+def hard_exit_after(seconds: float, code: int) -> threading.Timer:
+    """Start a daemon timer that ends the process with ``code`` after ``seconds`` (cancel it
+    when the shutdown finished)."""
+    timer = threading.Timer(seconds, flush_and_exit, args=(code,))
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
+__all__ = ['EARLY_STOP', 'EXECUTABLES', 'StopSignals', 'catch_signals_from_start',
+           'check_params_file', 'started_as_executable', 'check_ros_args', 'flush_and_exit',
+           'hard_exit_after']
