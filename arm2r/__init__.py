@@ -10,6 +10,11 @@ ROS (rclpy): the nodes, bringup and the scenario driver in :mod:`arm2r.ros`, the
 docs/NODES.md.
 """
 
-from arm2r.model import ArmParams
+from arm2r.ros.process import catch_signals_from_start
+
+# First, before numpy and rclpy load: a stop signal while an executable starts is a clean exit.
+catch_signals_from_start()
+
+from arm2r.model import ArmParams  # noqa: E402
 
 __all__ = ['ArmParams']
