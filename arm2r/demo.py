@@ -36,14 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from arm2r.ros.driver import (
-    COMMANDS,
-    EE_POSE,
-    EE_TWIST,
-    IK_REQUEST,
-    IK_SOLUTION,
     JOINT_STATES,
-    TARGET_POSE,
-    TARGET_WRENCH,
+    SCENARIO_TOPICS,
     DriverError,
     HoldPose,
     ImpedanceTarget,
@@ -59,10 +53,6 @@ from arm2r.stamps import NS_PER_S
 #: Wall seconds the lockstep simulator waits for the controller's answer before integrating
 #: anyway: long, so a loaded machine cannot change what is simulated (every period is answered).
 LOCKSTEP_TIMEOUT_S = 2.0
-
-#: Topics the demo records: the closed loop, its inputs and the kinematics outputs.
-RECORDED_TOPICS = (JOINT_STATES, '/clock', COMMANDS, IK_REQUEST, IK_SOLUTION, EE_POSE,
-                   EE_TWIST, TARGET_WRENCH, TARGET_POSE)
 
 
 def demo_steps(home: tuple[float, float]) -> list[Step]:
@@ -265,7 +255,7 @@ def run_demo(output: Path, real_time: bool = False, context=None,
     for node in nodes:
         executor.add_node(node)
     # The recorder subscribes to topics that have a publisher: after the nodes and the driver.
-    recorder = BagRecorder(str(bag_path), topics=['/' + t.lstrip('/') for t in RECORDED_TOPICS],
+    recorder = BagRecorder(str(bag_path), topics=['/' + t.lstrip('/') for t in SCENARIO_TOPICS],
                            context=context, discovery_period=0.1)
     executor.add_node(recorder)
     notes: list[str] = []

@@ -66,6 +66,9 @@ DYNAMICS_PAUSE = 'dynamics/pause'
 DYNAMICS_STEP = 'dynamics/step'
 FRAME = 'base_link'
 MODES = ('joint', 'wrench', 'cartesian')
+#: Every topic of a scenario run: the closed loop, the driver's inputs, the kinematics outputs.
+SCENARIO_TOPICS = (JOINT_STATES, '/clock', COMMANDS, IK_REQUEST, IK_SOLUTION, EE_POSE, EE_TWIST,
+                   TARGET_WRENCH, TARGET_POSE)
 
 
 # =============================================================================================
