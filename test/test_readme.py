@@ -1,4 +1,4 @@
-"""The docs stay honest: generated parameter tables, the sections others link, the README's links."""
+"""The docs stay honest: generated parameter tables, the linked sections, working links."""
 
 import importlib.util
 import re
