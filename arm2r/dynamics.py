@@ -1063,21 +1063,3 @@ def _simulate_floats(k, state, torque_fn, dt, n_steps, method, saturate, limits)
                                                         limits), state)
         traj[i + 1] = (q1, q2, v1, v2)
     return traj[:, :2].copy(), traj[:, 2:].copy()
-
-
-# Transitional: arm2r.control and the dynamics node still import these; their owners move to
-# the public *_scalar functions above, then these go.
-def _constants(p: ArmParams) -> _Terms:
-    return _terms(p)
-
-
-def _gravity_scalar(k: _Terms, q1: float, q2: float) -> tuple[float, float]:
-    return _gravity_floats(k, q1, q2)
-
-
-def _mass_scalar(k: _Terms, q2: float) -> tuple[float, float, float]:
-    return _mass_terms(k, math.cos(q2))
-
-
-def _saturate_scalar(k: _Terms, t1: float, t2: float) -> tuple[float, float]:
-    return _saturate(k, _FLOATS, t1, t2)

@@ -196,30 +196,3 @@ def _rod_inertia(index: str, mass: object, length: object) -> float:
 def _require(name: str, value: float, ok: bool, what: str) -> None:
     if not ok:
         raise ValueError(f'ArmParams.{name} must be {what} (got {value!r})')
-
-
-class DerivedConstants:
-    """Constants derived from ArmParams, built once per params object and cached by identity.
-
-    Keyed by ``id(p)``: hashing the 20-field dataclass costs ~0.5 us per call, a dict lookup by
-    id ~0.05 us. Each entry holds a reference to its params (``entry.params is p``), so the id
-    cannot be reused while cached; the identity check guards against a stale entry anyway. Hot
-    paths may read ``entries.get(id(p))`` directly and check ``.params is p`` themselves.
-    """
-
-    def __init__(self, build, max_entries: int = 64) -> None:
-        self._build = build
-        self._max_entries = max_entries
-        self.entries: dict = {}
-
-    def __call__(self, p: ArmParams):
-        entry = self.entries.get(id(p))
-        if entry is not None and entry.params is p:
-            return entry
-        if not isinstance(p, ArmParams):
-            raise TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
-        if len(self.entries) >= self._max_entries:
-            self.entries.clear()
-        entry = self._build(p)
-        self.entries[id(p)] = entry
-        return entry
