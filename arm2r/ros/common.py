@@ -341,25 +341,36 @@ def make_executor(context=None, kind: str | None = None):
 ANSWER_LABEL = 'answers_joint_state_ns:'
 
 
-def answer_label(stamp_ns: int) -> str:
-    """The ``layout.dim[0].label`` of a command answering the joint state stamped ``stamp_ns``.
+#: Longest source name in an answer tag (a node's fully qualified name plus an instance id).
+MAX_SOURCE_CHARS = 120
+_SOURCE_CHARS = frozenset('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_/~.#-')
+
+
+def answer_label(stamp_ns: int, source: str = '') -> str:
+    """The ``layout.dim[0].label`` of a command answering the joint state stamped ``stamp_ns``,
+    sent by ``source`` (optional: who commands, unique per process, e.g. the node's fully
+    qualified name and an instance id; the simulator obeys one source at a time).
 
     Example:
         >>> answer_label(1_230_000_000)
         'answers_joint_state_ns:1230000000'
+        >>> answer_label(42, '/torque_controller#5f3a')
+        'answers_joint_state_ns:42@/torque_controller#5f3a'
     """
-    return f'{ANSWER_LABEL}{stamp_ns}'
+    return f'{ANSWER_LABEL}{stamp_ns}@{source}' if source else f'{ANSWER_LABEL}{stamp_ns}'
 
 
-def answered_stamp(dims: Sequence[Any]) -> int | str | None:
-    """The stamp (ns) a command's layout says it answers; None when untagged (no dims, or a
-    first label without :data:`ANSWER_LABEL`); an error text when the tag is malformed.
+def answer_tag(dims: Sequence[Any]) -> tuple[int, str] | str | None:
+    """(stamp ns, source) of a command's answer tag (source '' when not given); None when
+    untagged (no dims, or a first label without :data:`ANSWER_LABEL`); an error text (short,
+    the label truncated) when the tag is malformed. Reads ``dims[0]`` only, whatever the number
+    of dims, and at most 200 characters of its label.
 
     Example:
         >>> from std_msgs.msg import MultiArrayDimension
-        >>> answered_stamp([MultiArrayDimension(label=answer_label(42), size=2, stride=2)])
-        42
-        >>> answered_stamp([MultiArrayDimension(label='joints')]) is None
+        >>> answer_tag([MultiArrayDimension(label=answer_label(42, '/c#1'), size=2, stride=2)])
+        (42, '/c#1')
+        >>> answer_tag([MultiArrayDimension(label='joints')]) is None
         True
     """
     if not dims:
@@ -367,11 +378,26 @@ def answered_stamp(dims: Sequence[Any]) -> int | str | None:
     label = dims[0].label
     if not label.startswith(ANSWER_LABEL):
         return None
-    digits = label[len(ANSWER_LABEL):]
-    if not (digits.isdigit() and digits.isascii() and len(digits) <= 20):
+    digits, at, source = label[len(ANSWER_LABEL):200].partition('@')
+    if not (digits.isdigit() and digits.isascii() and len(digits) <= 20) or (at and not (
+            0 < len(source) <= MAX_SOURCE_CHARS and _SOURCE_CHARS.issuperset(source))) \
+            or len(label) > 200:
         return (f'malformed answer tag: layout.dim[0].label {label[:60]!r} must be '
-                f'{ANSWER_LABEL!r} followed by a joint state stamp in ns')
-    return int(digits)
+                f'{ANSWER_LABEL!r} followed by a joint state stamp in ns (and optionally '
+                f"'@' and a source name of at most {MAX_SOURCE_CHARS} characters)")
+    return int(digits), source
+
+
+def answered_stamp(dims: Sequence[Any]) -> int | str | None:
+    """The stamp (ns) of :func:`answer_tag` (its source dropped), None or the error text.
+
+    Example:
+        >>> from std_msgs.msg import MultiArrayDimension
+        >>> answered_stamp([MultiArrayDimension(label=answer_label(42), size=2, stride=2)])
+        42
+    """
+    tag = answer_tag(dims)
+    return tag[0] if isinstance(tag, tuple) else tag
 
 
 #: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS
