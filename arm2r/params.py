@@ -12,6 +12,7 @@ The arm model parameters (:data:`ARM_PARAMETERS`) are shared by all three nodes;
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 from arm2r.model import ArmParams
 
 ParamValue = bool | int | float | str | list
+_FLOAT_MAX = sys.float_info.max
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,9 @@ def check_value(spec: ParamSpec, value: Any) -> ParamValue:
 
 def _check_number(spec: ParamSpec, value: float) -> None:
     unit = f' {spec.unit}' if spec.unit else ''
+    if isinstance(value, int) and not -_FLOAT_MAX <= value <= _FLOAT_MAX:
+        raise ValueError(f'parameter {spec.name!r} is out of the float range (an integer of '
+                         f'{len(str(abs(value)))} digits)')
     if not math.isfinite(value):
         raise ValueError(f'parameter {spec.name!r} must be finite (got {value!r})')
     if spec.minimum is not None and value < spec.minimum:

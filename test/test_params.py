@@ -96,3 +96,12 @@ def test_binding_start_up_error_names_the_parameter(ros_context):
             ParameterBinding(node, SPECS, Toy.from_values)
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('value', [10**400, [0.0, 10**400]])
+def test_integers_beyond_the_float_range_are_rejected_by_name(value):
+    # (before: OverflowError from float() / math.isfinite)
+    spec = ARM_PARAMETERS[0] if not isinstance(value, list) else next(
+        s for s in ARM_PARAMETERS if s.name == 'gravity')
+    with pytest.raises(ValueError, match=f"parameter '{spec.name}'"):
+        check_value(spec, value)
