@@ -21,7 +21,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from arm2r.dynamics import gravity_vector, mass_matrix
+from arm2r.dynamics import (
+    gravity_vector,
+    gravity_vector_scalar,
+    mass_matrix,
+    mass_matrix_scalar,
+)
 from arm2r.kinematics import forward_kinematics, jacobian, joint_torque_from_force
 from arm2r.model import ArmParams
 
@@ -159,14 +164,14 @@ def pd_gravity_torque_floats(p: ArmParams, q1: float, q2: float, qd1: float, qd2
         (1.0, 0.0)
 
     """
-    g1, g2 = gravity_vector(p, (q1, q2)).tolist()
+    g1, g2 = gravity_vector_scalar(p, q1, q2)
     tau1 = kp1 * (r1 - q1) + kd1 * (rd1 - qd1) + g1
     tau2 = kp2 * (r2 - q2) + kd2 * (rd2 - qd2) + g2
     if qdd_ref is not None:
         a1, a2 = qdd_ref
-        (m11, m12), (m21, m22) = mass_matrix(p, (q1, q2)).tolist()
+        m11, m12, m22 = mass_matrix_scalar(p, q2)  # M is symmetric: M21 = M12
         tau1 += m11 * a1 + m12 * a2
-        tau2 += m21 * a1 + m22 * a2
+        tau2 += m12 * a1 + m22 * a2
     return tau1, tau2
 
 
