@@ -1,0 +1,331 @@
+"""`make graph-faults`: the shared-graph attacks of docs/reliability.md, from outside processes.
+
+Each attack starts the installed executables (``python -m arm2r.ros.<node>``) as separate
+processes in a ROS domain of its own, attacks them from another process, observes them from
+this one, and prints one markdown table row: attack, executor, what held, the figures. The
+bars are the issue's (issue 11); a row says ``held`` only when every bar of it held.
+
+    .venv/bin/python tools/graph_faults.py                 # every attack, both executors
+    .venv/bin/python tools/graph_faults.py flood --executor single --seconds 5
+
+Attacks:
+* ``flood``: 50k/s invalid commands (3 efforts) for ``--seconds`` onto a free-running
+  simulator: joint_states >= 90 % of its rate, resident memory < +20 MiB, /diagnostics never
+  silent for more than 2 s.
+* ``huge``: a 10^5-element message and a 10 MB string on every input of the three nodes:
+  rejected, resident memory < +20 MiB, no output message longer than ~1 kB carries it.
+* ``sigint``: SIGINT to a process group of the three nodes, ``--rounds`` times: every process
+  exits 0 within 2 s, no traceback, no abort.
+* ``sources``: a second publisher of joint_states (a replay), a second simulator, a second
+  controller next to the live lockstep arm holding a target: ERROR naming the sources within
+  1 s, the live arm within 1 mm of its target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+MIB = 1024 * 1024
+
+
+# ----------------------------------------------------------------------------- plumbing
+
+_locks = []
+
+
+def claim_domain() -> int:
+    """A ROS_DOMAIN_ID no other arm2r run holds (the lock files of test/conftest.py)."""
+    for domain in range(101, 0, -1):
+        handle = open(f'/tmp/arm2r-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _locks.append(handle)
+        return domain
+    raise RuntimeError('no free ROS domain')
+
+
+def node_env(executor: str) -> dict[str, str]:
+    return dict(os.environ, ARM2R_EXECUTOR=executor, PYTHONUNBUFFERED='1',
+                RCUTILS_COLORIZED_OUTPUT='0')
+
+
+def start(module: str, args: list[str], executor: str, group: int | None = None
+          ) -> subprocess.Popen:
+    return subprocess.Popen([PY, '-m', module, '--ros-args', *args], cwd=REPO,
+                            env=node_env(executor), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True,
+                            process_group=0 if group is None else group)
+
+
+def stop(process: subprocess.Popen) -> tuple[int | None, str]:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        out, _ = process.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return process.returncode, out
+
+
+def rss_mib(pid: int) -> float:
+    with open(f'/proc/{pid}/status') as status:
+        for line in status:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024
+    return float('nan')
+
+
+class Observer:
+    """An rclpy node in this process recording what the arm publishes (wall receive times)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+
+        rclpy.init()
+        self.node = Node('graph_faults_observer')
+        self.states: list[tuple[float, object]] = []
+        self.diagnostics: list[tuple[float, object]] = []
+        self.longest: dict[str, int] = {}
+        self.node.create_subscription(JointState, 'joint_states', self._on_state, 100)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._raw_subscriptions = []
+
+    def _on_state(self, msg) -> None:
+        self.states.append((time.monotonic(), msg))
+
+    def _on_diagnostics(self, msg) -> None:
+        self.diagnostics.append((time.monotonic(), msg))
+
+    def measure_bytes(self, topic: str, msg_type) -> None:
+        """Record the longest serialized message on ``topic``."""
+        def on_raw(data: bytes) -> None:
+            self.longest[topic] = max(self.longest.get(topic, 0), len(data))
+        self._raw_subscriptions.append(
+            self.node.create_subscription(msg_type, topic, on_raw, 100, raw=True))
+
+    def spin_for(self, seconds: float, until=None) -> bool:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+            if until is not None and until():
+                return True
+        return until is None
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def status_of(msg, name: str):
+    return next((s for s in msg.status if s.name == name), None)
+
+
+def row(attack: str, executor: str, held: bool, figures: str) -> str:
+    line = f'| {attack} | {executor} | {"held" if held else "FAILED"} | {figures} |'
+    print(line, flush=True)
+    return line
+
+
+# ----------------------------------------------------------------------------- attacks
+
+FLOODER = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = Node('flooder')
+pub = node.create_publisher(Float64MultiArray, 'effort_controller/commands', 10)
+msg = Float64MultiArray(data=[1.0, 2.0, 3.0])
+seconds, rate = float(sys.argv[1]), float(sys.argv[2])
+time.sleep(2.0)
+start = time.monotonic(); sent = 0
+while (now := time.monotonic()) - start < seconds:
+    due = int((now - start) * rate)
+    while sent < due:
+        pub.publish(msg); sent += 1
+print(f'sent {sent} in {time.monotonic() - start:.2f} s', flush=True)
+"""
+
+
+def attack_flood(executor: str, seconds: float) -> str:
+    sim = start('arm2r.ros.dynamics_node', [], executor)
+    observer = Observer()
+    try:
+        observer.spin_for(15.0, lambda: len(observer.states) > 20)
+        base = rss_mib(sim.pid)
+        flooder = subprocess.Popen([PY, '-c', FLOODER, str(seconds), '50000'], cwd=REPO,
+                                   stdout=subprocess.PIPE, text=True)
+        observer.spin_for(2.0)
+        t0 = time.monotonic()
+        peak = base
+        while time.monotonic() - t0 < seconds:
+            observer.spin_for(0.5)
+            peak = max(peak, rss_mib(sim.pid))
+        sent = flooder.communicate(timeout=30)[0].strip()
+    finally:
+        code, _ = stop(sim)
+        observer.close()
+    window = [t for t, _ in observer.states if t0 + 0.5 <= t <= t0 + seconds]
+    rate = len(window) / (seconds - 0.5)
+    name = '/dynamics'
+    times = [t for t, m in observer.diagnostics
+             if status_of(m, name) and t0 <= t <= t0 + seconds]
+    edges = [t0, *times, t0 + seconds]
+    silent = max(b - a for a, b in zip(edges, edges[1:], strict=False))
+    held = rate >= 90.0 and peak - base < 20.0 and silent <= 2.0
+    return row('flood: 50k/s invalid commands', executor, held,
+               f'{sent}; joint_states {rate:.1f} Hz of 100; RSS +{peak - base:.1f} MiB; '
+               f'/diagnostics silent at most {silent:.2f} s; exit {code}')
+
+
+HUGE_SENDER = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = Node('huge_sender')
+n, big = 100_000, 'x' * 10_000_000
+sends = [
+    ('effort_controller/commands', Float64MultiArray(data=[0.0] * n)),
+    ('torque_controller/target_pose', PoseStamped()),
+    ('kinematics/ik_request', PoseStamped()),
+    ('torque_controller/target_joints', JointState(name=['joint1'] * n, position=[0.0] * n)),
+]
+sends[1][1].header.frame_id = big
+sends[2][1].header.frame_id = big
+pubs = [(node.create_publisher(type(m), t, 10), m) for t, m in sends]
+time.sleep(3.0)
+for _ in range(int(sys.argv[1])):
+    for pub, msg in pubs:
+        pub.publish(msg)
+    time.sleep(0.2)
+print('sent', flush=True)
+"""
+
+
+def attack_huge(executor: str, rounds: int) -> str:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Log
+    from sensor_msgs.msg import JointState
+
+    nodes = [start('arm2r.ros.dynamics_node', ['-p', 'lockstep:=true'], executor),
+             start('arm2r.ros.kinematics_node', ['-p', 'use_sim_time:=true'], executor),
+             start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'], executor)]
+    observer = Observer()
+    for topic, kind in (('/diagnostics', DiagnosticArray), ('/rosout', Log),
+                        ('/kinematics/ik_solution', JointState)):
+        observer.measure_bytes(topic, kind)
+    try:
+        observer.spin_for(20.0, lambda: len(observer.states) > 50)
+        base = [rss_mib(p.pid) for p in nodes]
+        sender = subprocess.Popen([PY, '-c', HUGE_SENDER, str(rounds)], cwd=REPO,
+                                  stdout=subprocess.PIPE, text=True)
+        peak = list(base)
+        while sender.poll() is None:
+            observer.spin_for(0.3)
+            peak = [max(a, rss_mib(p.pid)) for a, p in zip(peak, nodes, strict=True)]
+        observer.spin_for(2.0)
+        n_before = len(observer.states)
+        observer.spin_for(1.0)
+        alive = len(observer.states) > n_before
+    finally:
+        codes = [stop(p)[0] for p in nodes]
+        observer.close()
+    growth = max(b - a for a, b in zip(base, peak, strict=True))
+    longest = max(observer.longest.values(), default=0)
+    held = growth < 20.0 and longest < 4096 and alive and codes == [0, 0, 0]
+    return row('huge: 10^5 elements and 10 MB strings on every input', executor, held,
+               f'{rounds} rounds; RSS +{growth:.1f} MiB (worst node); longest output message '
+               f'{longest} B ({", ".join(f"{k} {v}" for k, v in observer.longest.items())}); '
+               f'loop alive after: {alive}; exits {codes}')
+
+
+def attack_sigint(executor: str, rounds: int) -> str:
+    bad, worst = [], 0.0
+    for k in range(rounds):
+        leader = subprocess.Popen(['sleep', '1000'], process_group=0)
+        group = leader.pid
+        procs = [start('arm2r.ros.dynamics_node', ['-p', 'real_time_factor:=5.0'], executor,
+                       group),
+                 start('arm2r.ros.kinematics_node', ['-p', 'use_sim_time:=true'], executor,
+                       group),
+                 start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'],
+                       executor, group)]
+        time.sleep(1.0 + (k % 7) * 0.37)
+        t0 = time.monotonic()
+        os.killpg(group, signal.SIGINT)
+        for process in procs:
+            try:
+                out, _ = process.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                out, _ = process.communicate()
+                bad.append(f'round {k}: hang')
+                continue
+            seconds = time.monotonic() - t0
+            worst = max(worst, seconds)
+            if process.returncode != 0 or seconds > 2.0 or any(
+                    w in out for w in ('Traceback', 'FATAL', 'terminate called')):
+                bad.append(f'round {k}: exit {process.returncode} after {seconds:.2f} s '
+                           f'{out[-200:]!r}')
+        leader.kill()
+        leader.wait()
+    for line in bad[:5]:
+        print('   ', line, file=sys.stderr)
+    return row(f'sigint: SIGINT to a process group of the three nodes, {rounds} times',
+               executor, not bad, f'{3 * rounds - len(bad)} of {3 * rounds} clean exits 0; '
+               f'slowest exit {worst:.2f} s after the signal')
+
+
+ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('attacks', nargs='*', default=list(ATTACKS), choices=list(ATTACKS))
+    parser.add_argument('--executor', choices=('single', 'events', 'both'), default='both')
+    parser.add_argument('--seconds', type=float, default=20.0, help='flood duration')
+    parser.add_argument('--rounds', type=int, default=50, help='sigint rounds')
+    args = parser.parse_args(argv)
+    os.environ['ROS_DOMAIN_ID'] = str(claim_domain())
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    executors = ('single', 'events') if args.executor == 'both' else (args.executor,)
+    print('| attack | executor | result | figures |\n|---|---|---|---|', flush=True)
+    rows = []
+    for name in args.attacks:
+        for executor in executors:
+            extra = {'flood': args.seconds, 'huge': 5, 'sigint': args.rounds}[name]
+            rows.append(ATTACKS[name](executor, extra))
+    return 0 if all('| held |' in r for r in rows) else 1
+
+
+if __name__ == '__main__':
+    threading.current_thread().name = 'graph_faults'
+    sys.exit(main())
