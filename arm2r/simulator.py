@@ -315,7 +315,8 @@ class Simulator:
     # ----------------------------------------------------------------- physics
 
     def advance(self) -> bool:
-        """Integrate one publish period with the held torque (after the watchdog).
+        """Integrate one publish period with the held torque (after the watchdog), whether
+        paused or not: the caller paces it (free-running timer, :meth:`step_paused`).
 
         True: ``t_ns`` moved one period on and the new state is due. False: the state became
         non-finite; the state before the period is kept, the simulator paused (``fault``).
