@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
+from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -172,33 +173,25 @@ class KinematicsNode(Node):
             self._publish_ik(request, answer)
 
     def _publish_forward_kinematics(self, header: Header, sample: _JointSample) -> None:
-        p = self.config.arm
-        x, y = (float(v) for v in kin.forward_kinematics(p, sample.q))
-        yaw = float(kin.end_effector_yaw(sample.q))
-        pose = PoseStamped()
-        pose.header.stamp = header.stamp
-        pose.header.frame_id = FRAME
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, 0.0
-        pose.pose.orientation.z = math.sin(yaw / 2.0)
-        pose.pose.orientation.w = math.cos(yaw / 2.0)
+        p, q, qd = self.config.arm, sample.q, sample.qd
+        x, y = kin.forward_kinematics(p, q).tolist()
+        yaw = float(kin.end_effector_yaw(q))
         if not _all_finite((x, y, yaw)):
-            self._internal_error(f'non-finite end-effector pose for q = {sample.q}')
+            self._internal_error(f'non-finite end-effector pose for q = {q}')
             return
-        self._pose_pub.publish(pose)
-        if sample.qd is None:
+        out = Header(stamp=header.stamp, frame_id=FRAME)
+        self._pose_pub.publish(PoseStamped(header=out, pose=Pose(
+            position=Point(x=x, y=y, z=0.0),
+            orientation=Quaternion(z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)))))
+        if qd is None:
             return
-        vx, vy = (float(v) for v in kin.end_effector_velocity(p, sample.q, sample.qd))
-        wz = sample.qd[0] + sample.qd[1]
+        vx, vy = kin.end_effector_velocity(p, q, qd).tolist()
+        wz = qd[0] + qd[1]
         if not _all_finite((vx, vy, wz)):
-            self._internal_error(f'non-finite end-effector twist for q = {sample.q}, '
-                                 f'qd = {sample.qd}')
+            self._internal_error(f'non-finite end-effector twist for q = {q}, qd = {qd}')
             return
-        twist = TwistStamped()
-        twist.header.stamp = header.stamp
-        twist.header.frame_id = FRAME
-        twist.twist.linear.x, twist.twist.linear.y = vx, vy
-        twist.twist.angular.z = wz
-        self._twist_pub.publish(twist)
+        self._twist_pub.publish(TwistStamped(header=out, twist=Twist(
+            linear=Vector3(x=vx, y=vy, z=0.0), angular=Vector3(z=wz))))
 
     def _internal_error(self, text: str) -> None:
         self._internal_errors += 1
