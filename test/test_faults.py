@@ -650,17 +650,41 @@ def _signal_script(tmp_path, body: str, signum: int, executor: str, delay: float
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])
-def test_a_signal_inside_a_busy_callback_is_a_clean_exit_0(tmp_path, executor):
-    """SIGINT / SIGTERM land at any moment, most likely inside a callback that is about to
-    publish (here 75 % of the time is spent in one). Raised there (Python's KeyboardInterrupt)
-    they abort the process from inside pybind11 on the EventsExecutor ('terminate called',
-    exit -6); shutting the context down there (rclpy's handler) makes the publish raise. The
-    signal is a flag (arm2r.ros.process.StopSignals): exit 0, no traceback, within 2 s."""
-    for k, signum in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGINT)):
-        code, seconds, out = _signal_script(tmp_path, _BUSY_NODE.format(destroy=''), signum,
-                                            executor, 0.2 + 0.13 * k)
-        assert code == 0 and 'Traceback' not in out and 'terminate' not in out, out[-2000:]
-        assert seconds < 2.0, f'{signal.Signals(signum).name}: exit after {seconds:.2f} s'
+def test_sigint_to_a_process_group_of_the_three_nodes_is_three_clean_exits(executor):
+    """Ctrl-C on a launched graph sends SIGINT to the whole process group, at any moment of
+    each process: while it imports, builds its node, or runs a callback (the free-running
+    simulator is inside one most of the time). Raised as KeyboardInterrupt there, or shutting
+    the context down under a publishing callback (rclpy's own handler), it ended 14 of 36
+    processes with a traceback, a FATAL 'Exception in timers callback' or exit -2 (measured
+    before arm2r.ros.process.StopSignals). Every process must exit 0 within 2 s, silently."""
+    for k in range(3):
+        leader = subprocess.Popen(['sleep', '60'], process_group=0)
+        env = dict(os.environ, ARM2R_EXECUTOR=executor, PYTHONUNBUFFERED='1')
+        ns = f'__ns:=/sigint_{os.getpid()}_{next(_namespaces)}'
+        procs = [subprocess.Popen([sys.executable, '-m', f'arm2r.ros.{module}', '--ros-args',
+                                   '-r', ns, *args], cwd=REPO, env=env, text=True,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  process_group=leader.pid)
+                 for module, args in (
+                     ('dynamics_node', ['-p', 'real_time_factor:=5.0']),
+                     ('kinematics_node', ['-p', 'use_sim_time:=true']),
+                     ('torque_controller_node', ['-p', 'use_sim_time:=true']))]
+        time.sleep(1.5 + 0.8 * k)  # the last round signals processes that have been running
+        start = time.monotonic()
+        os.killpg(leader.pid, signal.SIGINT)
+        try:
+            for process in procs:
+                out, _ = process.communicate(timeout=20)
+                seconds = time.monotonic() - start
+                assert process.returncode == 0, out[-2000:]
+                assert not any(w in out for w in ('Traceback', 'FATAL', 'terminate')), \
+                    out[-2000:]
+                assert seconds < 2.0, f'exit {seconds:.2f} s after SIGINT'
+        finally:
+            for process in procs:
+                process.kill()
+            leader.kill()
+            leader.wait()
 
 
 def test_a_hung_shutdown_is_bounded(tmp_path):
