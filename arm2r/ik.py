@@ -153,7 +153,13 @@ def solve_ik_request(p: ArmParams, x: float, y: float, branch: str, q_current,
     if not solution.reachable and unreachable == 'clamp' and \
             solution.reason is not kin.IKReason.NON_FINITE:
         clamped = kin.clamp_to_workspace(p, x, y)
-        solution = kin.inverse_kinematics(p, *clamped)
+        # The clamped point is on the boundary circle only to rounding (|E| may come out an ulp
+        # inside it, where q2 is off 0 or pi by ~sqrt(ulp) = 1e-8 rad): solve it as a point on
+        # the boundary, i.e. moved outwards (beyond reach) or inwards (in the hole) by half the
+        # boundary tolerance, where the cosine is clipped and q2 is exactly 0 or pi.
+        nudge = 0.5 * kin.BOUNDARY_TOLERANCE
+        scale = 1.0 + nudge if solution.reason is kin.IKReason.BEYOND_REACH else 1.0 - nudge
+        solution = kin.inverse_kinematics(p, clamped[0] * scale, clamped[1] * scale)
     if not solution.reachable:
         return IKAnswer(None, solution.reason.name.lower(), solution.message, clamped)
     up = tuple(solution.elbow_up.tolist())

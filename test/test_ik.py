@@ -107,6 +107,15 @@ def test_unreachable_targets(target, reason, fragment, unreachable):
     assert_close(fk_by_hand(P.l1, P.l2, answer.q), point, atol=1e-9)
 
 
+@pytest.mark.parametrize(('target', 'q2'), [((5.0, 0.0), 0.0), ((-3.0, 4.0), 0.0),
+                                         ((0.0, -0.1), math.pi), ((0.03, 0.04), math.pi)])
+def test_clamped_targets_are_solved_exactly_stretched_or_folded(target, q2):
+    # q2 exactly 0 (or +-pi): a joint limit there does not reject the clamped answer
+    limited = P.with_changes(q2_min=0.0)
+    answer = solve_ik_request(limited, *target, 'nearest', (0.0, 1.0), 'clamp')
+    assert answer.reason == 'ok' and answer.q[1] == q2
+
+
 @pytest.mark.parametrize(('branch', 'q_now', 'expected'), [
     ('nearest', (1.2, 3.0), (1.2, math.pi)),
     ('nearest', (-0.4, -2.0), (-0.4, -math.pi)),
