@@ -11,10 +11,13 @@ Shorthand: ``c1 = cos q1``, ``s1 = sin q1``, ``c12 = cos(q1 + q2)``, ``s12 = sin
 
 Every function takes one configuration (tuple, list or ndarray of shape ``(2,)``; targets as two
 floats) or a batch (ndarray of shape ``(..., 2)``, targets as arrays) and returns the matching
-leading shape. Each formula is written once over an array namespace: one configuration runs it
-on plain floats (``math``, several times faster than numpy for two numbers), a batch on numpy
-arrays (no Python loop over its entries; batch IK works through cache-sized blocks of 8192
-targets). The ``*_scalar`` kernels take and return plain floats for hot loops.
+leading shape. Each formula is written once over an array namespace ``xp``: one configuration
+runs it on plain floats (``math``, several times faster than numpy for two numbers), a batch on
+numpy arrays (no Python loop over its entries). Two scalar fast paths exist because they are
+benchmarked and a call costs ~10 % there: IK (``_ik_floats``; batch IK is its vectorised twin
+``_ik_block``, through cache-sized blocks of 8192 targets) and forward kinematics (inline float
+form), each pinned to its other form by tests. The ``*_scalar`` kernels take and return plain
+floats for hot loops. Derived constants live on the ArmParams (``p.derived``).
 
 Inputs are parsed once, by :mod:`arm2r.inputs`: bad ones raise ``ValueError`` naming the
 argument (wrong shape: the last axis must have length 2; strings, bools, integers beyond the
