@@ -251,6 +251,12 @@ class IKRequests(Generic[RequestT]):
             self._count(answer)
         return [(request, answer) for request, _target in dropped]
 
+    def totals(self) -> dict[str, int]:
+        """The counts under their /diagnostics keys: ``ik_solved``, ``ik_clamped``,
+        ``ik_unsolved`` (all reasons; by reason in :attr:`unsolved`), ``ik_pending``."""
+        return {'ik_solved': self.solved, 'ik_clamped': self.clamped,
+                'ik_unsolved': sum(self.unsolved.values()), 'ik_pending': len(self)}
+
     def _count(self, answer: IKAnswer) -> None:
         if answer.q is None:
             self.unsolved[answer.reason] += 1

@@ -206,6 +206,8 @@ def test_request_outcomes_are_counted_by_reason():
     assert reasons == {'hole': 'ok', 'nan': 'non_finite', 'ok': 'joint_limits'}
     assert requests.clamped == 1 and requests.solved == 1
     assert requests.unsolved == {'non_finite': 1, 'joint_limits': 1}
+    assert requests.totals() == {'ik_solved': 1, 'ik_clamped': 1, 'ik_unsolved': 2,
+                                 'ik_pending': 0}
 
 
 def test_rejections_and_expiry_come_back_as_reasons():

@@ -44,6 +44,10 @@ def _all_finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _frame_reason(frame: str) -> str:
+    return f"frame_id '{frame}' is not '{FRAME}' (or empty)"
+
+
 class KinematicsNode(Node):
     """Forward kinematics publisher, IK server and marker publisher (docs/NODES.md#kinematics)."""
 
@@ -93,10 +97,7 @@ class KinematicsNode(Node):
         status: dict[str, Any] = {
             'now': 'none' if self._now_ns is None else f'{self._now_ns / NS_PER_S:.3f}',
             'joint_states_processed': self._joint_states_processed,
-            'ik_solved': self._requests.solved,
-            'ik_clamped': self._requests.clamped,
-            'ik_unsolved': sum(self._requests.unsolved.values()),
-            'ik_pending': len(self._requests),
+            **self._requests.totals(),
             'clock_jumps_back': self._clock_jumps,
             'internal_errors': self._internal_errors,
         }
@@ -200,9 +201,8 @@ class KinematicsNode(Node):
     # ------------------------------------------------------------------ IK
 
     def _check_request(self, msg: PoseStamped) -> str | None:
-        frame = msg.header.frame_id
-        if frame not in ('', FRAME):
-            return f"frame_id '{frame}' is not '{FRAME}' (or empty)"
+        if msg.header.frame_id not in ('', FRAME):
+            return _frame_reason(msg.header.frame_id)
         p, o = msg.pose.position, msg.pose.orientation
         if not _all_finite((p.x, p.y, p.z, o.x, o.y, o.z, o.w)):
             return f'non-finite pose (position {p.x}, {p.y}, {p.z})'
@@ -241,24 +241,18 @@ class KinematicsNode(Node):
         self._publish_answer(request.header, answer.q)
 
     def _publish_answer(self, header: Header, solution: tuple[float, float] | None) -> None:
-        answer = JointState()
-        answer.header = header
-        answer.name = list(self.config.joint_names)
-        if solution is not None:
-            if not _all_finite(solution):
-                self._internal_error(f'non-finite IK solution {solution}')
-                solution = None
-            else:
-                answer.position = [solution[0], solution[1]]
-        self._ik_pub.publish(answer)
+        if solution is not None and not _all_finite(solution):
+            self._internal_error(f'non-finite IK solution {solution}')
+            solution = None
+        self._ik_pub.publish(JointState(header=header, name=list(self.config.joint_names),
+                                        position=list(solution or ())))
 
     # ------------------------------------------------------------------ force target, markers
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        frame = msg.header.frame_id
-        if frame not in ('', FRAME):
+        if msg.header.frame_id not in ('', FRAME):
             self.diagnostics.reject('torque_controller/target_wrench',
-                                    f"frame_id '{frame}' is not '{FRAME}' (or empty)")
+                                    _frame_reason(msg.header.frame_id))
             return
         f, t = msg.wrench.force, msg.wrench.torque
         if not _all_finite((f.x, f.y, f.z, t.x, t.y, t.z)):
