@@ -330,7 +330,7 @@ def test_bad_target_is_rejected_and_the_next_valid_one_works(rig_factory, label,
         expected = gravity(q)  # the move starts at rest: zero error at its first instant
     np.testing.assert_allclose(rig.state(q, t_ns=10 * S + 20_000_000), expected, atol=1e-9)
     if mode == 'joint':
-        path = rig.controller.reference_path
+        path = rig.controller.controller.reference_path
         assert path is not None and path.qf.tolist() == [1.3, 0.9]
 
 
@@ -528,8 +528,9 @@ def test_closed_loop_joint_target_is_reached_smoothly(executor, ros_context):
     loop.run_until(loop.start_ns + 10_000_000)
     goal = (-0.5, 1.6)
     loop.joints_pub.publish(joint_state(goal))
-    assert spin_until(executor, lambda: loop.controller.reference_path.qf.tolist() == list(goal))
-    move_end = loop.controller.reference_path.t_end
+    core = loop.controller.controller
+    assert spin_until(executor, lambda: core.reference_path.qf.tolist() == list(goal))
+    move_end = core.reference_path.t_end
     loop.run_until(loop.start_ns + 3 * S)
     _, q_final, qd_final, _ = loop.states[-1]
     np.testing.assert_allclose(q_final, goal, atol=1e-3)

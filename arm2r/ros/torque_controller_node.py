@@ -30,7 +30,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from arm2r.control import MinimumJerkPath
 from arm2r.controller import (
     ALL_PARAMETERS,
     MAX_PENDING,
@@ -184,7 +183,7 @@ class TorqueControllerNode(Node):
     # ----------------------------------------------------------------- targets
 
     def _reject_or_pass(self, topic: str, reason: str | None) -> None:
-        if reason is not None:
+        if reason is not None:  # an accepted target is the controller's now
             self.diagnostics.reject(topic, reason)
 
     @staticmethod
@@ -304,11 +303,6 @@ class TorqueControllerNode(Node):
     def pending_targets(self) -> int:
         """Targets received and not yet effective (all modes)."""
         return self.controller.pending_targets
-
-    @property
-    def reference_path(self) -> MinimumJerkPath | None:
-        """The joint-mode reference path in force (None before the first joint state)."""
-        return self.controller.reference_path
 
     @property
     def mean_callback_cost_us(self) -> float:
