@@ -231,7 +231,7 @@ def segment_coefficients(duration_s: float, qa: float, qb: float,
     * quintic (velocities and accelerations): c0 = qa, c1 = va, c2 = aa / 2,
       c3 = (20 h - (8 vb + 12 va) T - (3 aa - ab) T^2) / (2 T^3),
       c4 = (-30 h + (14 vb + 16 va) T + (3 aa - 2 ab) T^2) / (2 T^4),
-      c5 = (12 h - 6 (vb + va) T - (ab - aa) T^2) / (2 T^5).
+      c5 = (12 h - 6 (vb + va) T + (ab - aa) T^2) / (2 T^5).
 
     Example:
         >>> segment_coefficients(2.0, 1.0, 3.0)
@@ -248,7 +248,7 @@ def segment_coefficients(duration_s: float, qa: float, qb: float,
             (20.0 * h - (8.0 * vb + 12.0 * va) * T - (3.0 * aa - ab) * T ** 2) / (2.0 * T ** 3),
             (-30.0 * h + (14.0 * vb + 16.0 * va) * T + (3.0 * aa - 2.0 * ab) * T ** 2)
             / (2.0 * T ** 4),
-            (12.0 * h - 6.0 * (vb + va) * T - (ab - aa) * T ** 2) / (2.0 * T ** 5))
+            (12.0 * h - 6.0 * (vb + va) * T + (ab - aa) * T ** 2) / (2.0 * T ** 5))
 
 
 def _hold_segment(start_ns: int, q: Floats) -> Segment:
@@ -317,7 +317,7 @@ class Trajectory:
                                      None if va is None else va[j], None if vb is None else vb[j],
                                      None if aa is None else aa[j], None if ab is None else ab[j])
                 for j in range(n))))
-        self._before = knots[0][1]
+        self._before = q0
         self._segments = segments
         self._starts = [s[0] for s in segments]
         self.end_ns = knots[-1][0]
