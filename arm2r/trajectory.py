@@ -16,8 +16,9 @@ The rules:
   before any per-point work); ``time_from_start`` >= 0 and strictly increasing (the first may be
   0); one position per joint at every point; velocities and accelerations absent or one per
   joint, present at every point or at none (accelerations only with velocities); every number
-  finite; every position within the joint limits. Only the points are checked against the
-  limits: a cubic or quintic between them may overshoot.
+  finite; every position within the joint limits; the last point at rest (velocities zero or
+  absent, unless allowed: JTC's ``allow_nonzero_velocity_at_trajectory_end``). Only the
+  points are checked against the limits: a cubic or quintic between them may overshoot.
 * Timing: point i is due at ``start_ns + time_from_start_i``; ``start_ns`` is the header stamp,
   0 meaning *now* (the time the trajectory takes effect).
 * Interpolation, per segment, of the order the fields allow: positions only -> linear (velocity
@@ -69,6 +70,8 @@ from arm2r.stamps import NS_PER_S, format_seconds
 
 #: Most points one trajectory may have; a longer one is refused before any per-point work.
 MAX_POINTS = 10_000
+#: Largest |velocity| (rad/s) of the last point taken as zero (JTC: the float epsilon).
+END_VELOCITY_ZERO = 1.1920928955078125e-07
 #: Most segments a trajectory may keep after replacements (old segments still ahead + new).
 MAX_SEGMENTS = 2 * MAX_POINTS
 
@@ -116,7 +119,8 @@ def _check_field(i: int, label: str, values: object, joint_count: int,
 def validate_points(points: Sequence[object], joint_count: int = 2, *,
                     limits: Sequence[tuple[float, float]] | None = None,
                     joint_names: Sequence[str] | None = None,
-                    start_ns: int | None = None, now_ns: int | None = None) -> str | None:
+                    start_ns: int | None = None, now_ns: int | None = None,
+                    allow_nonzero_end_velocity: bool = False) -> str | None:
     """The reason ``points`` are refused as a trajectory, or None when they are valid.
 
     Args:
@@ -128,12 +132,16 @@ def validate_points(points: Sequence[object], joint_count: int = 2, *,
         start_ns, now_ns: when both are given, a trajectory whose last point is due before
             ``now_ns`` (``start_ns + time_from_start`` of the last point) is refused, as JTC
             refuses one that "ends in the past".
+        allow_nonzero_end_velocity: JTC's ``allow_nonzero_velocity_at_trajectory_end`` (default
+            False: a last point with a velocity above :data:`END_VELOCITY_ZERO` rad/s is refused,
+            as the trajectory then holds its last position at rest).
 
     The checks, in order (the first failing one is the reason): a sequence; not empty; at most
     :data:`MAX_POINTS` points; then per point: its shape, ``time_from_start_ns`` an integer >= 0
     and > the previous one, one position per joint, velocities / accelerations absent or one per
     joint and present at every point if at point 0, accelerations only with velocities, every
-    number finite, each position within ``limits``; finally the end against ``now_ns``.
+    number finite, each position within ``limits``; finally the last point's velocities and
+    the end against ``now_ns``.
 
     Example:
         >>> validate_points([]), validate_points([(0, (0.0,), None, None)])
@@ -195,6 +203,12 @@ def validate_points(points: Sequence[object], joint_count: int = 2, *,
                 if not lower <= value <= upper:
                     return (f'point {i} {_joint_name(joint_names, j)} position {value:.6g} rad '
                             f'is outside its limits [{lower:.6g}, {upper:.6g}] rad')
+    last_velocities = points[-1][2] if len(points[-1]) > 2 else None  # type: ignore[index]
+    if not allow_nonzero_end_velocity and _given(last_velocities):
+        for j, v in enumerate(last_velocities):  # type: ignore[arg-type]
+            if abs(float(v)) > END_VELOCITY_ZERO:
+                return (f'last point {_joint_name(joint_names, j)} velocity {float(v):.6g} rad/s '
+                        f'is not zero (a trajectory ends at rest)')
     if start_ns is not None and now_ns is not None and start_ns + previous_ns < now_ns:
         return (f'ends in the past: start {format_seconds(start_ns)} + '
                 f'{format_seconds(previous_ns)} is before now {format_seconds(now_ns)}')
@@ -263,7 +277,7 @@ class Trajectory:
         q, qd, qdd: the start state (rad, rad/s, rad/s^2); qd / qdd None = zeros.
         points: the points (:class:`TrajectoryPoint`), valid for :func:`validate_points`.
         start_ns: the header stamp (ns); 0 (or None) = ``t0_ns``.
-        limits, joint_names: passed to :func:`validate_points`.
+        limits, joint_names, allow_nonzero_end_velocity: passed to :func:`validate_points`.
 
     Raises ValueError with the reason of :func:`validate_points` (also when every point is due
     before ``t0_ns``) or naming a bad start-state value. The module docstring has the rules.
@@ -274,6 +288,8 @@ class Trajectory:
         ...                  TrajectoryPoint(2_000_000_000, (2.0, 3.0), (0.0, 0.0))])
         >>> tr.sample(1_000_000_000)
         ((1.0, 1.0), (0.0, 2.0), (6.0, 4.0))
+        >>> tr.segment_count
+        2
         >>> tr.sample(5_000_000_000)
         ((2.0, 3.0), (0.0, 0.0), (0.0, 0.0))
     """
@@ -285,13 +301,15 @@ class Trajectory:
                  qdd: Sequence[float] | None, points: Sequence[object],
                  start_ns: int | None = 0, *,
                  limits: Sequence[tuple[float, float]] | None = None,
-                 joint_names: Sequence[str] | None = None) -> None:
+                 joint_names: Sequence[str] | None = None,
+                 allow_nonzero_end_velocity: bool = False) -> None:
         t0_ns = as_count('t0_ns', t0_ns)
         n = len(q)
         q0, v0, a0 = _floats('q', q, n), _floats('qd', qd, n), _floats('qdd', qdd, n)
         start = as_count('start_ns', start_ns) if start_ns else t0_ns
         reason = validate_points(points, n, limits=limits, joint_names=joint_names,
-                                 start_ns=start, now_ns=t0_ns)
+                                 start_ns=start, now_ns=t0_ns,
+                                 allow_nonzero_end_velocity=allow_nonzero_end_velocity)
         if reason is not None:
             raise ValueError(reason)
         rows = [tuple(p) + (None,) * (4 - len(p)) for p in points]  # type: ignore[arg-type]
@@ -328,6 +346,11 @@ class Trajectory:
         """Holding position ``q`` (rad) from ``t_ns`` on, zero velocity and acceleration: the
         defined stop after a tolerance violation (q = the measured position)."""
         return cls(t_ns, q, None, None, [TrajectoryPoint(0, q)], t_ns)
+
+    @property
+    def segment_count(self) -> int:
+        """Polynomial segments kept (the memory a trajectory holds, bounded by MAX_SEGMENTS)."""
+        return len(self._segments)
 
     @property
     def joint_count(self) -> int:
@@ -371,7 +394,8 @@ class Trajectory:
                      state: tuple[Sequence[float], Sequence[float] | None,
                                   Sequence[float] | None] | None = None,
                      limits: Sequence[tuple[float, float]] | None = None,
-                     joint_names: Sequence[str] | None = None) -> Trajectory:
+                     joint_names: Sequence[str] | None = None,
+                     allow_nonzero_end_velocity: bool = False) -> Trajectory:
         """This trajectory until the new one's start, the new one from then on.
 
         ``start_ns`` is the new header stamp (0 = ``now_ns``); the junction is
@@ -389,7 +413,8 @@ class Trajectory:
         if state is None:
             state = self.sample(junction)
         new = Trajectory(junction, state[0], state[1], state[2], points, start, limits=limits,
-                         joint_names=joint_names)
+                         joint_names=joint_names,
+                         allow_nonzero_end_velocity=allow_nonzero_end_velocity)
         kept_from = max(bisect.bisect_right(self._starts, now_ns) - 1, 0)
         kept_to = bisect.bisect_left(self._starts, junction)
         old = self._segments[kept_from:kept_to]
@@ -491,5 +516,5 @@ class Tolerances:
                 f'{format_seconds(self.goal_time_ns)}): ' + '; '.join(violations))
 
 
-__all__ = ['MAX_POINTS', 'MAX_SEGMENTS', 'Tolerances', 'Trajectory', 'TrajectoryPoint',
-           'segment_coefficients', 'validate_points']
+__all__ = ['END_VELOCITY_ZERO', 'MAX_POINTS', 'MAX_SEGMENTS', 'Tolerances', 'Trajectory',
+           'TrajectoryPoint', 'segment_coefficients', 'validate_points']

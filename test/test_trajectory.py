@@ -85,8 +85,8 @@ def point_lists(draw, order=None, min_gap_ns=1_000_000):
     first = draw(st.sampled_from([0, gaps[0]]))
     times = [first + sum(gaps[1:k + 1]) for k in range(count)]
     pair = st.tuples(values, values)
-    return [P(t, draw(pair), draw(pair) if order >= 3 else None,
-              draw(pair) if order == 5 else None) for t in times]
+    return [P(t, draw(pair), (draw(pair) if t != times[-1] else (0.0, 0.0)) if order >= 3
+              else None, draw(pair) if order == 5 else None) for t in times]
 
 
 # --------------------------------------------------------------------------- sampling
@@ -172,7 +172,7 @@ def test_quintic_matches_the_boundary_value_solution_and_is_c2():
     points = [P(1 * S, (1.0, 0.5), (0.5, -1.0), (2.0, 0.0)),
               P(2_500_000_000, (-0.5, 1.5), (0.0, 1.0), (0.0, -3.0))]
     start = ((0.2, -0.3), (0.1, 0.4), (-1.0, 1.0))
-    traj = Trajectory(0, *start, points, 0)
+    traj = Trajectory(0, *start, points, 0, allow_nonzero_end_velocity=True)
     assert traj.order == 5
     knots = [(0.0, start), (1.0, (points[0][1], points[0][2], points[0][3])),
              (2.5, (points[1][1], points[1][2], points[1][3]))]
@@ -192,7 +192,8 @@ def test_quintic_matches_the_boundary_value_solution_and_is_c2():
 
 def test_hold_before_the_start_and_after_the_end():
     points = [P(1 * S, (1.0, 1.0), (1.0, 1.0)), P(2 * S, (2.0, -1.0), (0.5, 0.5))]
-    traj = Trajectory(5 * S, (0.3, -0.2), (0.7, 0.7), None, points, 5 * S)
+    traj = Trajectory(5 * S, (0.3, -0.2), (0.7, 0.7), None, points, 5 * S,
+                      allow_nonzero_end_velocity=True)  # still at rest from the end on
     assert traj.end_ns == 7 * S
     assert traj.sample(5 * S - 1) == ((0.3, -0.2), (0.0, 0.0), (0.0, 0.0))
     assert traj.sample(0) == ((0.3, -0.2), (0.0, 0.0), (0.0, 0.0))
@@ -298,7 +299,7 @@ def test_repeated_replacements_forget_the_past():
     traj = old_trajectory()
     for k in range(1, 50):
         traj = traj.replace_from([P(1 * S, (0.01 * k, 0.0)), P(2 * S, (0.0, 0.0))], 0, k * S)
-    assert len(traj._segments) <= 3  # the segment in force now + the new ones
+    assert traj.segment_count <= 3  # the segment in force now + the new ones
 
 
 # --------------------------------------------------------------------------- refusals
@@ -345,6 +346,9 @@ def pts(*rows):
      'point 0 joint2 acceleration must be finite (got -inf)'),
     (pts((0, ('0.3', 0.0))), "point 0 joint1 position must be a real number, not str ('0.3')"),
     (pts((0, (0.0, 0.0)), (S, (math.pi, 2.0))), None),  # on the limits: accepted
+    (pts((0, (0.0, 0.0), (0.0, 0.0)), (S, (0.0, 0.0), (0.0, 1e-7))), None),
+    (pts((0, (0.0, 0.0), (0.0, 0.0)), (S, (0.0, 0.0), (0.0, -0.5))),
+     'last point joint2 velocity -0.5 rad/s is not zero (a trajectory ends at rest)'),
     (pts((0, (0.0, 0.0)), (S, (0.0, 2.5))),
      'point 1 joint2 position 2.5 rad is outside its limits [-2, 2] rad'),
     (pts((0, (-3.5, 0.0))),
@@ -356,6 +360,13 @@ def test_every_refusal_has_its_reason(points, reason):
         with pytest.raises(ValueError) as err:
             Trajectory(0, (0.0, 0.0), None, None, points, 0, limits=LIMITS)
         assert str(err.value) == reason
+
+
+def test_a_moving_end_is_accepted_when_allowed():
+    points = pts((0, (0.0, 0.0), (0.0, 0.0)), (S, (1.0, 1.0), (0.5, 0.0)))
+    assert validate_points(points, allow_nonzero_end_velocity=True) is None
+    traj = Trajectory(0, (0.0, 0.0), None, None, points, allow_nonzero_end_velocity=True)
+    assert traj.sample(S) == ((1.0, 1.0), (0.0, 0.0), (0.0, 0.0))
 
 
 def test_an_empty_velocity_field_is_absent_and_joint_names_appear_in_reasons():
