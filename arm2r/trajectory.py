@@ -109,10 +109,12 @@ def _check_field(i: int, label: str, values: object, joint_count: int,
     if size != joint_count:
         return f'point {i} has {size} {label} for {joint_count} joints'
     for j in range(joint_count):
-        try:
-            as_number(f'point {i} {_joint_name(joint_names, j)} {_SINGULAR[label]}', values[j])
-        except ValueError as err:
-            return str(err)
+        value = values[j]
+        if type(value) is not float or value - value != 0.0:  # else a finite float already
+            try:
+                as_number(f'point {i} {_joint_name(joint_names, j)} {_SINGULAR[label]}', value)
+            except ValueError as err:
+                return str(err)
     return None
 
 
@@ -160,17 +162,20 @@ def validate_points(points: Sequence[object], joint_count: int = 2, *,
     has_vel = has_acc = False
     previous_ns = 0
     for i, point in enumerate(points):
-        if isinstance(point, str | bytes) or not isinstance(point, Sequence) or not (
+        kind = type(point)
+        if not (kind is TrajectoryPoint or kind is tuple or kind is list or isinstance(
+                point, Sequence) and not isinstance(point, str | bytes)) or not (
                 2 <= len(point) <= 4):
             return (f'point {i} must be (time_from_start_ns, positions, velocities, '
                     f'accelerations), not {type(point).__name__}')
         time_ns, positions, *rest = point
         velocities = rest[0] if rest else None
         accelerations = rest[1] if len(rest) > 1 else None
-        try:
-            time_ns = as_count(f'point {i} time_from_start_ns', time_ns)
-        except ValueError as err:
-            return str(err)
+        if type(time_ns) is not int or time_ns < 0:  # else an integer >= 0 already
+            try:
+                time_ns = as_count(f'point {i} time_from_start_ns', time_ns)
+            except ValueError as err:
+                return str(err)
         if i > 0 and time_ns <= previous_ns:
             return (f'time_from_start does not increase at point {i}: '
                     f'{format_seconds(time_ns)} after {format_seconds(previous_ns)}')
