@@ -72,10 +72,6 @@ def _clip_floats(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
 
-def _where_tuples(condition, a, b):
-    return a if condition else b
-
-
 def _where_array_tuples(condition, a, b):
     return tuple(np.where(condition, x, y) for x, y in zip(a, b, strict=True))
 
@@ -83,7 +79,7 @@ def _where_array_tuples(condition, a, b):
 #: The array namespaces the terms are written over: plain floats and numpy arrays.
 _FLOATS = SimpleNamespace(sin=math.sin, cos=math.cos, tanh=math.tanh, abs=abs, any=bool,
                           all=bool, not_=lambda x: not x, where=_where_floats, clip=_clip_floats,
-                          where_all=_where_tuples)
+                          where_all=_where_floats)
 _ARRAYS = SimpleNamespace(sin=np.sin, cos=np.cos, tanh=np.tanh, abs=np.abs, any=np.any,
                           all=np.all, not_=np.logical_not, where=np.where, clip=np.clip,
                           where_all=_where_array_tuples)
@@ -129,7 +125,8 @@ class Friction:
 class _Terms:
     """The constants of the terms, derived once per ArmParams (``p.derived(_Terms)``)."""
 
-    __slots__ = ('a1', 'a2', 'a3', 'd_min', 'a2sq', 'kg1', 'kg2', 'gx', 'gy', 'friction',
+    __slots__ = ('a1', 'a2', 'a3', 'd_min', 'a2sq', 'kg1', 'kg2', 'gx', 'gy', 'gx1', 'gy1', 'gx2',
+                 'gy2', 'friction',
                  'tau1_max', 'tau2_max', 'limits', 'qdd')
 
     def __init__(self, p: ArmParams) -> None:
@@ -146,6 +143,8 @@ class _Terms:
         self.kg1 = m1 * r1 + m2 * l1
         self.kg2 = m2 * r2
         self.gx, self.gy = p.gravity
+        self.gx1, self.gy1 = self.kg1 * self.gx, self.kg1 * self.gy
+        self.gx2, self.gy2 = self.kg2 * self.gx, self.kg2 * self.gy
         self.friction = Friction.of(p)
         self.tau1_max, self.tau2_max = p.tau1_max, p.tau2_max
         self.limits = (p.q1_min, p.q1_max, p.q2_min, p.q2_max)
@@ -177,9 +176,10 @@ def _coriolis_forces(k: _Terms, s2, v1, v2):
 
 
 def _gravity_terms(k: _Terms, s1, c1, s2, c2):
-    """``(g1, g2)`` of :func:`gravity_vector`; s12, c12 by the addition theorem."""
-    g2 = k.kg2 * (k.gx * (s1 * c2 + c1 * s2) - k.gy * (c1 * c2 - s1 * s2))
-    return k.kg1 * (k.gx * s1 - k.gy * c1) + g2, g2
+    """``(g1, g2)`` of :func:`gravity_vector`; s12, c12 by the addition theorem; ``gx1 = (m1 r1
+    + m2 l1) gx``, ``gx2 = m2 r2 gx`` (and the same for gy) are the static moments' weights."""
+    g2 = k.gx2 * (s1 * c2 + c1 * s2) - k.gy2 * (c1 * c2 - s1 * s2)
+    return k.gx1 * s1 - k.gy1 * c1 + g2, g2
 
 
 def _det_mass(k: _Terms, s2):
@@ -497,8 +497,7 @@ def _kinetic(k: _Terms, c2, v1, v2):
 
 
 def _potential(k: _Terms, s1, c1, s2, c2):
-    return -(k.kg1 * (k.gx * c1 + k.gy * s1)
-             + k.kg2 * (k.gx * (c1 * c2 - s1 * s2) + k.gy * (s1 * c2 + c1 * s2)))
+    return -(k.gx1 * c1 + k.gy1 * s1 + k.gx2 * (c1 * c2 - s1 * s2) + k.gy2 * (s1 * c2 + c1 * s2))
 
 
 def kinetic_energy(p: ArmParams, q, qd):
@@ -978,8 +977,17 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
         qd1) is type(qd2) is type(tau1) is type(tau2) is type(dt) else _NOT_FLOATS
     if x - x != 0.0 or not dt > 0.0:
         q1, q2, qd1, qd2, tau1, tau2, dt = _step_floats(q1, q2, qd1, qd2, tau1, tau2, dt)
-    state = (q1, q2, qd1, qd2, tau1, tau2, dt)
-    return _guarded(_physics_step, (k, _FLOATS, method, *state, saturate, limits), state)
+    try:
+        out = _physics_step(k, _FLOATS, method, q1, q2, qd1, qd2, tau1, tau2, dt, saturate,
+                            limits)
+    except _StepError:
+        raise
+    except (ValueError, OverflowError):  # math.sin(inf) etc.: a stage state overflowed
+        out = _DIVERGED
+    x = out[0] + out[1] + out[2] + out[3]
+    if x - x != 0.0:
+        _check_finite(out, (q1, q2, qd1, qd2, tau1, tau2, dt))
+    return out
 
 
 TorqueInput = Callable[[float, np.ndarray, np.ndarray], object]

@@ -40,7 +40,7 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
     out in their operation order (rad, rad/s, N m in; rad/s^2 out). No input checks.
     """
     a1, a2, a3, d_min, a2sq = k.a1, k.a2, k.a3, k.d_min, k.a2sq
-    kg1, kg2, gx, gy = k.kg1, k.kg2, k.gx, k.gy
+    gx1, gy1, gx2, gy2 = k.gx1, k.gy1, k.gx2, k.gy2
     friction = k.friction
     b1, b2, fc1, fc2, inv_eps = (friction.b1, friction.b2, friction.fc1, friction.fc2,
                                  friction.inv_eps)
@@ -61,8 +61,8 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
         h = a2 * s2
         n1 = -h * v2 * v1 + -h * (v1 + v2) * v2
         n2 = h * v1 * v1
-        g2 = kg2 * (gx * (s1 * c2 + c1 * s2) - gy * (c1 * c2 - s1 * s2))
-        g1 = kg1 * (gx * s1 - gy * c1) + g2
+        g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
+        g1 = gx1 * s1 - gy1 * c1 + g2
         f1 = b1 * v1
         f2 = b2 * v2
         if coulomb1:
@@ -220,15 +220,15 @@ def _qdd_into(k, s1, c1, s2, c2, v1, v2, t1, t2, u1, u2, work) -> None:
     sub(t1, add(x, y, out=x), out=u1)
     # r2 = t2 - n2, n2 = (h v1) v1                                 -> u2
     sub(t2, mul(mul(w, v1, out=x), v1, out=x), out=u2)
-    # g2 = kg2 (gx (s1 c2 + c1 s2) - gy (c1 c2 - s1 s2))            -> z
+    # g2 = gx2 (s1 c2 + c1 s2) - gy2 (c1 c2 - s1 s2)                -> z
     add(mul(s1, c2, out=x), mul(c1, s2, out=y), out=x)
-    mul(k.gx, x, out=x)
+    mul(k.gx2, x, out=x)
     sub(mul(c1, c2, out=y), mul(s1, s2, out=z), out=y)
-    mul(k.gy, y, out=y)
-    mul(k.kg2, sub(x, y, out=x), out=z)
-    # g1 = kg1 (gx s1 - gy c1) + g2                                 -> x
-    sub(mul(k.gx, s1, out=x), mul(k.gy, c1, out=y), out=x)
-    add(mul(k.kg1, x, out=x), z, out=x)
+    mul(k.gy2, y, out=y)
+    sub(x, y, out=z)
+    # g1 = gx1 s1 - gy1 c1 + g2                                     -> x
+    sub(mul(k.gx1, s1, out=x), mul(k.gy1, c1, out=y), out=x)
+    add(x, z, out=x)
     sub(u1, x, out=u1)
     sub(u2, z, out=u2)
     # - f(qd)

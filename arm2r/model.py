@@ -86,6 +86,8 @@ class ArmParams:
         if _is_nan(self.I2):
             object.__setattr__(self, 'I2', _rod_inertia('2', self.m2, self.l2))
         self._validate()
+        # what derived() made from these values (not a field: no part of ==, hash or repr)
+        object.__setattr__(self, '_derived', {})
 
     def _validate(self) -> None:
         for f in fields(self):
@@ -146,10 +148,10 @@ class ArmParams:
         the mass-matrix coefficients) with its own ``build``, on first use; the result lives in
         this (immutable) object, so it is never stale and never outlives it.
         """
+        made = self._derived
         try:
-            return self.__dict__['_derived'][build]
+            return made[build]
         except KeyError:
-            made = self.__dict__.setdefault('_derived', {})
             value = made[build] = build(self)
             return value
 
