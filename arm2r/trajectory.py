@@ -285,7 +285,12 @@ class Trajectory:
         limits, joint_names, allow_nonzero_end_velocity: passed to :func:`validate_points`.
 
     Raises ValueError with the reason of :func:`validate_points` (also when every point is due
-    before ``t0_ns``) or naming a bad start-state value. The module docstring has the rules.
+    before ``t0_ns``), naming a bad start-state value, or for a spline whose coefficients
+    overflow. The module docstring has the rules.
+
+    Attributes: ``t0_ns`` (the earliest time described; before it the start position is held),
+    ``start_ns`` (the resolved stamp), ``end_ns`` (the last point's due time), ``order`` (1, 3
+    or 5: the spline the fields allow).
 
     Example (positions + velocities: cubic; at the point the given velocity):
         >>> tr = Trajectory(0, (0.0, 0.0), (0.0, 0.0), None,
@@ -335,11 +340,16 @@ class Trajectory:
         segments: list[Segment] = []
         for (ta, qa, va, aa), (tb, qb, vb, ab) in itertools.pairwise(knots):
             duration = (tb - ta) / NS_PER_S
-            segments.append((ta, tuple(
+            coefficients = tuple(
                 segment_coefficients(duration, qa[j], qb[j],
                                      None if va is None else va[j], None if vb is None else vb[j],
                                      None if aa is None else aa[j], None if ab is None else ab[j])
-                for j in range(n))))
+                for j in range(n))
+            total = sum(map(sum, coefficients))
+            if total - total != 0.0:  # a coefficient (or their sum) beyond the float range
+                raise ValueError(f'the spline from {format_seconds(ta)} to {format_seconds(tb)} '
+                                 f'is beyond the float range (too far for its duration)')
+            segments.append((ta, coefficients))
         self._before = q0
         self._segments = segments
         self._starts = [s[0] for s in segments]
@@ -359,6 +369,7 @@ class Trajectory:
 
     @property
     def joint_count(self) -> int:
+        """Joints per sample."""
         return len(self._end)
 
     @property

@@ -395,6 +395,13 @@ def test_ends_in_the_past_only_when_start_and_now_are_given():
     assert validate_points(points) is None
 
 
+def test_a_spline_beyond_the_float_range_is_refused():
+    with pytest.raises(ValueError, match='the spline from 0 s to 0.000000001 s is beyond the '
+                                         'float range'):
+        Trajectory(0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), [P(1, (1e300, 0.0), (0.0, 0.0),
+                                                             (0.0, 0.0))])
+
+
 def test_a_bad_start_state_is_a_named_value_error():
     with pytest.raises(ValueError, match=r'qd\[1\] must be finite \(got nan\)'):
         Trajectory(0, (0.0, 0.0), (0.0, math.nan), None, [P(S, (1.0, 1.0))])
