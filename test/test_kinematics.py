@@ -79,6 +79,17 @@ def test_forward_kinematics_fast_path_is_the_shared_formula(p, qs):
         assert kin.forward_kinematics(p, q).tolist() == list(kin.forward_kinematics_scalar(p, *q))
 
 
+def test_batch_fk_spanning_several_blocks_keeps_its_shape():
+    p = ArmParams(l1=1.0, l2=0.8)
+    q = np.random.default_rng(3).uniform(-4.0, 4.0, (2 * kin._BLOCK + 5, 2))
+    by_hand = np.stack([np.cos(q[:, 0]) + 0.8 * np.cos(q[:, 0] + q[:, 1]),
+                        np.sin(q[:, 0]) + 0.8 * np.sin(q[:, 0] + q[:, 1])], axis=-1)
+    assert_close(kin.forward_kinematics(p, q), by_hand, atol=1e-14)
+    assert_close(kin.forward_kinematics(p, q[:12].reshape(3, 2, 2, 2)),
+                 by_hand[:12].reshape(3, 2, 2, 2), atol=1e-14)
+    assert kin.forward_kinematics(p, np.zeros((0, 2))).shape == (0, 2)
+
+
 @given(arms(), pairs)
 def test_elbow_is_l1_from_base_and_l2_from_end_effector(p, q):
     elbow = kin.elbow_position(p, q)
@@ -279,7 +290,7 @@ def test_batch_ik_equals_scalar_ik_entry_by_entry(p, seed):
 
 def test_batch_ik_spanning_several_blocks_and_broadcasting():
     p = ArmParams(l1=1.0, l2=0.8)
-    n = 3 * kin._IK_BLOCK + 17
+    n = 3 * kin._BLOCK + 17
     a = np.linspace(-math.pi, math.pi, n)
     r = np.linspace(0.0, 2.0, n)
     x, y = r * np.cos(a), r * np.sin(a)
