@@ -23,6 +23,7 @@ from helpers import assert_close
 
 from arm2r.trajectory import (
     MAX_POINTS,
+    MAX_SEGMENTS,
     Tolerances,
     Trajectory,
     TrajectoryPoint,
@@ -288,6 +289,38 @@ def test_replace_from_a_measured_state_and_of_a_hold():
     future = hold.replace_from([P(0, (1.0, 1.0))], 5 * S, 2 * S)
     assert future.sample(3 * S)[0] == (0.5, 0.5)
     assert future.sample(5 * S)[0] == (1.0, 1.0)
+
+
+@given(point_lists(), point_lists(), st.integers(0, 8 * S), st.integers(0, 4 * S),
+       st.integers(0, 10))
+def test_replace_samples_the_old_one_before_the_junction_and_joins_it_there(
+        old_points, new_points, now_ns, lead_ns, fraction):
+    old = Trajectory(0, (0.1, -0.1), (0.0, 0.0), (0.0, 0.0), old_points)
+    start_ns = now_ns + lead_ns
+    traj = old.replace_from(new_points, start_ns, now_ns)
+    for k in range(10):
+        t = now_ns + lead_ns * k // 10
+        if t < start_ns:
+            assert traj.sample(t) == old.sample(t)
+    first_due = start_ns + new_points[0].time_from_start_ns
+    if first_due > start_ns:  # joined: the reference is continuous at the junction
+        assert traj.sample(start_ns)[0] == old.sample(start_ns)[0]
+    else:
+        assert traj.sample(start_ns)[0] == tuple(new_points[0].positions)
+    assert traj.end_ns == start_ns + new_points[-1].time_from_start_ns
+    t = start_ns + (traj.end_ns - start_ns) * fraction // 10
+    fresh = Trajectory(start_ns, *old.sample(start_ns), new_points, start_ns)
+    assert traj.sample(t) == fresh.sample(t)
+
+
+def test_more_segments_than_the_bound_are_refused():
+    old = Trajectory(0, (0.0, 0.0), None, None,
+                     [P(k * 1_000_000, (0.0, 0.0)) for k in range(1, MAX_POINTS + 1)])
+    new_points = [P(k * 1_000_000, (0.0, 0.0)) for k in range(1, MAX_POINTS + 1)]
+    with pytest.raises(ValueError, match=f'{MAX_SEGMENTS + 1} segments to keep: more than '
+                                         f'{MAX_SEGMENTS}'):
+        old.replace_from(new_points, 11 * S, 0)  # old 10 000 + its hold to 11 s + new 10 000
+    assert old.replace_from(new_points, 10 * S, 0).segment_count == MAX_SEGMENTS
 
 
 def test_replace_refuses_a_trajectory_that_ends_in_the_past():
