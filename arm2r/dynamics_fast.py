@@ -40,6 +40,7 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
     out in their operation order (rad, rad/s, N m in; rad/s^2 out). No input checks.
     """
     a1, a2, a3, d_min, a2sq = k.a1, k.a2, k.a3, k.d_min, k.a2sq
+    na2 = -a2
     gx1, gy1, gx2, gy2 = k.gx1, k.gy1, k.gx2, k.gy2
     friction = k.friction
     b1, b2, fc1, fc2, inv_eps = (friction.b1, friction.b2, friction.fc1, friction.fc2,
@@ -58,9 +59,8 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
         a2c = a2 * c2
         m11 = a1 + 2.0 * a2c
         m12 = a3 + a2c
-        h = a2 * s2
-        n1 = -h * v2 * v1 + -h * (v1 + v2) * v2
-        n2 = h * v1 * v1
+        nh = na2 * s2  # -h = -(a2 s2), exactly
+        n1 = nh * v2 * v1 + nh * (v1 + v2) * v2
         g2 = gx2 * (s1 * c2 + c1 * s2) - gy2 * (c1 * c2 - s1 * s2)
         g1 = gx1 * s1 - gy1 * c1 + g2
         f1 = b1 * v1
@@ -70,7 +70,7 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
         if coulomb2:
             f2 = f2 + fc2 * tanh(v2 * inv_eps)
         r1 = t1 - n1 - g1 - f1
-        r2 = t2 - n2 - g2 - f2
+        r2 = t2 + nh * v1 * v1 - g2 - f2  # t2 - (h v1) v1, exactly
         det = d_min + a2sq * s2 * s2
         return (a3 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
     return qdd

@@ -99,3 +99,22 @@ def test_gravity_components_are_numbers(gravity):
 def test_integers_beyond_the_float_range_are_a_value_error(value):
     with pytest.raises(ValueError, match='ArmParams.l1'):
         ArmParams(l1=value)
+
+
+def _count_builds(p):
+    _count_builds.calls += 1
+    return (p.l1, _count_builds.calls)
+
+
+_count_builds.calls = 0
+
+
+def test_derived_data_is_made_once_per_params_and_kept_with_them():
+    p = ArmParams(l1=1.5)
+    first = p.derived(_count_builds)
+    assert p.derived(_count_builds) is first and _count_builds.calls == 1
+    twin = ArmParams(l1=1.5)  # equal, but its own derived data
+    assert twin == p and hash(twin) == hash(p) and twin.derived(_count_builds) is not first
+    changed = p.with_changes(l1=2.0)  # a new object: derived afresh from its values
+    assert changed.derived(_count_builds)[0] == 2.0 and _count_builds.calls == 3
+    assert 'derived' not in repr(p)
