@@ -499,3 +499,12 @@ def test_the_module_does_not_import_rclpy():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == 'False'
+
+
+def test_doctests():
+    import doctest
+
+    import arm2r.trajectory
+
+    result = doctest.testmod(arm2r.trajectory)
+    assert result.attempted > 0 and result.failed == 0
