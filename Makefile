@@ -30,11 +30,13 @@ test: lint pytest
 
 # The tests that need no DDS and start no process (conftest marks the others `dds`), with 25
 # seeded examples per property test instead of 100 (ARM2R_TEST_FAST). Two sessions side by
-# side, one per core: the sympy derivation of test_symbolic.py alone is a third of the time.
+# side, one per core, of about the same CPU time: the sympy derivation and the dynamics, the rest.
+FAST_FIRST := test/test_symbolic.py test/test_dynamics.py
+FAST := ARM2R_TEST_FAST=1 $(PY) -m pytest -q -m 'not dds'
 test-fast: $(STAMP)
-	ARM2R_TEST_FAST=1 $(PY) -m pytest -q -m 'not dds' test/test_symbolic.py & symbolic=$$!; \
-	ARM2R_TEST_FAST=1 $(PY) -m pytest -q -m 'not dds' --ignore=test/test_symbolic.py; \
-	rest=$$?; wait $$symbolic && exit $$rest
+	$(FAST) $(FAST_FIRST) & first=$$!; \
+	$(FAST) $(addprefix --ignore=,$(FAST_FIRST)); rest=$$?; \
+	wait $$first && exit $$rest
 
 $(BENCH_STAMP): $(STAMP) bench/requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r bench/requirements.txt
