@@ -50,6 +50,11 @@ __all__ = [
 BASE_NAMES = ('a1', 'a2', 'a3', 'kg1', 'kg2', 'b1', 'b2', 'fc1', 'fc2')
 N_THETA = len(BASE_NAMES)
 _FRICTION = {1: ('b1', 'fc1'), 2: ('b2', 'fc2')}
+#: Newey-West lags in filter time constants 1 / w: F's impulse response w^2 t exp(-w t) has
+#: decayed to ~1e-5 of its peak by then.
+LAG_TIME_CONSTANTS = 15.0
+#: Relative size of a bound violation :func:`physical_parameters` takes for rounding (no warning).
+ROUNDING = 1e-9
 
 
 # --------------------------------------------------------------------------- the linear model
@@ -337,7 +342,7 @@ def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
     cond, weak = _weak_directions(aw, warn_ratio)
     info = np.linalg.inv(aw.T @ aw)
     dt_mean = float((t[-1] - t[0]) / (len(t) - 1))
-    lags = int(math.ceil(15.0 / (w * dt_mean)))
+    lags = int(math.ceil(LAG_TIME_CONSTANTS / (w * dt_mean)))
     scores = np.einsum('njk,nj->nk', yf * (wts * wts)[None, :, None], resid)
     cov = info @ _newey_west(scores, lags) @ info
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -365,6 +370,25 @@ def _static_moment_2(theta, l1, covariance):
     return (from_a2 / var_a + kg2 / var_k) / (1.0 / var_a + 1.0 / var_k)
 
 
+def _at_least(name: str, value: float, bound: float, scale: float, warns: list[str]) -> float:
+    """``max(value, bound)``, with a warning unless it was only rounding (ROUNDING * scale)."""
+    if value >= bound:
+        return value
+    if value < bound - ROUNDING * scale:
+        warns.append(f'{name} = {value:.6g} < {bound:.3g} set to {bound:.3g}')
+    return bound
+
+
+def _at_most(name: str, value: float, bound: float, scale: float, warns: list[str],
+             why: str = '') -> float:
+    """``min(value, bound)``, with a warning unless it was only rounding (ROUNDING * scale)."""
+    if value <= bound:
+        return value
+    if value > bound + ROUNDING * scale:
+        warns.append(f'{name} = {value:.6g} > {bound:.6g} set to {bound:.6g}{why}')
+    return bound
+
+
 def physical_parameters(theta, p_known: ArmParams, masses: tuple[float, float] | None = None,
                         covariance=None) -> tuple[ArmParams, list[str]]:
     """A consistent :class:`ArmParams` with (nearly) the base parameters ``theta``.
@@ -387,63 +411,43 @@ def physical_parameters(theta, p_known: ArmParams, masses: tuple[float, float] |
     j1 = float(theta[0] - theta[2])
     k1 = float(theta[3])
     k2 = float(_static_moment_2(theta, l1, covariance))
-    tiny = 1e-9 * max(abs(j1) + abs(j2), 1e-12)
-    if k2 < 0.0:
-        warns.append(f'm2 r2 = {k2:.6g} < 0 set to 0 (COM of link 2 at the elbow)')
-        k2 = 0.0
-    if j2 <= 0.0:
-        warns.append(f'I2 + m2 r2^2 = {j2:.6g} <= 0 raised to {tiny:.3g}')
-        j2 = tiny
+    k_scale = abs(k1) + abs(k2)
+    j_scale = abs(j1) + abs(j2)
+    tiny = ROUNDING * max(j_scale, 1e-300)
+    k2 = _at_least('m2 r2', k2, 0.0, k_scale, warns)
+    j2 = _at_least('I2 + m2 r2^2 = a3', j2, tiny, j_scale, warns)
     if masses is not None:
         m1 = as_number('masses[0]', masses[0])
         m2 = as_number('masses[1]', masses[1])
         if not (m1 > 0.0 and m2 > 0.0):
             raise ValueError(f'masses must be > 0 kg (got {masses!r})')
     else:
-        # consistent m2: r2 <= l2, I2 >= 0 (from below); m1 r1 >= 0, I1 + m1 r1^2 > 0 (above)
+        # consistent m2: r2 <= l2, I2 >= 0 (from below); m1 r1 >= 0, I1 + m1 r1^2 > 0
+        # (from above); the mid-link choice kept inside the interval, off its ends
         lo2 = max(k2 / l2, k2 * k2 / j2)
         hi2 = min(k1 / l1, j1 / (l1 * l1))
         m2 = 2.0 * k2 / l2 if k2 > 0.0 else 0.5 * hi2
-        m2 = min(max(m2, lo2), hi2) if lo2 <= hi2 else lo2
+        if lo2 < hi2:
+            margin = 0.05 * (hi2 - lo2)
+            m2 = min(max(m2, lo2 + margin), hi2 - margin)
+        else:
+            m2 = lo2
         if not m2 > 0.0:
             m2 = p_known.m2
         m1 = None
-    r2 = k2 / m2
-    if r2 > l2:
-        warns.append(f'r2 = {r2:.6g} > l2 clamped to l2 (m2 r2 = {k2:.6g} needs m2 >= '
-                     f'{k2 / l2:.6g})')
-        r2 = l2
-    i2 = j2 - m2 * r2 * r2
-    if i2 < 0.0:
-        warns.append(f'I2 = {i2:.6g} < 0 set to 0')
-        i2 = 0.0
-    k1r = k1 - m2 * l1
-    j1r = j1 - m2 * l1 * l1
-    if k1r < 0.0:
-        warns.append(f'm1 r1 = kg1 - m2 l1 = {k1r:.6g} < 0 set to 0 (COM of link 1 at the '
-                     'base)')
-        k1r = 0.0
-    if j1r <= 0.0:
-        warns.append(f'I1 + m1 r1^2 = a1 - a3 - m2 l1^2 = {j1r:.6g} <= 0 raised to '
-                     f'{tiny:.3g}')
-        j1r = tiny
+    r2 = _at_most('r2', k2 / m2, l2, l2, warns, f' (m2 r2 = {k2:.6g} needs m2 >= {k2 / l2:.6g})')
+    i2 = _at_least('I2', j2 - m2 * r2 * r2, 0.0, j_scale, warns)
+    k1r = _at_least('m1 r1 = kg1 - m2 l1', k1 - m2 * l1, 0.0, k_scale, warns)
+    j1r = _at_least('I1 + m1 r1^2 = a1 - a3 - m2 l1^2', j1 - m2 * l1 * l1, tiny, j_scale,
+                    warns)
     if m1 is None:
-        lo1 = max(k1r / l1, k1r * k1r / j1r, 1e-6)
-        m1 = max(2.0 * k1r / l1, lo1) if k1r > 0.0 else p_known.m1
-    r1 = k1r / m1
-    if r1 > l1:
-        warns.append(f'r1 = {r1:.6g} > l1 clamped to l1')
-        r1 = l1
-    i1 = j1r - m1 * r1 * r1
-    if i1 < 0.0:
-        warns.append(f'I1 = {i1:.6g} < 0 set to 0')
-        i1 = 0.0
-    friction = {}
-    for name, value in zip(BASE_NAMES[5:], theta[5:], strict=True):
-        if value < 0.0:
-            warns.append(f'{name} = {value:.6g} < 0 set to 0')
-            value = 0.0
-        friction[name] = float(value)
+        lo1 = max(k1r / l1, k1r * k1r / j1r)
+        m1 = max(2.0 * k1r / l1, 1.05 * lo1) if k1r > 0.0 else p_known.m1
+    r1 = _at_most('r1', k1r / m1, l1, l1, warns)
+    i1 = _at_least('I1', j1r - m1 * r1 * r1, 0.0, j_scale, warns)
+    f_scale = float(np.sum(np.abs(theta[5:])))
+    friction = {name: _at_least(name, float(value), 0.0, f_scale, warns)
+                for name, value in zip(BASE_NAMES[5:], theta[5:], strict=True)}
     params = p_known.with_changes(m1=float(m1), m2=float(m2), r1=float(r1), r2=float(r2),
                                   I1=float(i1), I2=float(i2), **friction)
     return params, warns
