@@ -133,6 +133,8 @@ def scalar_rows(p: ArmParams, repeats: int = 15) -> list[Row]:
         if hasattr(dyn, 'step_scalar'):
             stmts['ours'] = 'dyn.step_scalar(p, 0.3, 0.9, 0.5, -1.0, 1.0, 2.0, dt)'
         stmts['arrays'] = 'dyn.step(p, q, qd, tau, dt)'
+        if hasattr(dyn, 'physics_step_scalar'):
+            stmts['physics'] = 'dyn.physics_step_scalar(p, 0.3, 0.9, 0.5, -1.0, 1.0, 2.0, dt)'
     t = measure(stmts)
     rows.append(Row(
         sec, 'one RK4 step: step_scalar(p, q1, q2, qd1, qd2, tau1, tau2, dt)', 's',
@@ -149,7 +151,8 @@ def _notes(t: dict[str, float], missing: str, arrays_label: str = '') -> str:
         parts.append(f'MISSING: {missing}')
     labels = {'kernel': '*_scalar kernel', 'tuples': 'same with tuple inputs',
               'arrays': arrays_label or 'ndarray inputs', 'floor': 'bare-Python floor',
-              'noop': 'no-op call of the same signature'}
+              'noop': 'no-op call of the same signature',
+              'physics': 'physics_step_scalar (the simulator step: saturation, RK4, stops)'}
     for key, label in labels.items():
         if key in t:
             parts.append(f'{label} {t[key] * 1e6:.2f} us')
