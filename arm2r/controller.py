@@ -234,6 +234,7 @@ class TorqueController:
         self._in_force_ns = 0                 # effective time of the target (or hold) in force
         self._pose: tuple[float, float] | None = None
         self._active = 'hold'
+        self._stale = False
         self.states_processed = 0
         self.internal_errors = 0
         self.time_jumps_back = 0
@@ -332,6 +333,9 @@ class TorqueController:
         computed at ``now_ns`` and clamped to ``max_effort``; None if it is not finite (counted
         in ``internal_errors``, logged; nothing to publish).
         """
+        if self._stale:
+            self._stale = False
+            self.log.info(f'joint states resumed at t = {format_seconds(now_ns)}')
         now_before = self._now_ns
         restarted = now_before is None
         if restarted:
@@ -358,6 +362,23 @@ class TorqueController:
                 f'in {self._mode} mode: nothing published', throttle_duration_sec=1.0)
             return None
         return tau1, tau2
+
+    def check_stale(self, quiet_s: float) -> bool:
+        """The stale-state hook of the caller's wall-clock watchdog: ``quiet_s`` is the wall time
+        (s) since the last joint state arrived (sim time may have stopped with the simulator).
+
+        Beyond ``state_timeout`` the controller is stale (said once, a warning) until the next
+        joint state (said again, info); it commands only on joint states anyway. Returns
+        :attr:`stale`.
+        """
+        timeout = self._config.state_timeout
+        if not self._stale and quiet_s > timeout:
+            self._stale = True
+            what = 'no joint state received yet' if self._now_ns is None else \
+                f'no joint state for {quiet_s:.2f} s'
+            self.log.warning(f'{what} on joint_states (state_timeout {timeout} s wall): '
+                             'not commanding until joint states resume')
+        return self._stale
 
     def _time_went_back(self, before_ns: int, now_ns: int) -> None:
         dropped = sum(len(s.clear()) for s in self._schedules.values())
@@ -476,6 +497,11 @@ class TorqueController:
     def mode(self) -> str:
         """The mode in force (joint / wrench / cartesian)."""
         return self._mode
+
+    @property
+    def stale(self) -> bool:
+        """True from a :meth:`check_stale` beyond ``state_timeout`` to the next joint state."""
+        return self._stale
 
     @property
     def now_ns(self) -> int | None:

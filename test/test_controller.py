@@ -364,6 +364,21 @@ def test_commands_are_clamped_and_a_non_finite_one_is_none():
                                                                         (5.0, 2.0)), atol=1e-12)
 
 
+def test_stale_hook_says_it_once_and_the_next_joint_state_resumes():
+    c = controller(state_timeout=0.5)
+    assert not c.check_stale(0.5) and not c.stale  # not beyond the timeout
+    assert c.check_stale(0.6) and c.stale
+    assert c.check_stale(5.0)
+    warnings = levels(c, 'warning')
+    assert len(warnings) == 1 and warnings[0].startswith('no joint state received yet')
+    assert 'not commanding until joint states resume' in warnings[0]
+    q = (0.3, 0.9)
+    assert_close(c.on_joint_state(2 * S, q, REST), gravity(q), atol=1e-12)
+    assert not c.stale and 'joint states resumed at t = 2 s' in levels(c, 'info')
+    assert c.check_stale(0.75)
+    assert levels(c, 'warning')[-1].startswith('no joint state for 0.75 s')
+
+
 def test_config_rejects_bad_combinations_by_name():
     with pytest.raises(ValueError, match="'kd'"):
         ControllerConfig.from_values({'kd': [1.0, -2.0]})

@@ -46,7 +46,7 @@ from arm2r.ros.common import (
     run_node,
     stamp_to_ns,
 )
-from arm2r.stamps import NS_PER_S, format_seconds
+from arm2r.stamps import NS_PER_S
 
 #: Re-exported: the node's parameters and config are the controller's.
 __all__ = ['ALL_PARAMETERS', 'MODES', 'PARAMETERS', 'ControllerConfig', 'TorqueControllerNode',
@@ -106,7 +106,6 @@ class TorqueControllerNode(Node):
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
 
         self._last_state_wall = time.monotonic()
-        self._stale = False
         self.create_timer(STALE_CHECK_PERIOD_S, self._check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -166,9 +165,6 @@ class TorqueControllerNode(Node):
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
         self._last_state_wall = _monotonic()
-        if self._stale:
-            self._stale = False
-            self.get_logger().info(f'joint states resumed at t = {format_seconds(now_ns)}')
         tau = self._on_state(now_ns, (q1, q2), (qd1, qd2))
         if tau is None:  # non-finite: counted and logged by the controller
             return
@@ -235,16 +231,7 @@ class TorqueControllerNode(Node):
     # ----------------------------------------------------------------- watchdog, diagnostics
 
     def _check_stale(self) -> None:
-        if self._stale:
-            return
-        quiet = time.monotonic() - self._last_state_wall
-        if quiet > self.config.state_timeout:
-            self._stale = True
-            what = 'no joint state received yet' if self.controller.now_ns is None else \
-                f'no joint state for {quiet:.2f} s'
-            self.get_logger().warning(
-                f'{what} on {STATE_TOPIC} (state_timeout {self.config.state_timeout} s wall): '
-                'not commanding until joint states resume')
+        self.controller.check_stale(time.monotonic() - self._last_state_wall)
 
     def _diagnostic_status(self) -> dict[str, Any]:
         c = self.controller
@@ -261,7 +248,7 @@ class TorqueControllerNode(Node):
             'command_rate_hz': f'{rate:.1f}',
             'callback_cost_us': f'{self.mean_callback_cost_us:.1f}',
             'pending_targets': c.pending_targets,
-            'stale_joint_states': self._stale,
+            'stale_joint_states': c.stale,
             'wrench_timeouts': c.wrench_timeouts,
             'superseded_targets': c.superseded_targets,
             'empty_joint_targets': self.empty_joint_targets,
@@ -273,7 +260,7 @@ class TorqueControllerNode(Node):
         if errors:
             status['__level__'] = (DiagnosticStatus.ERROR,
                                    f'{errors} non-finite command(s) not published')
-        elif self._stale:
+        elif c.stale:
             status['__level__'] = (DiagnosticStatus.WARN,
                                    f'no joint states for more than {self.config.state_timeout} s')
         return status
@@ -287,7 +274,7 @@ class TorqueControllerNode(Node):
     @property
     def stale(self) -> bool:
         """True while no joint state arrived for ``state_timeout`` wall seconds."""
-        return self._stale
+        return self.controller.stale
 
     @property
     def states_processed(self) -> int:
