@@ -202,11 +202,9 @@ def _qdd_from_trig(k: _Terms, xp, s1, c1, s2, c2, v1, v2, t1, t2):
     return _solve_mass(k, s2, c2, t1 - n1 - g1 - f1, t2 - n2 - g2 - f2)
 
 
-def _qdd(k: _Terms, xp, q1, q2, d1, d2, v1, v2, t1, t2):
-    """:func:`_qdd_from_trig` at the position ``q + d`` (the stage form :func:`_rk4` calls)."""
-    x1 = q1 + d1
-    x2 = q2 + d2
-    return _qdd_from_trig(k, xp, xp.sin(x1), xp.cos(x1), xp.sin(x2), xp.cos(x2), v1, v2, t1,
+def _qdd(k: _Terms, xp, q1, q2, v1, v2, t1, t2):
+    """:func:`_qdd_from_trig` at the position ``q`` (the form :func:`_rk4` calls)."""
+    return _qdd_from_trig(k, xp, xp.sin(q1), xp.cos(q1), xp.sin(q2), xp.cos(q2), v1, v2, t1,
                           t2)
 
 
@@ -429,7 +427,7 @@ def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2:
         qd2) is type(tau1) is type(tau2) else _NOT_FLOATS
     if x - x != 0.0:
         q1, q2, qd1, qd2, tau1, tau2 = _step_floats(q1, q2, qd1, qd2, tau1, tau2, 1.0)[:6]
-    return k.qdd(q1, q2, 0.0, 0.0, qd1, qd2, tau1, tau2)
+    return k.qdd(q1, q2, qd1, qd2, tau1, tau2)
 
 
 def forward_dynamics(p: ArmParams, q, qd, tau):
@@ -450,11 +448,11 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     flat = _pairs(('q', 'qd', 'tau'), (q, qd, tau))
     if flat is not None:
         q1, q2, v1, v2, t1, t2 = flat
-        return np.array(k.qdd(q1, q2, 0.0, 0.0, v1, v2, t1, t2))
+        return np.array(k.qdd(q1, q2, v1, v2, t1, t2))
     shape, comps = _components(('q', 'qd', 'tau'), (q, qd, tau))
     q1, q2, v1, v2, t1, t2 = comps
     with np.errstate(over='ignore', invalid='ignore'):
-        a1, a2 = _qdd(k, _ARRAYS, q1, q2, 0.0, 0.0, v1, v2, t1, t2)
+        a1, a2 = _qdd(k, _ARRAYS, q1, q2, v1, v2, t1, t2)
         return _stack2(a1, a2, shape)
 
 
@@ -671,21 +669,21 @@ class _StepError(ValueError):
 def _rk4(qdd: Callable, q1, q2, v1, v2, t1, t2, dt):
     """One classical Runge-Kutta 4 step of ``x = (q, qd)``, ``xdot = (qd, qdd)``, tau held.
 
-    ``qdd(q1, q2, d1, d2, v1, v2, t1, t2)`` gives the accelerations at position ``q + d``;
+    ``qdd(q1, q2, v1, v2, t1, t2)`` gives the accelerations;
     stages at ``t``, ``t + dt/2`` (twice), ``t + dt``; ``x += dt (k1 + 2 k2 + 2 k3 + k4) / 6``.
     Plain floats or arrays alike (rad, rad/s, N m, s).
     """
     h2 = 0.5 * dt
-    a1, b1 = qdd(q1, q2, 0.0, 0.0, v1, v2, t1, t2)
+    a1, b1 = qdd(q1, q2, v1, v2, t1, t2)
     x1 = v1 + h2 * a1
     x2 = v2 + h2 * b1
-    a2, b2 = qdd(q1, q2, h2 * v1, h2 * v2, x1, x2, t1, t2)
+    a2, b2 = qdd(q1 + h2 * v1, q2 + h2 * v2, x1, x2, t1, t2)
     y1 = v1 + h2 * a2
     y2 = v2 + h2 * b2
-    a3, b3 = qdd(q1, q2, h2 * x1, h2 * x2, y1, y2, t1, t2)
+    a3, b3 = qdd(q1 + h2 * x1, q2 + h2 * x2, y1, y2, t1, t2)
     z1 = v1 + dt * a3
     z2 = v2 + dt * b3
-    a4, b4 = qdd(q1, q2, dt * y1, dt * y2, z1, z2, t1, t2)
+    a4, b4 = qdd(q1 + dt * y1, q2 + dt * y2, z1, z2, t1, t2)
     s = dt / 6.0
     return (q1 + s * (v1 + 2.0 * (x1 + y1) + z1),
             q2 + s * (v2 + 2.0 * (x2 + y2) + z2),
@@ -748,18 +746,18 @@ def _free_step(k: _Terms, xp, method, q1, q2, v1, v2, t1, t2, dt):
 def _locked_step(k: _Terms, xp, method, free: int, q1, q2, v1, v2, t1, t2, dt):
     """One step of joint ``free`` with the other locked at rest on its stop (its qd = 0)."""
     if free == 2:
-        def qdd(a1, a2, d1, d2, w1, w2, u1, u2):
-            return w1 - w1, _reduced_qdd(k, xp, 2, a1, a2 + d2, w2, u2)
+        def qdd(a1, a2, w1, w2, u1, u2):
+            return w1 - w1, _reduced_qdd(k, xp, 2, a1, a2, w2, u2)
         v1 = v1 - v1
     else:
-        def qdd(a1, a2, d1, d2, w1, w2, u1, u2):
-            return _reduced_qdd(k, xp, 1, a1 + d1, a2, w1, u1), w2 - w2
+        def qdd(a1, a2, w1, w2, u1, u2):
+            return _reduced_qdd(k, xp, 1, a1, a2, w1, u1), w2 - w2
         v2 = v2 - v2
     if method == 'rk4':
         return _rk4(qdd, q1, q2, v1, v2, t1, t2, dt)
     # symplectic Euler of the reduced system, whose inertia M_jj does not depend on q_j:
     # qd+ = qd + dt qdd(q, qd), q+ = q + dt qd+
-    a1, a2 = qdd(q1, q2, 0.0, 0.0, v1, v2, t1, t2)
+    a1, a2 = qdd(q1, q2, v1, v2, t1, t2)
     w1 = v1 + dt * a1
     w2 = v2 + dt * a2
     return q1 + dt * w1, q2 + dt * w2, w1, w2
@@ -778,7 +776,7 @@ def _resting(k: _Terms, xp, q1, q2, v1, v2, t1, t2, dt):
     where = xp.where
     d1 = where(q1 == lo1, -1.0, where(q1 == hi1, 1.0, 0.0))
     d2 = where(q2 == lo2, -1.0, where(q2 == hi2, 1.0, 0.0))
-    a1, a2 = _qdd(k, xp, q1, q2, 0.0, 0.0, v1, v2, t1, t2)
+    a1, a2 = _qdd(k, xp, q1, q2, v1, v2, t1, t2)
     lock1 = (d1 * a1 > 0.0) & (xp.abs(v1) <= dt * xp.abs(a1))
     lock2 = (d2 * a2 > 0.0) & (xp.abs(v2) <= dt * xp.abs(a2))
     # one locked joint changes the other's acceleration: re-check the other on its own stop

@@ -33,8 +33,8 @@ SMALL_SHIFT = 1.0 / 64.0
 
 
 def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
-    """Plain-float forward dynamics ``qdd(q1, q2, d1, d2, v1, v2, t1, t2) -> (qdd1, qdd2)`` of
-    the constants ``k`` (arm2r.dynamics' per-ArmParams terms), at the position ``q + d``.
+    """Plain-float forward dynamics ``qdd(q1, q2, v1, v2, t1, t2) -> (qdd1, qdd2)`` of the
+    constants ``k`` (arm2r.dynamics' per-ArmParams terms).
 
     ``M(q) qdd = tau - C(q, qd) qd - g(q) - f(qd)`` with the terms of arm2r.dynamics written
     out in their operation order (rad, rad/s, N m in; rad/s^2 out). No input checks.
@@ -49,13 +49,11 @@ def qdd_kernel(k) -> Callable[..., tuple[float, float]]:
     coulomb1 = fc1 != 0.0
     coulomb2 = fc2 != 0.0
 
-    def qdd(q1, q2, d1, d2, v1, v2, t1, t2):
-        x1 = q1 + d1
-        x2 = q2 + d2
-        s1 = sin(x1)
-        c1 = cos(x1)
-        s2 = sin(x2)
-        c2 = cos(x2)
+    def qdd(q1, q2, v1, v2, t1, t2):
+        s1 = sin(q1)
+        c1 = cos(q1)
+        s2 = sin(q2)
+        c2 = cos(q2)
         a2c = a2 * c2
         m11 = a1 + 2.0 * a2c
         m12 = a3 + a2c

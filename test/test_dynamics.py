@@ -669,17 +669,14 @@ def test_shifted_sine_and_cosine_are_as_exact_as_numpy_of_the_sum(q, d):
 
 
 @settings(max_examples=300)
-@given(arms(friction=True), pairs, st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
-       rates, torques)
-def test_the_float_kernel_is_bit_identical_to_the_composed_terms(p, q, d, qd, tau):
+@given(arms(friction=True), pairs, rates, torques)
+def test_the_float_kernel_is_bit_identical_to_the_composed_terms(p, q, qd, tau):
     # arm2r.dynamics_fast.qdd_kernel (terms inlined, constants bound) against the reference
     # composition of mass, Coriolis, gravity and friction terms, on the same plain floats
     k = p.derived(dyn._Terms)
-    kernel = fast.qdd_kernel(k)
-    args = (*q, *d, *qd, *tau)
-    assert kernel(*args) == dyn._qdd(k, dyn._FLOATS, *args)
-    assert dyn.forward_dynamics_scalar(p, *q, *qd, *tau) == dyn._qdd(k, dyn._FLOATS, *q, 0.0,
-                                                                       0.0, *qd, *tau)
+    args = (*q, *qd, *tau)
+    assert fast.qdd_kernel(k)(*args) == dyn._qdd(k, dyn._FLOATS, *args)
+    assert dyn.forward_dynamics_scalar(p, *args) == dyn._qdd(k, dyn._FLOATS, *args)
 
 
 @pytest.mark.parametrize('bad', ['0.3', True, 10**400, math.nan])
