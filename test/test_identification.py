@@ -168,16 +168,18 @@ def test_non_uniform_samples():
     assert_close(result.theta, _by_hand(TRUE), rtol=0.01)
 
 
-def _joint_2_held(q2: float, gravity=(0.0, -9.81)):
-    """A run in which joint 2 stays at q2: tau from the inverse dynamics of q1's motion."""
-    p = TRUE.with_changes(gravity=gravity)
+def _joint_2_held(q2: float, gravity=(0.0, -9.81), swing: float = 0.0, eps: float = 0.05):
+    """A run in which joint 2 stays at q2 (or swings by ``swing`` rad over the run's 12 s):
+    tau from the inverse dynamics of the motion."""
+    p = TRUE.with_changes(gravity=gravity, coulomb_eps=eps)
     t = np.arange(6001) * DT
     q_r, qd_r = _reference(t)
     arg = FREQS * t[:, None] + PHASE[0]
     q1dd = -np.sum(AMP[0] * FREQS ** 2 * np.sin(arg), axis=-1)
-    q = np.stack((q_r[:, 0], np.full_like(t, q2)), axis=-1)
-    qd = np.stack((qd_r[:, 0], np.zeros_like(t)), axis=-1)
-    qdd = np.stack((q1dd, np.zeros_like(t)), axis=-1)
+    rate = 2.0 * math.pi / t[-1]
+    q = np.stack((q_r[:, 0], q2 + swing * np.sin(rate * t)), axis=-1)
+    qd = np.stack((qd_r[:, 0], swing * rate * np.cos(rate * t)), axis=-1)
+    qdd = np.stack((q1dd, -swing * rate ** 2 * np.sin(rate * t)), axis=-1)
     return p, t, q, qd, dynamics.inverse_dynamics(p, q, qd, qdd)
 
 
@@ -185,6 +187,18 @@ def test_no_motion_in_joint_2_is_refused_naming_what_is_not_excited():
     p, t, q, qd, tau = _joint_2_held(0.7)
     with pytest.raises(ValueError, match=r'does not excite b2, fc2: joint 2 does not move'):
         identify(KNOWN, t, q, qd, tau)
+
+
+def test_slow_joint_2_is_warned_about_its_friction_pair():
+    """Joint 2 moves 0.06 rad at most 0.03 rad/s, far below coulomb_eps = 5 rad/s: tanh(qd2/eps)
+    is nearly proportional to qd2, so b2 and fc2 are barely told apart."""
+    p, t, q, qd, tau = _joint_2_held(0.7, swing=0.06, eps=5.0)
+    result = identify(KNOWN.with_changes(coulomb_eps=5.0), t, q, qd, tau)
+    assert result.warnings, result.condition_number
+    assert result.warnings[0].startswith('poorly excited: b2, fc2 (condition number')
+    assert result.condition_number > 1e3
+    # the well excited parameters are still found
+    assert_close(result.theta[:6], _by_hand(p)[:6], rtol=1e-3)
 
 
 def test_zero_gravity_is_refused_naming_the_static_moments():
