@@ -215,6 +215,8 @@ class IdentificationResult:
     ``condition_number``: of the weighted regressor with unit-norm columns;
     ``residual_rms``: RMS per joint of the filtered torque residual ``tauf - Yf theta`` (N m);
     ``noise_std``: the per-joint noise of the filtered equations the weights came from (N m);
+    ``covariance``: of theta (9, 9), whose diagonal's square roots are ``standard_errors``;
+    ``samples``: the number of time samples (two equations each) the estimate used;
     ``warnings``: poorly excited parameters and constraints the physical map had to enforce;
     ``arm_params``: the physically consistent :class:`ArmParams` of :func:`physical_parameters`.
     """
@@ -312,6 +314,7 @@ def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
     w = as_number('bandwidth', bandwidth)
     if not w > 0.0:
         raise ValueError(f'bandwidth must be > 0 rad/s (got {w!r})')
+    settle = as_number('settle', settle)
     if len(t) < 4 * N_THETA:
         raise ValueError(f'too few samples to identify {N_THETA} parameters: {len(t)} '
                          f'(need at least {4 * N_THETA})')

@@ -72,6 +72,15 @@ def run():
 
 # --------------------------------------------------------------------------- the linear model
 
+def test_doctests():
+    import doctest
+
+    import arm2r.identification
+
+    result = doctest.testmod(arm2r.identification)
+    assert result.attempted >= 3 and result.failed == 0
+
+
 def test_base_parameters_are_the_definitions():
     assert_close(base_parameters(TRUE), _by_hand(TRUE), rtol=1e-15)
     assert BASE_NAMES == ('a1', 'a2', 'a3', 'kg1', 'kg2', 'b1', 'b2', 'fc1', 'fc2')
