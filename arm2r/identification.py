@@ -152,6 +152,18 @@ def momentum_regressor(p_known: ArmParams, q, qd) -> tuple[np.ndarray, np.ndarra
 
 # --------------------------------------------------------------------------- the filter
 
+def _lowpass_coefficients(t: np.ndarray, w: float, held: bool):
+    """``(a, beta, gamma)`` of ``x_{k+1} = a x_k + beta u_k + gamma u_{k+1}`` per step."""
+    wh = w * np.diff(t)
+    a = np.exp(-wh)
+    if held:
+        return a, 1.0 - a, np.zeros_like(a)
+    # beta by its series where w h is small (the closed form cancels)
+    beta = np.where(wh > 1e-3, (1.0 - a * (1.0 + wh)) / np.where(wh > 1e-3, wh, 1.0),
+                    wh / 2.0 - wh * wh / 3.0 + wh ** 3 / 8.0)
+    return a, beta, 1.0 - a - beta
+
+
 def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = None):
     """``L[u]``, ``L = w / (s + w)``, from zero at ``t[0]``; samples along axis 0.
 
@@ -159,12 +171,7 @@ def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = N
     u_{k+1}`` with ``a = exp(-w h)``, ``beta = (1 - a (1 + w h)) / (w h)``; columns marked in
     ``held`` are held over each step (``x_{k+1} = a x_k + (1 - a) u_k``).
     """
-    wh = w * np.diff(t)
-    a = np.exp(-wh)
-    # beta by its series where w h is small (the closed form cancels)
-    beta = np.where(wh > 1e-3, (1.0 - a * (1.0 + wh)) / np.where(wh > 1e-3, wh, 1.0),
-                    wh / 2.0 - wh * wh / 3.0 + wh ** 3 / 8.0)
-    gamma = 1.0 - a - beta
+    a, beta, gamma = _lowpass_coefficients(t, w, False)
     flat = u.reshape(u.shape[0], -1)
     b_now = np.broadcast_to(beta[:, None], (len(a), flat.shape[1])).copy()
     b_next = np.broadcast_to(gamma[:, None], b_now.shape).copy()
@@ -180,6 +187,43 @@ def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = N
         x = a[k] * x + drive[k]
         out[k + 1] = x
     return out.reshape(u.shape)
+
+
+def _lowpass_adjoint(t: np.ndarray, v: np.ndarray, w: float, held: bool) -> np.ndarray:
+    """``L^T v`` for the discrete :func:`_lowpass` (one kind of column): the same recursion
+    backwards in time, ``lam_k = v_k + a_k lam_{k+1}``, ``z_m = beta_m lam_{m+1} +
+    gamma_{m-1} lam_m``, so that ``<L u, v> = <u, L^T v>``."""
+    a, beta, gamma = _lowpass_coefficients(t, w, held)
+    lam = np.zeros_like(v)
+    acc = np.zeros(v.shape[1:])
+    for k in range(len(v) - 1, 0, -1):
+        acc = v[k] + a[k] * acc if k < len(v) - 1 else v[k].copy()
+        lam[k] = acc
+    z = np.zeros_like(v)
+    z[:-1] += beta[:, None] * lam[1:]
+    z[1:] += gamma[:, None] * lam[1:]
+    return z
+
+
+def _white_noise_covariance(t, w, effort_hold, yf_w, resid, keep, info):
+    """Covariance of theta if each joint's unfiltered equation error is white noise.
+
+    The residual is ``r_j = F e_j`` with ``F = L L`` (the effort's filter), so
+    ``cov = info (sum_j s_j^2 B_j^T B_j) info``, ``B_j = F^T (W_j A_j)``, and
+    ``s_j^2 = |r_j|^2 / trace(F F^T)``; the trace from four fixed white probes
+    (``E |F xi|^2 = trace(F F^T)``).
+    """
+    n = len(t)
+    probes = np.random.default_rng(0).standard_normal((n, 4))
+    filtered = _lowpass(t, _lowpass(t, probes, w, np.full(4, effort_hold)), w)[keep]
+    trace = float(np.sum(filtered ** 2)) / 4.0
+    middle = np.zeros((N_THETA, N_THETA))
+    for j in (0, 1):
+        v = np.zeros((n, N_THETA))
+        v[keep] = yf_w[:, j, :]
+        b = _lowpass_adjoint(t, _lowpass_adjoint(t, v, w, False), w, effort_hold)
+        middle += float(np.sum(resid[:, j] ** 2)) / trace * (b.T @ b)
+    return info @ middle @ info
 
 
 def filtered_regression(p_known: ArmParams, t, q, qd, tau, bandwidth: float,
@@ -346,8 +390,13 @@ def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
     info = np.linalg.inv(aw.T @ aw)
     dt_mean = float((t[-1] - t[0]) / (len(t) - 1))
     lags = int(math.ceil(LAG_TIME_CONSTANTS / (w * dt_mean)))
-    scores = np.einsum('njk,nj->nk', yf * (wts * wts)[None, :, None], resid)
-    cov = info @ _newey_west(scores, lags) @ info
+    yf_w = yf * (wts * wts)[None, :, None]
+    robust = info @ _newey_west(np.einsum('njk,nj->nk', yf_w, resid), lags) @ info
+    cov = _white_noise_covariance(t, w, effort_hold, yf_w, resid, keep, info)
+    # the larger of the two per parameter, by scaling (keeps cov positive semi-definite)
+    white = np.maximum(np.diag(cov), 1e-300)
+    scale = np.sqrt(np.maximum(np.diag(robust) / white, 1.0))
+    cov = cov * np.outer(scale, scale)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     warns = [f'poorly excited: {", ".join(sorted(d, key=BASE_NAMES.index))} (condition '
              f'number {cond:.3g})' for d in weak]
