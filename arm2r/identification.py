@@ -18,7 +18,8 @@ with the same low-pass ``F(s) = w^2 / (s + w)^2``: ``F[dp/dt] = w (L - L L)[p - 
 exactly for inputs linear between samples (or held, for an effort held over each step), so
 the samples need not be uniform. Weighted least squares then gives theta, per-joint noise
 weights from the residuals, and standard errors that account for the filtered residuals being
-correlated in time (Newey-West). :func:`physical_parameters` maps theta to a consistent
+correlated in time (a white equation error carried through the filter, or the Newey-West
+estimate where larger). :func:`physical_parameters` maps theta to a consistent
 :class:`arm2r.model.ArmParams`.
 
 Example:
@@ -344,9 +345,11 @@ def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
     frequencies, below the noise. Equations before ``t0 + settle`` are dropped.
 
     Weighted least squares with per-joint weights 1 / sigma_j^2 (sigma_j from the ordinary
-    least-squares residual, one re-weighting); covariance ``(A^T W A)^-1 S (A^T W A)^-1``
-    with the Newey-West ``S`` over 15 / (w dt) lags (the filter correlates neighbouring
-    equations; with white residuals this is sigma^2 (Y^T W Y)^-1).
+    least-squares residual, one re-weighting). The filter correlates neighbouring equations,
+    so the covariance is ``sigma^2 (A^T W A)^-1`` carried through the filter
+    (:func:`_white_noise_covariance`: a white error in the unfiltered equation), each
+    parameter's variance raised to the Newey-West sandwich's (15 / (w dt) lags) where that is
+    larger (docs/derivation.md, section 8).
 
     Raises ValueError naming the parameters when a joint does not move (range and speed below
     ``min_motion``: its friction cannot be seen) or the regressor is rank deficient
