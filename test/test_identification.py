@@ -9,6 +9,8 @@ base-parameter definitions written out by hand here (_by_hand).
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -79,6 +81,12 @@ def test_doctests():
 
     result = doctest.testmod(arm2r.identification)
     assert result.attempted >= 3 and result.failed == 0
+
+
+def test_core_module_does_not_import_rclpy():
+    code = ('import sys, arm2r.identification; '
+            'sys.exit(1 if any(m.split(".")[0] == "rclpy" for m in sys.modules) else 0)')
+    assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0
 
 
 def test_base_parameters_are_the_definitions():
@@ -232,6 +240,10 @@ def test_bad_inputs_are_named():
         identify(KNOWN, t[:10], q[:10], q[:10], q[:10])
     with pytest.raises(ValueError, match='bandwidth must be > 0'):
         identify(KNOWN, t, q, q, q, bandwidth=0.0)
+    with pytest.raises(ValueError, match='masses must be > 0 kg'):
+        physical_parameters(_by_hand(TRUE), KNOWN, masses=(0.0, 1.0))
+    with pytest.raises(ValueError, match='masses.1. must be a real number'):
+        physical_parameters(_by_hand(TRUE), KNOWN, masses=(1.0, '2'))
 
 
 # --------------------------------------------------------------------------- physical map
