@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: all demo test test-fast lint pytest bench bags soak clean venv
+.PHONY: all demo test test-fast lint pytest bench bags soak graph-faults clean venv
 
 all: test
 
@@ -50,6 +50,10 @@ bags: $(STAMP)
 
 soak: $(STAMP)
 	$(PY) bench/soak.py
+
+# The longer shared-graph attacks of docs/reliability.md (floods, huge messages, 50 SIGINTs).
+graph-faults: $(STAMP)
+	$(PY) tools/graph_faults.py
 
 clean:
 	rm -rf build install log out .pytest_cache

@@ -305,25 +305,28 @@ def parse_cli(prog: str, description: str, argv: Sequence[str] | None,
     return options, argv
 
 
-EXECUTOR_KINDS = ('events', 'single')
-#: Environment variable choosing the executor of every arm2r executable (events | single).
+EXECUTOR_KINDS = ('single', 'events')
+#: Environment variable choosing the executor of every arm2r executable (single | events).
 EXECUTOR_ENV = 'ARM2R_EXECUTOR'
 
 
 def make_executor(context=None, kind: str | None = None):
     """The executor arm2r executables spin: the one place it is chosen.
 
-    ``kind`` 'events' is rclpy's EventsExecutor (rclpy.experimental), 'single' the
-    SingleThreadedExecutor; None reads ``$ARM2R_EXECUTOR`` and defaults to 'events'. Chosen by
-    measurement (bench/README.md, make bench): on these 2-core machines the lockstep loop runs
-    4-8x faster on EventsExecutor (5100-8000 vs 870-1740 cycles/s in one process) and its 1 kHz
-    real-time p99 period is 1.9 ms vs 5.0 ms. EventsExecutor must be spun from the main thread.
+    ``kind`` 'single' is rclpy's SingleThreadedExecutor (the default), 'events' the
+    EventsExecutor (rclpy.experimental); None reads ``$ARM2R_EXECUTOR``. Chosen by measurement
+    (docs/reliability.md#floods): the EventsExecutor queues incoming events without bound, so a
+    flood of 32k invalid commands/s starved the simulator's timers (joint_states 100 -> 0 Hz,
+    /diagnostics silent, memory growing), while the SingleThreadedExecutor, whose wait set takes
+    at most the subscription's history depth, kept 98-100 Hz with flat memory. The
+    EventsExecutor remains the faster closed loop (docs/benchmarks.md): choose it with
+    ``ARM2R_EXECUTOR=events`` on a graph you trust. It must be spun from the main thread.
     """
     import os
 
-    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'single')
     if kind not in EXECUTOR_KINDS:
-        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: executor must be one of events, single')
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: executor must be one of single, events')
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
