@@ -8,7 +8,10 @@ as the 2 pi-equivalent nearest the current joint angle inside the joint limits
 (:func:`arm2r.kinematics.equivalent_within_limits`), so the controller moves the short way
 round and never past a limit. Relative angles (rad), positions in m in ``base_link``.
 :class:`IKRequests` schedules requests by stamp (:class:`arm2r.schedule.TargetSchedule`),
-answers them at their joint state and counts the outcomes.
+answers them at their joint state and counts the outcomes. :func:`parse_joint_state`,
+:func:`check_ik_request` and :func:`check_frame` are the node's input checks: every size and
+length is checked before any per-element work, and a reason quotes at most a few dozen
+characters of the input (a 10 MB ``frame_id`` costs O(1) and is never echoed).
 
 Example:
     >>> from arm2r.model import ArmParams
@@ -25,7 +28,7 @@ import collections
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, NamedTuple, TypeVar
 
 from arm2r import kinematics as kin
 from arm2r.inputs import as_number, as_pair
@@ -96,6 +99,120 @@ class KinematicsConfig:
                    marker_rate=v['marker_rate'], target_timeout=v['target_timeout'],
                    max_target_lead=v['max_target_lead'],
                    force_arrow_scale=v['force_arrow_scale'])
+
+
+#: The frame of every pose the node takes and gives; an input's frame_id must be it or empty.
+FRAME = 'base_link'
+#: Longest ``frame_id`` compared with :data:`FRAME` or copied into an answer: a longer one is
+#: rejected by its length alone.
+MAX_FRAME_ID_CHARS = 256
+#: Most entries of a joint state's name, position, velocity or effort array (the arm has 2):
+#: a longer array is rejected by its length before any per-element work.
+MAX_JOINT_ENTRIES = 64
+#: Longest joint name looked at (a longer one cannot be one of ``joint_names``).
+MAX_JOINT_NAME_CHARS = 256
+#: Characters of an input string quoted in a reason, and names listed.
+_QUOTE_CHARS = 40
+_QUOTE_NAMES = 4
+
+
+def _cut(text: str) -> str:
+    """``text`` shortened to :data:`_QUOTE_CHARS` characters for a reason (says how long)."""
+    if len(text) <= _QUOTE_CHARS:
+        return text
+    return f'{text[:_QUOTE_CHARS]}... ({len(text)} chars)'
+
+
+def _name_list(names: list[str]) -> str:
+    """The names as a short list literal: at most 4, each cut (see :func:`_cut`)."""
+    shown = ', '.join(repr(_cut(n)) for n in names[:_QUOTE_NAMES])
+    more = f', ... ({len(names)} names)' if len(names) > _QUOTE_NAMES else ''
+    return f'[{shown}{more}]'
+
+
+class JointSample(NamedTuple):
+    """The arm's joint angles (rad) and velocities (rad/s) of one valid joint state."""
+
+    q: tuple[float, float]
+    qd: tuple[float, float] | None  # None: the joint state had no velocities
+
+
+def _all_finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def parse_joint_state(names, position, velocity, effort, expected: tuple[str, str]
+                      ) -> JointSample | str:
+    """The sample of a ``sensor_msgs/JointState`` (its ``name``, ``position``, ``velocity``,
+    ``effort`` sequences) for the joints ``expected`` (in that order), or the rejection reason.
+
+    The names may come in any order; velocities and efforts are empty or one per name; every
+    number must be finite. Bounded work whatever the input: the array lengths are checked
+    first (at most :data:`MAX_JOINT_ENTRIES`), then the name lengths (at most
+    :data:`MAX_JOINT_NAME_CHARS`), then duplicates with a set (O(n)); a reason lists at most 4
+    names of at most 40 characters each.
+
+    Example:
+        >>> parse_joint_state(['joint2', 'joint1'], [0.9, 0.3], [], [], ('joint1', 'joint2'))
+        JointSample(q=(0.3, 0.9), qd=None)
+        >>> parse_joint_state(['j'] * 10**5, [0.0], [], [], ('joint1', 'joint2'))
+        'too many entries: 100000 names, 1 positions, 0 velocities, 0 efforts (at most 64 each)'
+    """
+    sizes = (len(names), len(position), len(velocity), len(effort))
+    if max(sizes) > MAX_JOINT_ENTRIES:
+        return (f'too many entries: {sizes[0]} names, {sizes[1]} positions, {sizes[2]} '
+                f'velocities, {sizes[3]} efforts (at most {MAX_JOINT_ENTRIES} each)')
+    names = list(names)
+    longest = max((len(n) for n in names), default=0)
+    if longest > MAX_JOINT_NAME_CHARS:
+        return (f'joint name of {longest} characters in {_name_list(names)} (at most '
+                f'{MAX_JOINT_NAME_CHARS})')
+    if len(set(names)) != len(names):
+        return f'duplicate joint names {_name_list(names)}'
+    if len(names) != len(expected) or set(names) != set(expected):
+        return f'joint names {_name_list(names)} do not match joint_names {list(expected)}'
+    n = len(names)
+    if sizes[1] != n:
+        return f'{sizes[1]} positions for {n} joint names'
+    if sizes[2] not in (0, n):
+        return f'{sizes[2]} velocities for {n} joint names'
+    if sizes[3] not in (0, n):
+        return f'{sizes[3]} efforts for {n} joint names'
+    if not (_all_finite(position) and _all_finite(velocity) and _all_finite(effort)):
+        return 'non-finite position, velocity or effort'
+    i, j = names.index(expected[0]), names.index(expected[1])
+    q = (float(position[i]), float(position[j]))
+    qd = (float(velocity[i]), float(velocity[j])) if sizes[2] else None
+    return JointSample(q, qd)
+
+
+def check_frame(frame_id: str) -> str | None:
+    """None when ``frame_id`` is :data:`FRAME` or empty, else the rejection reason (an id
+    longer than :data:`MAX_FRAME_ID_CHARS` is rejected by its length, quoted cut).
+
+    Example:
+        >>> check_frame('') is None, check_frame('world')
+        (True, "frame_id 'world' is not 'base_link' (or empty)")
+    """
+    if len(frame_id) <= MAX_FRAME_ID_CHARS and frame_id in ('', FRAME):
+        return None
+    return f"frame_id '{_cut(frame_id)}' is not '{FRAME}' (or empty)"
+
+
+def check_ik_request(frame_id: str, position, orientation) -> str | None:
+    """None for a valid IK request (``frame_id`` per :func:`check_frame`, the ``position``
+    (x, y, z) m and ``orientation`` (x, y, z, w) all finite), else the rejection reason."""
+    reason = check_frame(frame_id)
+    if reason is None and not (_all_finite(position) and _all_finite(orientation)):
+        x, y, z = position
+        reason = f'non-finite pose (position {x}, {y}, {z})'
+    return reason
+
+
+def answer_frame(frame_id: str) -> str:
+    """The ``frame_id`` an IK answer copies from its request: the request's, unless longer than
+    :data:`MAX_FRAME_ID_CHARS` (rejected; then empty), so no answer carries unbounded text."""
+    return frame_id if len(frame_id) <= MAX_FRAME_ID_CHARS else ''
 
 
 @dataclass(frozen=True)
@@ -308,5 +425,7 @@ class ForceArrow:
         return tip[0] + scale * fx, tip[1] + scale * fy
 
 
-__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'ForceArrow', 'IKAnswer', 'IKRequests',
-           'KinematicsConfig', 'PARAMETERS', 'REASONS', 'UNREACHABLE', 'solve_ik_request']
+__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'FRAME', 'ForceArrow', 'IKAnswer', 'IKRequests',
+           'JointSample', 'KinematicsConfig', 'MAX_FRAME_ID_CHARS', 'MAX_JOINT_ENTRIES',
+           'MAX_JOINT_NAME_CHARS', 'PARAMETERS', 'REASONS', 'UNREACHABLE', 'answer_frame',
+           'check_frame', 'check_ik_request', 'parse_joint_state', 'solve_ik_request']

@@ -15,7 +15,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import arm2r.ik
-from arm2r.ik import ForceArrow, IKRequests, KinematicsConfig, solve_ik_request
+from arm2r.ik import (
+    ForceArrow,
+    IKRequests,
+    JointSample,
+    KinematicsConfig,
+    answer_frame,
+    check_frame,
+    check_ik_request,
+    parse_joint_state,
+    solve_ik_request,
+)
 from arm2r.kinematics import equivalent_within_limits
 from arm2r.model import ArmParams
 from helpers import angles, assert_close, fk_by_hand
@@ -262,3 +272,97 @@ def test_force_arrow_is_drawn_from_its_stamp_until_it_expires():
     assert arrow.end((0.0, 0.0), now_ns=8 * NS, timeout_ns=NS, scale=0.0) is None
     arrow.clear()
     assert arrow.end((0.0, 0.0), now_ns=8 * NS, timeout_ns=NS, scale=1.0) is None
+
+
+# ----------------------------------------------------------------------------- input checks
+
+NAMES = ('joint1', 'joint2')
+
+
+def test_joint_state_is_reordered_to_joint_names():
+    assert parse_joint_state(['joint2', 'joint1'], [0.9, 0.3], [-2.0, 1.0], [], NAMES) == \
+        JointSample((0.3, 0.9), (1.0, -2.0))
+    assert parse_joint_state(['joint1', 'joint2'], [0.3, 0.9], [], [5.0, 6.0], NAMES) == \
+        JointSample((0.3, 0.9), None)
+
+
+@pytest.mark.parametrize(('names', 'position', 'velocity', 'effort', 'fragment'), [
+    (['joint1', 'joint1'], [0.1, 0.2], [], [], "duplicate joint names ['joint1', 'joint1']"),
+    (['joint1', 'jointX'], [0.1, 0.2], [], [], "['joint1', 'jointX'] do not match"),
+    (['joint1'], [0.1], [], [], 'do not match'),
+    (['joint1', 'joint2'], [0.1], [], [], '1 positions for 2 joint names'),
+    (['joint1', 'joint2'], [0.1, 0.2], [1.0], [], '1 velocities for 2 joint names'),
+    (['joint1', 'joint2'], [0.1, 0.2], [], [1.0, 2.0, 3.0], '3 efforts for 2 joint names'),
+    (['joint1', 'joint2'], [0.1, math.nan], [], [], 'non-finite'),
+    (['joint1', 'joint2'], [0.1, 0.2], [], [math.inf, 0.0], 'non-finite'),
+])
+def test_bad_joint_states_have_their_reason(names, position, velocity, effort, fragment):
+    reason = parse_joint_state(names, position, velocity, effort, NAMES)
+    assert isinstance(reason, str) and fragment in reason
+
+
+class CountingNames(list):
+    """A name list that counts how often its elements are visited (per-element work)."""
+
+    visits = 0
+
+    def __iter__(self):
+        for item in super().__iter__():
+            CountingNames.visits += 1
+            yield item
+
+
+@pytest.mark.parametrize('field', ['names', 'position', 'velocity', 'effort'])
+def test_huge_arrays_are_rejected_by_their_length_alone(field):
+    n = 100_000
+    arrays = {'names': ['joint1', 'joint2'], 'position': [0.1, 0.2], 'velocity': [],
+              'effort': []}
+    arrays[field] = CountingNames(['joint1'] * n if field == 'names' else [0.0] * n)
+    CountingNames.visits = 0
+    reason = parse_joint_state(arrays['names'], arrays['position'], arrays['velocity'],
+                               arrays['effort'], NAMES)
+    assert reason.startswith('too many entries') and f'{n} ' in reason
+    assert '(at most 64 each)' in reason and len(reason) < 120
+    assert CountingNames.visits == 0  # no element was looked at
+
+
+def test_64_entries_are_looked_at_and_the_reason_stays_short():
+    names = [f'joint{k}' for k in range(63)] + ['joint1']  # the duplicate at the end
+    reason = parse_joint_state(names, [0.0] * 64, [], [], NAMES)
+    assert reason.startswith('duplicate joint names') and '(64 names)' in reason
+    assert len(reason) < 150
+
+
+def test_long_joint_names_are_rejected_before_hashing_and_cut_in_the_reason():
+    reason = parse_joint_state(['j' * 10_000_000, 'joint2'], [0.0, 0.0], [], [], NAMES)
+    assert reason.startswith('joint name of 10000000 characters') and len(reason) < 200
+    ok = parse_joint_state(['joint1', 'x' * 256], [0.0, 0.0], [], [], NAMES)
+    assert 'do not match' in ok and len(ok) < 200  # 256 is allowed, quoted cut
+
+
+@pytest.mark.parametrize('frame', ['', 'base_link'])
+def test_base_link_or_empty_frames_are_accepted(frame):
+    assert check_frame(frame) is None
+    assert check_ik_request(frame, (1.0, 0.5, 7.0), (0.0, 0.0, 0.0, 1.0)) is None
+
+
+@pytest.mark.parametrize('frame', ['world', '/base_link', 'Base_link', 'base_link ',
+                                   'base_link' + ' ' * 300, 'x' * 10_000_000])
+def test_other_frames_are_rejected_with_a_short_quote(frame):
+    reason = check_frame(frame)
+    assert reason.startswith("frame_id '") and reason.endswith("is not 'base_link' (or empty)")
+    assert len(reason) < 120
+    if len(frame) > 40:
+        assert f'({len(frame)} chars)' in reason
+
+
+def test_non_finite_requests_are_rejected_after_the_frame():
+    assert 'non-finite pose' in check_ik_request('', (math.nan, 0.0, 0.0), (0, 0, 0, 1))
+    assert 'non-finite pose' in check_ik_request('', (1.0, 0.0, 0.0), (0, 0, 0, math.inf))
+    assert 'frame_id' in check_ik_request('world', (math.nan, 0.0, 0.0), (0, 0, 0, 1))
+
+
+def test_an_answer_copies_a_bounded_frame_only():
+    assert answer_frame('world') == 'world'
+    assert answer_frame('w' * 256) == 'w' * 256
+    assert answer_frame('w' * 257) == ''

@@ -395,6 +395,92 @@ def test_bad_joint_states_are_rejected_and_change_nothing(rig, executor, message
     assert fk(*probe.answers[0].position) == pytest.approx(TARGET, abs=1e-9)
 
 
+def _status_of(node, received):
+    name = node.get_fully_qualified_name()
+    return [s for a in received for s in a.status if s.name == name]
+
+
+def test_huge_inputs_are_rejected_by_size_and_never_echoed(rig, executor):
+    """A 10 MB frame_id (request and wrench) and a 10^5-element joint state: rejected, the
+    answer, /diagnostics and the log carry at most ~1 kB."""
+    from rcl_interfaces.msg import Log
+    from rclpy.serialization import serialize_message
+
+    node, probe = rig()
+    diagnostics, logs = [], []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, RELIABLE)
+    probe.create_subscription(Log, '/rosout', logs.append, RELIABLE)
+    send_state(executor, probe, (0.3, 0.9), NS)
+    big = 'x' * 10_000_000
+    probe.request(*TARGET, frame=big)
+    wrench = WrenchStamped()
+    wrench.header.frame_id = big
+    probe.wrench_pub.publish(wrench)
+    n = 100_000
+    probe.state_pub.publish(JointState(name=['joint1'] * n, position=[0.0] * n))
+    _spin_for(executor, lambda: probe.answers and node.diagnostics.rejected_total == 3)
+    answer = probe.answers[0]
+    assert len(answer.position) == 0 and answer.header.frame_id == ''
+    assert len(serialize_message(answer)) < 1024
+    reasons = node.diagnostics.last_reason
+    assert sum('too many entries: 100000 names' in r for r in reasons.values()) == 1
+    assert sum("frame_id 'xxxx" in r and '(10000000 chars)' in r
+               for r in reasons.values()) == 2, reasons
+    _spin_for(executor, lambda: (node.diagnostics.publish() or True) and
+              _status_of(node, diagnostics) and
+              any(log.name.endswith('kinematics') for log in logs))
+    assert len(serialize_message(_status_of(node, diagnostics)[-1])) < 2048
+    mine = [log for log in logs if log.name.endswith('kinematics')]
+    assert mine and all(len(log.msg) < 1024 for log in mine)
+    # nothing changed: the next state and request are served
+    send_request(executor, node, probe, *TARGET)
+    send_state(executor, probe, (0.3, 0.9), 2 * NS)
+    _spin_for(executor, lambda: len(probe.answers) == 2)
+    assert fk(*probe.answers[1].position) == pytest.approx(TARGET, abs=1e-9)
+
+
+def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, ros_context):
+    node, probe = rig()
+    received = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', received.append, RELIABLE)
+    send_state(executor, probe, (0.3, 0.9), 10 * NS)
+    send_request(executor, node, probe, *TARGET, stamp_ns=20 * NS)
+    replay = Node('replay', context=ros_context, namespace=probe.get_namespace())
+    replay_pub = replay.create_publisher(JointState, 'joint_states', RELIABLE)
+    stray = replay.create_publisher(JointState, 'kinematics/ik_solution', RELIABLE)
+    executor.add_node(replay)
+    ns = probe.get_namespace()
+
+    def error():
+        status = _status_of(node, received)
+        return status and status[-1].level == DiagnosticStatus.ERROR and status[-1]
+
+    _spin_for(executor, error, timeout=10.0)
+    message = error().message
+    assert f'2 publishers on {ns}/joint_states' in message
+    assert f'{ns}/probe' in message and f'{ns}/replay' in message
+    graph = {kv.key: kv.value for kv in error().values}['graph']
+    assert f'other publisher(s) on {ns}/kinematics/ik_solution' in graph
+    # while two publish joint_states, an old stamp is another source's, not a clock reset:
+    # rejected, the pending request stays pending and the FK pose is not published from it
+    poses = len(probe.poses)
+    msg = JointState(name=['joint1', 'joint2'], position=[0.0, 0.0])
+    msg.header.stamp = ns_to_stamp(NS)
+    # published until it arrives (one sent before the node matched the replay is just lost)
+    _spin_for(executor, lambda: replay_pub.publish(msg) or node.diagnostics.rejected_total)
+    assert 'joint state from another source: stamp 1.000000 s is not after 10.000000 s' in \
+        ' '.join(node.diagnostics.last_reason.values())
+    assert len(probe.poses) == poses and probe.answers == [] and node.pending_requests == 1
+    assert node.ik_unsolved.get('clock_jumped_back', 0) == 0
+    # the replay gone, the graph is clean again and a stamp going back is a clock reset
+    replay.destroy_publisher(replay_pub)
+    replay.destroy_publisher(stray)
+    _spin_for(executor, lambda: not node.diagnostics.graph.problems, timeout=10.0)
+    probe.state((0.0, 0.0), stamp_ns=2 * NS)
+    _spin_for(executor, lambda: probe.answers)
+    assert node.ik_unsolved['clock_jumped_back'] == 1
+
+
 # ----------------------------------------------------------------------------- parameters
 
 def test_parameter_changes_are_validated_as_a_whole(rig, executor):

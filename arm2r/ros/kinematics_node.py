@@ -5,7 +5,10 @@ diagnostics, parameters) is docs/NODES.md#kinematics (and #time-and-stamps, #rej
 #diagnostics, #parameters). The node converts messages, owns the parameters, publishers and
 diagnostics; the computing is ROS-free: forward kinematics in :mod:`arm2r.kinematics`, the IK
 requests (scheduling by stamp, the policy, the counts) in :class:`arm2r.ik.IKRequests`, the
-force arrow's expiry in :class:`arm2r.ik.ForceArrow`.
+force arrow's expiry in :class:`arm2r.ik.ForceArrow`, the bounded input checks in
+:func:`arm2r.ik.parse_joint_state` and :func:`arm2r.ik.check_ik_request`. The node watches the
+graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on ``joint_states``, nobody else on
+its outputs.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
@@ -26,26 +29,29 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r import kinematics as kin
-from arm2r.ik import ALL_PARAMETERS, PARAMETERS, ForceArrow, IKAnswer, IKRequests, KinematicsConfig
+from arm2r.ik import (
+    ALL_PARAMETERS,
+    FRAME,
+    PARAMETERS,
+    ForceArrow,
+    IKAnswer,
+    IKRequests,
+    JointSample,
+    KinematicsConfig,
+    answer_frame,
+    check_frame,
+    check_ik_request,
+    parse_joint_state,
+)
 from arm2r.ros.common import NodeDiagnostics, ParameterBinding, parse_cli, run_node, stamp_to_ns
 from arm2r.stamps import NS_PER_S, seconds_to_ns
 
-FRAME = 'base_link'
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
 
 
-class _JointSample(NamedTuple):
-    q: tuple[float, float]
-    qd: tuple[float, float] | None  # None: the joint state had no velocities
-
-
 def _all_finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
-
-
-def _frame_reason(frame: str) -> str:
-    return f"frame_id '{frame}' is not '{FRAME}' (or empty)"
 
 
 class KinematicsNode(Node):
@@ -70,12 +76,16 @@ class KinematicsNode(Node):
         self._ik_pub = self.create_publisher(JointState, '~/ik_solution', reliable)
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', reliable)
         self.diagnostics = NodeDiagnostics(self, self._status)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, reliable)
+        self._states_sub = self.create_subscription(JointState, 'joint_states',
+                                                    self._on_joint_state, reliable)
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         self.create_subscription(PoseStamped, '~/ik_request', self._on_ik_request,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(WrenchStamped, 'torque_controller/target_wrench',
                                  self._on_wrench, reliable)
+        self.diagnostics.watch_graph(inputs=[self._states_sub.topic_name], outputs=[
+            pub.topic_name for pub in (self._pose_pub, self._twist_pub, self._ik_pub,
+                                       self._marker_pub)])
 
     # ------------------------------------------------------------------ parameters
 
@@ -125,37 +135,24 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ joint states
 
-    def _parse_joint_state(self, msg: JointState) -> _JointSample | str:
-        names = list(msg.name)
-        expected = self.config.joint_names
-        if len(set(names)) != len(names):
-            return f'duplicate joint names {names}'
-        if sorted(names) != sorted(expected):
-            return f'joint names {names} do not match joint_names {list(expected)}'
-        if len(msg.position) != len(names):
-            return f'{len(msg.position)} positions for {len(names)} joint names'
-        if len(msg.velocity) not in (0, len(names)):
-            return f'{len(msg.velocity)} velocities for {len(names)} joint names'
-        if len(msg.effort) not in (0, len(names)):
-            return f'{len(msg.effort)} efforts for {len(names)} joint names'
-        if not (_all_finite(msg.position) and _all_finite(msg.velocity)
-                and _all_finite(msg.effort)):
-            return 'non-finite position, velocity or effort'
-        order = [names.index(n) for n in expected]
-        q = (float(msg.position[order[0]]), float(msg.position[order[1]]))
-        qd = None
-        if len(msg.velocity):
-            qd = (float(msg.velocity[order[0]]), float(msg.velocity[order[1]]))
-        return _JointSample(q, qd)
-
     def _on_joint_state(self, msg: JointState) -> None:
-        sample = self._parse_joint_state(msg)
+        sample = parse_joint_state(msg.name, msg.position, msg.velocity, msg.effort,
+                                   self.config.joint_names)
         if isinstance(sample, str):
             self.diagnostics.reject('joint_states', sample)
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
-        if self._now_ns is not None and stamp_ns < self._now_ns:
-            self._clock_jumped_back(stamp_ns)
+        if self._now_ns is not None and stamp_ns <= self._now_ns:
+            # One simulator's stamps only increase: with more than one publisher an old stamp
+            # is another source's (a replay), not a clock reset that would drop every request.
+            publishers = self._states_sub.get_publisher_count()
+            if publishers > 1:
+                self.diagnostics.reject('joint_states', (
+                    f'joint state from another source: stamp {stamp_ns / NS_PER_S:.6f} s is '
+                    f'not after {self._now_ns / NS_PER_S:.6f} s ({publishers} publishers)'))
+                return
+            if stamp_ns < self._now_ns:
+                self._clock_jumped_back(stamp_ns)
         self._now_ns = stamp_ns
         self._joint_states_processed += 1
         self._publish_forward_kinematics(msg.header, sample)
@@ -173,7 +170,7 @@ class KinematicsNode(Node):
         for request, answer in dropped:
             self._publish_ik(request, answer)
 
-    def _publish_forward_kinematics(self, header: Header, sample: _JointSample) -> None:
+    def _publish_forward_kinematics(self, header: Header, sample: JointSample) -> None:
         p, q, qd = self.config.arm, sample.q, sample.qd
         x, y = kin.forward_kinematics(p, q).tolist()
         yaw = float(kin.end_effector_yaw(q))
@@ -200,16 +197,9 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ IK
 
-    def _check_request(self, msg: PoseStamped) -> str | None:
-        if msg.header.frame_id not in ('', FRAME):
-            return _frame_reason(msg.header.frame_id)
-        p, o = msg.pose.position, msg.pose.orientation
-        if not _all_finite((p.x, p.y, p.z, o.x, o.y, o.z, o.w)):
-            return f'non-finite pose (position {p.x}, {p.y}, {p.z})'
-        return None
-
     def _on_ik_request(self, msg: PoseStamped) -> None:
-        reason = self._check_request(msg)
+        p, o = msg.pose.position, msg.pose.orientation
+        reason = check_ik_request(msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
         if reason is None:
             target = (msg.pose.position.x, msg.pose.position.y)
             reason = self._requests.offer(stamp_to_ns(msg.header.stamp), msg, target,
@@ -218,7 +208,7 @@ class KinematicsNode(Node):
             self.diagnostics.reject('ik_request', reason)
             self._publish_answer(msg.header, None)
 
-    def _serve_due_requests(self, sample: _JointSample) -> None:
+    def _serve_due_requests(self, sample: JointSample) -> None:
         answers, expired = self._requests.answer_due(self._now_ns, sample.q)
         for request, answer in answers:
             self._publish_ik(request, answer)
@@ -244,15 +234,16 @@ class KinematicsNode(Node):
         if solution is not None and not _all_finite(solution):
             self._internal_error(f'non-finite IK solution {solution}')
             solution = None
-        self._ik_pub.publish(JointState(header=header, name=list(self.config.joint_names),
+        out = Header(stamp=header.stamp, frame_id=answer_frame(header.frame_id))
+        self._ik_pub.publish(JointState(header=out, name=list(self.config.joint_names),
                                         position=list(solution or ())))
 
     # ------------------------------------------------------------------ force target, markers
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        if msg.header.frame_id not in ('', FRAME):
-            self.diagnostics.reject('torque_controller/target_wrench',
-                                    _frame_reason(msg.header.frame_id))
+        reason = check_frame(msg.header.frame_id)
+        if reason is not None:
+            self.diagnostics.reject('torque_controller/target_wrench', reason)
             return
         f, t = msg.wrench.force, msg.wrench.torque
         if not _all_finite((f.x, f.y, f.z, t.x, t.y, t.z)):
@@ -260,7 +251,7 @@ class KinematicsNode(Node):
             return
         self._force.offer(float(f.x), float(f.y), stamp_to_ns(msg.header.stamp), self._now_ns)
 
-    def _maybe_publish_markers(self, header: Header, sample: _JointSample) -> None:
+    def _maybe_publish_markers(self, header: Header, sample: JointSample) -> None:
         wall = time.monotonic()
         if self._last_markers_wall is not None and \
                 wall - self._last_markers_wall < 1.0 / self.config.marker_rate:
