@@ -10,9 +10,12 @@ BENCH_STAMP := $(VENV)/.installed-bench
 
 all: test
 
-$(STAMP): requirements.txt constraints.txt
+# The venv, then arm2r itself installed editable into it: every executable in .venv/bin runs from
+# any directory, without a ROS install.
+$(STAMP): requirements.txt constraints.txt setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt -c constraints.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -31,8 +31,8 @@ setup(
             'kinematics_node = arm2r.ros.kinematics_node:main',
             'torque_controller_node = arm2r.ros.torque_controller_node:main',
             'bringup = arm2r.ros.bringup:main',
-            'bag = arm2r.bag.tool:main',
-            'demo = arm2r.demo:main',
+            'bag = arm2r.optional:bag_main',
+            'demo = arm2r.optional:demo_main',
         ],
     },
 )

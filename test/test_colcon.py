@@ -23,7 +23,7 @@ VENV_BIN = Path(sys.executable).parent
 
 def _console_scripts() -> list[str]:
     text = (REPO / 'setup.py').read_text()
-    return re.findall(r"'(\w+) = arm2r\.[\w.]+:main'", text)
+    return re.findall(r"'(\w+) = arm2r\.[\w.]+:\w+'", text)
 
 
 @pytest.fixture(scope='module')
@@ -66,3 +66,29 @@ def test_installed_executable_answers_help(colcon_install, exe):
     assert result.returncode == 0, result.stderr[-2000:]
     assert 'usage' in result.stdout.lower(), result.stdout[-2000:]
     assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('exe', _console_scripts())
+def test_venv_executable_answers_help_from_any_directory(exe, tmp_path):
+    """Without a ROS install: `make venv` installs arm2r (editable) into .venv, so each console
+    script in .venv/bin runs from any directory (not only `python -m` from the repo root)."""
+    script = VENV_BIN / exe
+    assert script.is_file(), f'{script} missing: make venv installs the package into .venv'
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    result = subprocess.run([str(script), '--help'], capture_output=True, text=True, timeout=60,
+                            cwd=tmp_path, env=env)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f'usage: {exe}' in result.stdout, result.stdout[-2000:]
+
+
+@pytest.mark.parametrize('exe', ['bag', 'demo'])
+def test_a_missing_optional_package_is_one_line(exe, tmp_path):
+    code = ('import sys; sys.modules["mcap"] = None\n'
+            f'from arm2r.optional import {exe}_main\n'
+            f'sys.exit({exe}_main(["--help"]))\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60, cwd=REPO)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        f'error: {exe} needs the Python package(s) mcap (pip install -r requirements.txt, or '
+        'make venv)']
