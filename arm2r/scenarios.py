@@ -10,6 +10,17 @@ lockstep with the in-process :class:`arm2r.bag.tool.BagRecorder`, to ``<out>/<na
 * ``wrench_push``: wrench mode from the start, streams of force targets on
   ``torque_controller/target_wrench``.
 * ``impedance``: cartesian mode, pose targets on ``torque_controller/target_pose``.
+* ``excitation``: the simulator and the controller only (no kinematics, so the controller's
+  ``target_joints`` is its own, not the IK answer), joint mode, a 20 Hz stream of joint
+  targets along a Fourier series (:data:`EXCITATION`) on ``torque_controller/target_joints``;
+  the simulated arm is :data:`TRUE_ARM` (non-uniform links, friction on) while the controller
+  keeps the default model: the bag ``bag identify`` is tested on (issue 14).
+
+Why joint targets through the controller rather than torques straight to the simulator: the
+targets are known in advance, so they are preloaded stamped like every other scenario's inputs
+(deterministic, replayable), the controller's feedback keeps the arm on the series within its
+joint and effort limits whatever the true arm is, and the recorded efforts are what a real
+controller applies (an open-loop torque series would let the unknown arm drift).
 
 Determinism, so that a bag can be replayed and compared to 1e-9 (test/test_bag_replay.py):
 
@@ -52,8 +63,10 @@ from arm2r.ros.driver import (
     IK_REQUEST,
     IK_SOLUTION,
     JOINT_STATES,
+    TARGET_JOINTS,
     TARGET_POSE,
     TARGET_WRENCH,
+    FourierJoints,
     ImpedanceTarget,
     PushWrench,
     ReachTarget,
@@ -83,11 +96,15 @@ class Scenario:
     steps: tuple[Step, ...]
     end: float  # sim seconds
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    #: closed loop without the kinematics node (the controller's own target_joints input)
+    without_kinematics: bool = False
 
     @property
     def nodes(self) -> tuple[str, ...]:
         if self.mode is None:
             return ('dynamics',)
+        if self.without_kinematics:
+            return ('dynamics', 'torque_controller')
         return ('dynamics', 'kinematics', 'torque_controller')
 
     @property
@@ -95,7 +112,7 @@ class Scenario:
         topics = []
         for step in self.steps:
             topic = {ReachTarget: IK_REQUEST, PushWrench: TARGET_WRENCH,
-                     ImpedanceTarget: TARGET_POSE}[type(step)]
+                     ImpedanceTarget: TARGET_POSE, FourierJoints: TARGET_JOINTS}[type(step)]
             if topic not in topics:
                 topics.append(topic)
         return tuple(topics)
@@ -104,6 +121,8 @@ class Scenario:
     def recorded_topics(self) -> tuple[str, ...]:
         if self.mode is None:
             return (JOINT_STATES, '/clock')
+        if 'kinematics' not in self.nodes:
+            return (JOINT_STATES, '/clock', COMMANDS) + self.input_topics
         outputs = (EE_POSE, EE_TWIST) + ((IK_SOLUTION,) if IK_REQUEST in self.input_topics
                                          else ())
         return (JOINT_STATES, '/clock', COMMANDS) + self.input_topics + outputs
@@ -117,6 +136,19 @@ class Scenario:
             dynamics.setdefault('lockstep_timeout', CLOSED_LOOP_LOCKSTEP_TIMEOUT)
             out.setdefault('torque_controller', {})['mode'] = self.mode
         return out
+
+
+#: The simulated arm of the excitation scenario: parameters no node defaults to (links not
+#: uniform rods, heavier link 1, COM of link 2 inboard, viscous and Coulomb friction).
+TRUE_ARM = {'m1': 1.4, 'm2': 0.9, 'r1': 0.42, 'r2': 0.33, 'I1': 0.15, 'I2': 0.035,
+            'b1': 0.3, 'b2': 0.15, 'fc1': 0.4, 'fc2': 0.2}
+#: q_i(t) = q_i(0) + sum_k a_ik sin(2 pi f_k t + phi_ik): four incommensurate frequencies per
+#: joint, within +-1.3 rad of the start (far inside the joint limits), peak efforts about half
+#: of tau_max (checked by test_scenarios), 30 s: the 1 % bar of issue 14 with a margin.
+EXCITATION = FourierJoints(
+    'excitation', offsets=(0.3, 0.9), frequencies=(0.13, 0.31, 0.53, 0.87),
+    amplitudes=((0.55, 0.35, 0.2, 0.08), (0.5, 0.4, 0.25, 0.1)),
+    phases=((0.0, 1.1, 2.3, 0.7), (0.4, 2.0, 4.1, 1.3)), duration=30.0, at=0.1)
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -152,6 +184,15 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             ImpedanceTarget('impedance F', 1.05, 0.95, at=2.1),
             ImpedanceTarget('impedance G', 1.15, 1.1, at=4.1),
         )),
+    Scenario(
+        'excitation',
+        'identification excitation: the simulator (an arm with non-uniform links and friction) '
+        'and the controller (default model) in joint mode, a 20 Hz stream of joint targets '
+        'along a Fourier series for 30 s',
+        mode='joint', end=31.0, steps=(EXCITATION,), without_kinematics=True,
+        overrides={'dynamics': {**TRUE_ARM, 'initial_positions':
+                                [float(x) for x in EXCITATION.positions([0.0])[0]]},
+                   'torque_controller': {'max_joint_velocity': 4.0}}),
 )}
 
 
@@ -184,13 +225,22 @@ def build_scenario_nodes(scenario: Scenario, context=None, overrides=None) -> li
     from arm2r.ros.bringup import build_nodes, config_file
     from arm2r.ros.dynamics_node import DynamicsNode
 
+    from arm2r.ros.torque_controller_node import TorqueControllerNode
+
     overrides = scenario.node_overrides() if overrides is None else overrides
     if 'kinematics' in scenario.nodes:
         return list(build_nodes(context=context, overrides=overrides, lockstep=True))
-    values = {**overrides.get('/**', {}), **overrides.get('dynamics', {})}
-    return [DynamicsNode(context=context,
-                         cli_args=['--ros-args', '--params-file', str(config_file())],
-                         parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])]
+    classes = {'dynamics': DynamicsNode, 'torque_controller': TorqueControllerNode}
+    # as bringup: only the simulator is the clock
+    sim_time = {'dynamics': False, 'torque_controller': True}
+    nodes = []
+    for name in scenario.nodes:
+        values = {**overrides.get('/**', {}), **overrides.get(name, {}),
+                  'use_sim_time': sim_time[name]}
+        nodes.append(classes[name](
+            context=context, cli_args=['--ros-args', '--params-file', str(config_file())],
+            parameter_overrides=[Parameter(k, value=v) for k, v in values.items()]))
+    return nodes
 
 
 @dataclass

@@ -1077,6 +1077,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument('--l2', type=float, default=0.8, help='link 2 length, m (default 0.8)')
     plot.add_argument('--dpi', type=int, default=100)
     plot.set_defaults(func=_run_plot)
+
+    from arm2r.bag.identify import add_parser as add_identify_parser
+
+    add_identify_parser(commands)
     return parser
 
 

@@ -2,8 +2,8 @@
 
 Used by ``make demo`` (:mod:`arm2r.demo`) and ``make bags`` (:mod:`arm2r.scenarios`). A scenario
 is data: a list of step dataclasses (:class:`ReachTarget`, :class:`HoldPose`, :class:`SetMode`,
-:class:`PushWrench`, :class:`ImpedanceTarget`) that :class:`ScenarioDriver` runs, through the
-nodes' topics and services only (docs/NODES.md):
+:class:`PushWrench`, :class:`ImpedanceTarget`, :class:`FourierJoints`) that
+:class:`ScenarioDriver` runs, through the nodes' topics and services only (docs/NODES.md):
 
 * ``kinematics/ik_request`` (geometry_msgs/PoseStamped): Cartesian targets reached through IK
   in the controller's ``joint`` mode (bringup wires the IK answer to the controller's joint
@@ -12,6 +12,9 @@ nodes' topics and services only (docs/NODES.md):
   in ``wrench`` mode;
 * ``torque_controller/target_pose`` (geometry_msgs/PoseStamped): Cartesian impedance targets in
   ``cartesian`` mode;
+* ``torque_controller/target_joints`` (sensor_msgs/JointState): a stream of joint targets in
+  ``joint`` mode (an excitation for identification; needs a controller whose target_joints is
+  not remapped to the IK answer);
 * the controller's ``mode`` through the standard ``torque_controller/set_parameters`` service;
   ``dynamics/pause``, ``dynamics/step`` and ``dynamics/get_parameters``;
 * it reads ``joint_states``, ``kinematics/end_effector_pose`` and ``kinematics/ik_solution``
@@ -59,6 +62,7 @@ EE_POSE = 'kinematics/end_effector_pose'
 EE_TWIST = 'kinematics/end_effector_twist'
 TARGET_WRENCH = 'torque_controller/target_wrench'
 TARGET_POSE = 'torque_controller/target_pose'
+TARGET_JOINTS = 'torque_controller/target_joints'
 COMMANDS = 'effort_controller/commands'
 CONTROLLER_SET_PARAMETERS = 'torque_controller/set_parameters'
 DYNAMICS_GET_PARAMETERS = 'dynamics/get_parameters'
@@ -148,12 +152,45 @@ class ImpedanceTarget:
     timeout: float = 6.0
 
 
-Step = ReachTarget | HoldPose | SetMode | PushWrench | ImpedanceTarget
+@dataclass(frozen=True)
+class FourierJoints:
+    """A stream of joint targets along a Fourier series (``joint`` mode), for identification.
+
+    ``q_i(t) = offsets_i + sum_k amplitudes[i][k] sin(2 pi frequencies_k t + phases[i][k])``
+    (rad, relative angles; frequencies in Hz, t in s from the step's start), one JointState
+    every 1/``rate`` sim seconds for ``duration`` s (each a goal the controller re-plans its
+    minimum-jerk path to, so the arm follows a smoothed, slightly delayed copy), then the
+    last target is held. ``joint_names`` as the controller's.
+    """
+
+    name: str
+    offsets: tuple[float, float]
+    frequencies: tuple[float, ...]
+    amplitudes: tuple[tuple[float, ...], tuple[float, ...]]
+    phases: tuple[tuple[float, ...], tuple[float, ...]]
+    duration: float
+    rate: float = 20.0
+    joint_names: tuple[str, str] = ('joint1', 'joint2')
+    at: float | None = None
+
+    def positions(self, t) -> np.ndarray:
+        """The series at times ``t`` (s, shape (N,)): (N, 2) rad."""
+        arg = (2.0 * math.pi * np.asarray(self.frequencies) * np.asarray(t, float)[:, None, None]
+               + np.asarray(self.phases))
+        return np.asarray(self.offsets) + np.sum(np.asarray(self.amplitudes) * np.sin(arg), -1)
+
+    def times(self) -> np.ndarray:
+        """Target times from the step's start (s): 0, 1/rate, ..., duration."""
+        return np.arange(round(self.duration * self.rate) + 1) / self.rate
+
+
+Step = ReachTarget | HoldPose | SetMode | PushWrench | ImpedanceTarget | FourierJoints
 
 
 def step_inputs(step: Step, start_ns: int) -> list[tuple[int, str, Any]]:
     """The stamped messages a step sends: [(stamp_ns, topic, message)], in stamp order."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from sensor_msgs.msg import JointState
 
     def pose(x: float, y: float, at_ns: int) -> PoseStamped:
         msg = PoseStamped()
@@ -168,6 +205,16 @@ def step_inputs(step: Step, start_ns: int) -> list[tuple[int, str, Any]]:
         return [(start_ns, IK_REQUEST, pose(step.x, step.y, start_ns))]
     if isinstance(step, ImpedanceTarget):
         return [(start_ns, TARGET_POSE, pose(step.x, step.y, start_ns))]
+    if isinstance(step, FourierJoints):
+        out = []
+        for offset, q in zip(step.times(), step.positions(step.times()), strict=True):
+            msg = JointState()
+            t_ns = start_ns + seconds_to_ns(float(offset))
+            msg.header.stamp = ns_to_stamp(t_ns)
+            msg.name = list(step.joint_names)
+            msg.position = [float(q[0]), float(q[1])]
+            out.append((t_ns, TARGET_JOINTS, msg))
+        return out
     if isinstance(step, PushWrench):
         out = []
         t_ns = start_ns
@@ -300,6 +347,7 @@ class ScenarioDriver:
             IK_REQUEST: self.node.create_publisher(PoseStamped, IK_REQUEST, reliable),
             TARGET_WRENCH: self.node.create_publisher(WrenchStamped, TARGET_WRENCH, reliable),
             TARGET_POSE: self.node.create_publisher(PoseStamped, TARGET_POSE, reliable),
+            TARGET_JOINTS: self.node.create_publisher(JointState, TARGET_JOINTS, reliable),
         }
         self.node.create_subscription(JointState, JOINT_STATES, self._on_joint_state, reliable)
         self.node.create_subscription(PoseStamped, EE_POSE, self._on_pose, reliable)
@@ -553,6 +601,8 @@ class ScenarioDriver:
             return self._hold(step, start_ns, until_ns)
         if isinstance(step, PushWrench):
             return self._push(step, start_ns, until_ns)
+        if isinstance(step, FourierJoints):
+            return self._excite(step, start_ns, until_ns)
         raise TypeError(f'not a scenario step: {step!r}')
 
     def _reach(self, step: ReachTarget, start_ns: int, until_ns: int | None) -> StepResult:
@@ -659,6 +709,23 @@ class ScenarioDriver:
             text = 'NOT MOVED along the force: ' + text
         self.goal = None  # after the push the controller holds wherever the arm stopped
         return StepResult(step.name, 'push', ok, text, None, None, start_ns, end_ns)
+
+    def _excite(self, step: FourierJoints, start_ns: int, until_ns: int | None) -> StepResult:
+        """Run the stream to its end; report each joint's range of motion and peak effort."""
+        end_ns = start_ns + seconds_to_ns(step.duration) if until_ns is None else until_ns
+        self.wait_for_sim_time(end_ns, f'the end of {step.name}')
+        t, q, _, effort = self.joint_arrays()
+        inside = (t >= start_ns) & (t <= end_ns)
+        span = np.ptp(q[inside], axis=0) if inside.any() else np.zeros(2)
+        peak = np.max(np.abs(effort[inside]), axis=0) if inside.any() else np.zeros(2)
+        wanted = np.ptp(step.positions(step.times()), axis=0)
+        # the minimum-jerk smoothing shrinks the motion a little, never by half
+        ok = bool(np.all(span > 0.5 * wanted))
+        text = (f'excited: joint ranges {span[0]:.2f}, {span[1]:.2f} rad (targets '
+                f'{wanted[0]:.2f}, {wanted[1]:.2f}), peak effort {peak[0]:.1f}, {peak[1]:.1f} '
+                f'N m')
+        return StepResult(step.name, 'excite', ok, text if ok else 'NOT MOVED: ' + text, None,
+                          None, start_ns, end_ns)
 
     def _pose_at(self, t_ns: int) -> tuple[float, float]:
         self.spin_until(lambda: bool(self.poses) and self.poses[-1][0] >= t_ns, 5.0,
