@@ -59,7 +59,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -75,12 +75,95 @@ from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, chec
 from arm2r.schedule import TargetSchedule
 from arm2r.stamps import format_seconds, seconds_to_ns
 
-__all__ = ['ALL_PARAMETERS', 'MAX_PENDING', 'MODES', 'PARAMETERS', 'ControllerConfig', 'Log',
-           'RecordingLog', 'TorqueController']
+__all__ = ['ALL_PARAMETERS', 'MAX_FRAME_CHARS', 'MAX_JOINTS', 'MAX_NAME_CHARS', 'MAX_PENDING',
+           'MODES', 'PARAMETERS', 'ControllerConfig', 'Log', 'RecordingLog', 'TorqueController',
+           'frame_reason', 'match_joint_names', 'quote', 'sizes_reason']
 
 MODES = ('wrench', 'joint', 'cartesian')
 #: Bound of each mode's pending target queue (docs/NODES.md#time-and-stamps).
 MAX_PENDING = 1000
+#: Bounds of an input message, checked before any per-element work: entries of a JointState's
+#: name, position and velocity; characters of one joint name and of a frame_id.
+MAX_JOINTS = 64
+MAX_NAME_CHARS = 256
+MAX_FRAME_CHARS = 256
+#: Accepted frame_id of the targets.
+ACCEPTED_FRAMES = ('', 'base_link')
+
+
+# --------------------------------------------------------------------------- message checks
+
+def quote(text: str, limit: int = 40) -> str:
+    """``repr`` of at most ``limit`` characters of ``text`` (sliced before formatting, so a
+    10 MB input costs no 10 MB string).
+
+    Example:
+        >>> quote('x' * 1000, 5)
+        "'xxxxx'... (1000 chars)"
+    """
+    return repr(text) if len(text) <= limit else f'{text[:limit]!r}... ({len(text)} chars)'
+
+
+def _quote_names(names: list[str], shown: int = 4) -> str:
+    more = f', ... ({len(names)} names)' if len(names) > shown else ''
+    return '[' + ', '.join(quote(n) for n in names[:shown]) + more + ']'
+
+
+def sizes_reason(names: Sequence[str], position: Sequence[float], velocity: Sequence[float]
+                 ) -> str | None:
+    """Why a JointState is too big to look at (None if not): more than MAX_JOINTS names,
+    positions or velocities, or a name longer than MAX_NAME_CHARS. O(len(names)) at most, and
+    only once the lengths are known to be bounded.
+
+    Example:
+        >>> sizes_reason(['joint1'] * 100_000, [0.0], [])
+        '100000 names, 1 positions, 0 velocities: at most 64 each'
+    """
+    n, p, v = len(names), len(position), len(velocity)
+    if n > MAX_JOINTS or p > MAX_JOINTS or v > MAX_JOINTS:
+        return f'{n} names, {p} positions, {v} velocities: at most {MAX_JOINTS} each'
+    longest = max((len(n) for n in names), default=0)
+    if longest > MAX_NAME_CHARS:
+        return f'a joint name of {longest} characters (at most {MAX_NAME_CHARS})'
+    return None
+
+
+def match_joint_names(names: Sequence[str], expected: Sequence[str]) -> tuple[int, int] | str:
+    """Indices of expected[0], expected[1] in ``names`` (any order), or the rejection reason.
+
+    O(len(names)) (a set finds duplicates); call :func:`sizes_reason` first to bound it.
+
+    Example:
+        >>> match_joint_names(['joint2', 'joint1'], ('joint1', 'joint2'))
+        (1, 0)
+        >>> match_joint_names(['joint1', 'joint1'], ('joint1', 'joint2'))
+        "duplicate joint name 'joint1' in ['joint1', 'joint1']"
+    """
+    names = list(names)
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            return f'duplicate joint name {quote(name)} in {_quote_names(names)}'
+        seen.add(name)
+    if len(names) != 2 or seen != set(expected):
+        return f'joint names {_quote_names(names)} do not match joint_names {list(expected)!r}'
+    return names.index(expected[0]), names.index(expected[1])
+
+
+def frame_reason(frame_id: str) -> str | None:
+    """Why a target's ``frame_id`` is refused (None: '' or 'base_link'); the length is checked
+    before any comparison.
+
+    Example:
+        >>> frame_reason('x' * 10_000_000)
+        'frame_id of 10000000 characters is not base_link (or empty)'
+    """
+    if len(frame_id) > MAX_FRAME_CHARS:
+        return f'frame_id of {len(frame_id)} characters is not base_link (or empty)'
+    if frame_id in ACCEPTED_FRAMES:
+        return None
+    return f'frame_id {quote(frame_id)} is not base_link (or empty)'
+
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('mode', 'joint', 'control mode (switchable at runtime)', choices=MODES),
@@ -102,7 +185,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('target_timeout', 0.5,
               'stale target stamp age; also the wrench stream timeout (sim time)', 's',
               1e-3, 3600.0),
-    ParamSpec('max_target_lead', 3600.0, 'reject target stamps further ahead of now', 's',
+    ParamSpec('max_target_lead', 10.0, 'reject target stamps further ahead of now', 's',
               0.0, 1e9),
     ParamSpec('state_timeout', 0.5, 'warn when no joint state arrives for this long (wall)',
               's', 0.01, 3600.0),
@@ -240,6 +323,9 @@ class TorqueController:
         self.time_jumps_back = 0
         self.wrench_timeouts = 0
         self.superseded_targets = 0
+        self.foreign_states = 0
+        self._evictions_seen = dict.fromkeys(MODES, 0)
+        self._evicting: set[str] = set()  # modes in an eviction episode (logged once each)
 
     def _record_rejection(self, mode: str, reason: str) -> None:
         self.rejections.append((mode, reason))
@@ -325,18 +411,30 @@ class TorqueController:
 
     # ----------------------------------------------------------------- joint states
 
-    def on_joint_state(self, now_ns: int, q: tuple[float, float], qd: tuple[float, float]
-                       ) -> tuple[float, float] | None:
+    def on_joint_state(self, now_ns: int, q: tuple[float, float], qd: tuple[float, float],
+                       single_source: bool = True) -> tuple[float, float] | str | None:
         """The command (tau1, tau2) in N m answering the joint state stamped ``now_ns`` (ns).
 
         ``q`` (rad, relative angles) and ``qd`` (rad/s) are finite floats. The torque is
         computed at ``now_ns`` and clamped to ``max_effort``; None if it is not finite (counted
         in ``internal_errors``, logged; nothing to publish).
+
+        ``single_source``: whether joint_states has one publisher. With more than one (a bag
+        replay or a second simulator next to the live one) the controller follows the states
+        whose stamps keep increasing: a state stamped at or before the last accepted one is
+        from another source and returns the rejection reason (a str), answered by nothing and
+        changing nothing (counted in ``foreign_states``). With one publisher, time going back
+        is a restarted simulator (the time base restarts, the arm holds).
         """
+        now_before = self._now_ns
+        if not single_source and now_before is not None and now_ns <= now_before:
+            self.foreign_states += 1
+            return (f'joint state from another source: stamp {format_seconds(now_ns)} is not '
+                    f'after {format_seconds(now_before)}, the last accepted (joint_states has '
+                    'more than one publisher)')
         if self._stale:
             self._stale = False
             self.log.info(f'joint states resumed at t = {format_seconds(now_ns)}')
-        now_before = self._now_ns
         restarted = now_before is None
         if restarted:
             self._epoch_ns = now_ns
@@ -412,6 +510,7 @@ class TorqueController:
             ready = schedule.due(now_ns)
             for _stamp, _payload, reason in schedule.take_expired():
                 self._reject(mode, reason)
+            self._note_evictions(mode, schedule)
             if not ready:
                 continue
             if mode != self._mode:
@@ -439,6 +538,18 @@ class TorqueController:
                 else:
                     self._pose = values
                     self._active = f'pose {list(values)!r} m'
+
+    def _note_evictions(self, mode: str, schedule: TargetSchedule) -> None:
+        """Log the first eviction of an episode (the queue full until it is not full again)."""
+        new = schedule.evicted - self._evictions_seen[mode]
+        self._evictions_seen[mode] = schedule.evicted
+        if new and mode not in self._evicting:
+            self._evicting.add(mode)
+            self.log.warning(
+                f'{mode} target queue full ({schedule.max_pending}): nearer targets evict the '
+                'farthest-future ones (each evicted one is rejected; counted evicted_targets)')
+        elif not new and len(schedule) < schedule.max_pending:
+            self._evicting.discard(mode)
 
     def _plan(self, q_target: tuple[float, float], t_effective: float) -> None:
         path = self._path
@@ -518,6 +629,11 @@ class TorqueController:
     def hold_position(self) -> tuple[float, float]:
         """The position (rad) the arm holds when no target of the mode is in force."""
         return self._hold_q
+
+    @property
+    def evicted_targets(self) -> int:
+        """Pending targets evicted from a full queue by nearer ones (all modes)."""
+        return sum(s.evicted for s in self._schedules.values())
 
     @property
     def pending_targets(self) -> int:

@@ -10,8 +10,12 @@ The rule (the JointTrajectoryController convention, see docs/NODES.md): a target
   joint state with stamp ``>= s`` (a stamp already in the past, but not stale, is therefore
   effective at the next joint state).
 * Rejected on arrival, with a reason string: a stamp older than ``now - target_timeout`` (stale),
-  a stamp more than ``max_lead`` ahead of now (future), a full queue (``max_pending``), a
-  negative stamp.
+  a stamp more than ``max_lead`` ahead of now (future), a negative stamp, and a full queue
+  (``max_pending``) when the target is not nearer than every pending one.
+* Eviction: far-future stamps cannot block present ones. When the queue is full, a target that
+  takes effect before the farthest-future pending one evicts it (the farthest stamp, the latest
+  arrival among equal stamps); the evicted target is counted in ``evicted`` and handed to
+  :meth:`TargetSchedule.take_expired` with the reason (so a node can still answer it).
 * Before the first joint state there is no *now*: stamped targets are queued without the
   stale/future checks, and the stale check is applied when the first joint state is processed;
   those expired entries are kept for :meth:`TargetSchedule.take_expired` (a node must be able to
@@ -74,6 +78,8 @@ class TargetSchedule(Generic[PayloadT]):
         self._immediate: list[PayloadT] = []
         self._sequence = itertools.count()
         self._expired: list[tuple[int, PayloadT, str]] = []
+        #: Targets evicted from the full queue by nearer ones (they are in take_expired too).
+        self.evicted = 0
         # Sequence numbers of stamped entries queued with no *now* (before the first joint
         # state, or after restart_time()): their stamps are checked at the next due().
         self._unchecked: set[int] = set()
@@ -116,14 +122,17 @@ class TargetSchedule(Generic[PayloadT]):
     def offer(self, stamp_ns: int, payload: PayloadT, now_ns: int | None) -> str | None:
         """Queue ``payload`` to take effect at ``stamp_ns`` (0 = next joint state).
 
-        Returns None if accepted, else the rejection reason (nothing is kept).
+        Returns None if accepted, else the rejection reason (nothing is kept). Into a full
+        queue, a target effective before the farthest-future pending one is accepted and evicts
+        that one (module docstring).
         """
         reason = self.check(stamp_ns, now_ns)
         if reason is not None:
             return reason
         if len(self) >= self.max_pending:
-            return (f'pending target queue full ({self.max_pending} targets waiting; '
-                    f'earliest stamp {format_seconds(self.next_stamp_ns or 0)})')
+            reason = self._evict_for(stamp_ns, now_ns)
+            if reason is not None:
+                return reason
         if stamp_ns == 0:
             self._immediate.append(payload)
         else:
@@ -131,6 +140,25 @@ class TargetSchedule(Generic[PayloadT]):
             bisect.insort(self._stamped, (stamp_ns, sequence, payload))
             if now_ns is None:
                 self._unchecked.add(sequence)
+        return None
+
+    def _evict_for(self, stamp_ns: int, now_ns: int | None) -> str | None:
+        """Make room for a target stamped ``stamp_ns`` in the full queue, or say why not.
+
+        The farthest-future stamped entry is evicted when the new target takes effect before it
+        (a zero stamp takes effect at ``now_ns``; before the first joint state at time 0).
+        """
+        effective_ns = stamp_ns or (now_ns or 0)
+        if not self._stamped or effective_ns >= self._stamped[-1][0]:
+            return (f'pending target queue full ({self.max_pending} targets waiting; '
+                    f'earliest stamp {format_seconds(self.next_stamp_ns or 0)})')
+        far_ns, sequence, payload = self._stamped.pop()
+        self._unchecked.discard(sequence)
+        self.evicted += 1
+        self._expired.append((far_ns, payload, (
+            f'evicted from the full pending queue ({self.max_pending} targets) by a target '
+            f'effective at {format_seconds(effective_ns)}: its stamp '
+            f'{format_seconds(far_ns)} was the farthest ahead')))
         return None
 
     def due(self, now_ns: int) -> list[PayloadT]:
@@ -161,7 +189,9 @@ class TargetSchedule(Generic[PayloadT]):
         self._unchecked.clear()
 
     def take_expired(self) -> list[tuple[int, PayloadT, str]]:
-        """Remove and return (stamp_ns, payload, reason) of targets dropped by :meth:`due`."""
+        """Remove and return (stamp_ns, payload, reason) of the targets dropped since the last
+        call: stale or too far ahead when checked late by :meth:`due`, or evicted from the full
+        queue by :meth:`offer`."""
         expired, self._expired = self._expired, []
         return expired
 

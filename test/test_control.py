@@ -385,9 +385,44 @@ def test_queue_is_bounded_and_frees_up():
         assert s.offer((k + 10) * S, k, now_ns=S) is None
     reason = s.offer(2000 * S, 'extra', now_ns=S)
     assert reason is not None and 'full' in reason and '1000' in reason
-    assert s.offer(0, 'zero', now_ns=S) is not None  # zero stamps count too
+    assert 'full' in s.offer(1009 * S, 'tie', now_ns=S)  # not nearer than the farthest
+    assert len(s) == 1000 and s.evicted == 0 and s.take_expired() == []
     assert s.due(10 * S) == [0]
     assert s.offer(2000 * S, 'extra', now_ns=10 * S) is None
+
+
+def test_full_queue_nearer_target_evicts_the_farthest_future_one():
+    s = schedule(max_pending=3)
+    now = 1 * S
+    for stamp, name in ((9, 'far-a'), (9, 'far-b'), (5, 'mid')):
+        assert s.offer(stamp * S, name, now_ns=now) is None
+    assert s.offer(2 * S, 'near', now_ns=now) is None  # evicts the later arrival at 9 s
+    assert s.evicted == 1 and list(s) == ['near', 'mid', 'far-a']
+    (stamp, payload, reason), = s.take_expired()
+    assert (stamp, payload) == (9 * S, 'far-b')
+    assert reason.startswith('evicted from the full pending queue (3 targets)') and '9 s' in reason
+    assert s.offer(0, 'now', now_ns=now) is None  # a zero stamp is effective now: nearest
+    assert s.evicted == 2 and [p for _, p, _ in s.take_expired()] == ['far-a']
+    assert s.due(5 * S) == ['near', 'mid', 'now']
+
+
+def test_full_queue_of_present_targets_still_refuses():
+    s = schedule(max_pending=2)
+    assert s.offer(0, 'a', now_ns=S) is None and s.offer(2 * S, 'b', now_ns=S) is None
+    assert s.offer(3 * S, 'later', now_ns=S).startswith('pending target queue full')
+    later = 1_200_000_000
+    assert s.offer(S, 'past', now_ns=later) is None  # effective at 1 s, before 2 s: evicts b
+    # Now 1.2 s is after the farthest pending stamp (1 s): nothing to evict.
+    assert s.offer(0, 'c', now_ns=later).startswith('pending target queue full')
+    assert s.evicted == 1 and len(s) == 2
+
+
+def test_eviction_before_the_first_joint_state_drops_the_unchecked_mark():
+    s = schedule(max_pending=1)
+    assert s.offer(50 * S, 'far', now_ns=None) is None
+    assert s.offer(0, 'now', now_ns=None) is None  # effective at time 0 < 50 s
+    (_, payload, _), = s.take_expired()
+    assert payload == 'far' and s.due(S) == ['now'] and s.take_expired() == []
 
 
 def test_due_order_is_stamp_order_then_zero_stamps_in_arrival_order():
@@ -426,7 +461,7 @@ def test_every_accepted_target_is_released_once_never_early(events):
     """Random offers (stamp in 0..30 s) interleaved with joint states advancing 0..3 s."""
     s = schedule(target_timeout_ns=2 * S, max_lead_ns=10 * S, max_pending=20)
     now = 0
-    accepted, released = {}, []
+    accepted, released, evicted = {}, [], []
     for k, (stamp_s, advance_s) in enumerate(events):
         if s.offer(stamp_s * S, k, now_ns=now) is None:
             accepted[k] = stamp_s * S
@@ -436,9 +471,11 @@ def test_every_accepted_target_is_released_once_never_early(events):
         for i in out:
             assert accepted[i] <= now  # never before its stamp
         released += out
+        evicted += [payload for _, payload, _ in s.take_expired()]
     released += s.due(now + 100 * S)
-    assert sorted(released) == sorted(accepted)
-    assert s.take_expired() == []
+    # Every accepted target leaves once: released at its time or evicted by a nearer one.
+    assert sorted(released + evicted) == sorted(accepted)
+    assert len(evicted) == s.evicted and s.take_expired() == []
 
 
 def test_float_forms_match_pd_gravity_torque_and_sample():

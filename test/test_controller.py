@@ -15,10 +15,14 @@ import pytest
 from helpers import assert_close, fk_by_hand
 
 from arm2r.controller import (
+    MAX_JOINTS,
     MAX_PENDING,
     ControllerConfig,
     RecordingLog,
     TorqueController,
+    frame_reason,
+    match_joint_names,
+    sizes_reason,
 )
 from arm2r.model import ArmParams
 
@@ -272,13 +276,110 @@ def test_targets_before_the_first_joint_state_are_checked_at_it():
 
 
 def test_pending_queue_is_bounded():
-    c = controller()
+    c = controller(max_target_lead=3600.0)
     c.on_joint_state(S, (0.3, 0.9), REST)
     for k in range(MAX_PENDING):
         assert c.offer_joint_target((100 + k) * S, (0.5, 0.5)) is None
     assert 'queue full' in c.offer_joint_target(2000 * S, (0.5, 0.5))
     assert c.offer_wrench(0, (1.0, 0.0)) is None  # one queue per mode
     assert c.pending_targets == MAX_PENDING + 1
+
+
+def test_default_max_target_lead_is_ten_seconds():
+    c = controller()
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    assert c.offer_joint_target(11 * S, (0.5, 0.5)) is None
+    assert c.offer_joint_target(11 * S + 1, (0.5, 0.5)).startswith('future stamp')
+
+
+def test_far_future_targets_are_evicted_by_present_ones():
+    rejected = []
+    c = TorqueController(ControllerConfig.from_values({'max_target_lead': 3600.0}),
+                         reject=lambda mode, reason: rejected.append((mode, reason)))
+    q = (0.3, 0.9)
+    c.on_joint_state(S, q, REST)
+    for k in range(MAX_PENDING):
+        assert c.offer_joint_target((2000 + k) * S, (0.5, 0.5)) is None
+    assert c.offer_joint_target(0, (1.3, 0.9)) is None  # present: evicts the 2999 s one
+    c.on_joint_state(S + 10 * MS, q, REST)
+    assert c.reference_path.qf.tolist() == [1.3, 0.9]
+    assert c.evicted_targets == 1 and c.pending_targets == MAX_PENDING - 1
+    assert rejected == [('joint', rejected[0][1])] and 'stamp 2999 s' in rejected[0][1]
+    assert rejected[0][1].startswith('evicted from the full pending queue')
+    # The queue is full again: the next present target evicts too, logged once per episode.
+    assert c.offer_joint_target(1_500 * MS, (0.5, 0.5)) is None
+    assert c.offer_joint_target(0, (1.0, 0.9)) is None
+    c.on_joint_state(S + 20 * MS, q, REST)
+    assert c.evicted_targets == 2 and len(rejected) == 2 and 'stamp 2998 s' in rejected[1][1]
+    assert sum('evict' in t for t in levels(c, 'warning')) == 1
+
+
+# --------------------------------------------------------------------------- one simulator
+
+def test_state_not_after_the_last_one_is_another_sources_when_there_are_two():
+    c = controller(mode='wrench')
+    q_live = (0.3, 0.9)
+    c.on_joint_state(5 * S, q_live, REST)
+    assert c.offer_wrench(6 * S, (1.0, 0.0)) is None
+    for stamp in (1 * S, 5 * S):  # a replay of old stamps, a second simulator in step
+        reason = c.on_joint_state(stamp, (-1.0, 0.2), (3.0, 1.0), single_source=False)
+        assert reason == (f'joint state from another source: stamp {stamp // S} s is not after '
+                          '5 s, the last accepted (joint_states has more than one publisher)')
+    # Nothing changed: no restart, the same hold, the pending target, the time.
+    assert c.foreign_states == 2 and c.time_jumps_back == 0 and c.states_processed == 1
+    assert c.hold_position == q_live and c.pending_targets == 1 and c.now_ns == 5 * S
+    q = (0.31, 0.88)
+    assert_close(c.on_joint_state(5 * S + 10 * MS, q, REST, single_source=False),
+                 hold_torque(q, REST, q_live), atol=1e-12)
+    assert_close(c.on_joint_state(6 * S, q, REST, single_source=False),
+                 statics(q, (1.0, 0.0)) + gravity(q), atol=1e-12)
+
+
+def test_time_going_back_with_one_publisher_is_still_a_restart():
+    c = controller()
+    c.on_joint_state(5 * S, (0.3, 0.9), REST)
+    q = (-1.0, 0.2)
+    assert_close(c.on_joint_state(1 * S, q, REST, single_source=True), gravity(q), atol=1e-12)
+    assert c.time_jumps_back == 1 and c.hold_position == q and c.foreign_states == 0
+
+
+def test_another_sources_state_does_not_end_the_stale_warning():
+    c = controller()
+    c.on_joint_state(5 * S, (0.3, 0.9), REST)
+    assert c.check_stale(1.0)
+    assert isinstance(c.on_joint_state(4 * S, (0.3, 0.9), REST, single_source=False), str)
+    assert c.stale
+
+
+# --------------------------------------------------------------------------- message checks
+
+def test_a_huge_or_duplicated_name_list_is_refused_in_short():
+    names = [f'j{k}' for k in range(29_999)] + ['j7']
+    reason = sizes_reason(names, [0.0] * 30_000, [])
+    assert reason == f'30000 names, 30000 positions, 0 velocities: at most {MAX_JOINTS} each'
+    assert 'velocities' in sizes_reason(['joint1', 'joint2'], [0.0] * 2, [0.0] * 65)
+    assert sizes_reason(['joint1', 'joint2'], [0.0] * 64, [0.0] * 64) is None
+    long_name = 'n' * 1_000_000
+    assert sizes_reason(['joint1', long_name], [0.0] * 2, [0.0] * 2) == (
+        'a joint name of 1000000 characters (at most 256)')
+    # Within the bounds the duplicate check is one pass with a set; the reason stays short.
+    at_the_end = [f'j{k}' for k in range(63)] + ['j5']
+    reason = match_joint_names(at_the_end, ('joint1', 'joint2'))
+    assert reason.startswith("duplicate joint name 'j5' in ['j0', 'j1', 'j2', 'j3', ...")
+    assert '(64 names)' in reason and len(reason) < 200
+    big = ['x' * 256, 'y' * 256]
+    reason = match_joint_names(big, ('joint1', 'joint2'))
+    assert 'do not match' in reason and len(reason) < 200
+    assert match_joint_names(['joint2', 'joint1'], ('joint1', 'joint2')) == (1, 0)
+    assert 'do not match' in match_joint_names(['joint1'], ('joint1', 'joint2'))
+
+
+def test_a_huge_frame_id_is_refused_by_its_length():
+    assert frame_reason('') is None and frame_reason('base_link') is None
+    assert frame_reason('f' * 10_000_000) == (
+        'frame_id of 10000000 characters is not base_link (or empty)')
+    reason = frame_reason('m' * 256)
+    assert reason.startswith("frame_id 'mmmm") and '(256 chars)' in reason and len(reason) < 120
 
 
 def test_time_going_back_drops_pending_targets_and_holds():
