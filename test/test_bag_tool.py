@@ -410,6 +410,95 @@ def test_player_loops_and_starts_at_the_offset(tmp_path, ros_context):
     assert (result.loops - 1) * 11 <= result.published <= result.loops * 11
 
 
+def test_player_refuses_topics_with_live_publishers_unless_forced(tmp_path, ros_context):
+    """A replay next to live nodes would drive what subscribes: refused, or --force warns."""
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from arm2r.bag.tool import BagPlayer
+
+    bag = tmp_path / 'live.mcap'
+    _joint_bag(bag, 5, 10_000_000, topic='/bag_test/live_js')
+    live = Node('live_sim', context=ros_context, namespace='/bag_test')
+    publishers = [live.create_publisher(JointState, '/bag_test/live_js', 10),
+                  live.create_publisher(Clock, '/clock', 10)]
+    try:
+        with pytest.raises(BagError) as refused:
+            BagPlayer(bag, context=ros_context, topics=['/bag_test/live_js'], clock_hz=10.0)
+        assert str(refused.value) == (
+            'refusing to play: live publishers on /bag_test/live_js (/bag_test/live_sim); '
+            '/clock (/bag_test/live_sim); the bag would drive whatever subscribes (stop them, '
+            '--remap the topics, or --force)')
+        assert live.count_publishers('/bag_test/live_js') == 1  # the refused player made none
+        messages = io.StringIO()
+        forced = BagPlayer(bag, context=ros_context, topics=['/bag_test/live_js'],
+                           force=True, message_stream=messages)
+        try:
+            assert forced.play().published == 5
+        finally:
+            forced.destroy_node()
+        warnings = [x for x in messages.getvalue().splitlines() if 'warning' in x]
+        assert warnings == ['bag play: warning: --force: playing next to live publishers on '
+                            '/bag_test/live_js (/bag_test/live_sim)']
+        # a remap away from the live topic is not a conflict
+        remapped = BagPlayer(bag, context=ros_context, remap={
+            '/bag_test/live_js': '/bag_test/replayed_js'}, topics=['/bag_test/live_js'])
+        remapped.destroy_node()
+    finally:
+        for publisher in publishers:
+            live.destroy_publisher(publisher)
+        live.destroy_node()
+    quiet = io.StringIO()
+    player = BagPlayer(bag, context=ros_context, topics=['/bag_test/live_js'], clock_hz=10.0,
+                       message_stream=quiet)
+    try:
+        assert player.play().published == 5
+    finally:
+        player.destroy_node()
+    assert 'warning' not in quiet.getvalue()
+
+
+def test_play_process_refuses_a_live_topic_in_one_line_and_plays_with_force(
+        tmp_path, ros_context, executor):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    bag = tmp_path / 'live_cli.mcap'
+    sent = _joint_bag(bag, 5, 10_000_000, topic='/bag_test/cli_js')
+    live = Node('bag_test_live_publisher', context=ros_context)
+    executor.add_node(live)
+    publisher = live.create_publisher(JointState, '/bag_test/cli_js', 10)
+    arrivals: list[bytes] = []
+    live.create_subscription(JointState, '/bag_test/cli_js', arrivals.append,
+                             QoSProfile(depth=100), raw=True)
+    play = ['play', str(bag), '--topics', '/bag_test/cli_js', '--discovery-wait', '10']
+    refused = _run(*play)
+    assert refused.returncode == 1, refused.stderr
+    assert refused.stderr.splitlines() == [
+        'bag play: error: refusing to play: live publishers on /bag_test/cli_js '
+        '(/bag_test_live_publisher); the bag would drive whatever subscribes (stop them, '
+        '--remap the topics, or --force)']
+    process = subprocess.Popen([*TOOL, *play, '--force', '--delay', '15'], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: len(arrivals) == len(sent), 30.0)
+        spin_until(executor, lambda: process.poll() is not None, 10.0)
+    finally:
+        _stop(process)
+    _, stderr = process.communicate()
+    assert process.returncode == 0, stderr
+    assert arrivals == sent
+    warnings = [x for x in stderr.splitlines() if 'warning' in x]
+    assert warnings == ['bag play: warning: --force: playing next to live publishers on '
+                        '/bag_test/cli_js (/bag_test_live_publisher)'], stderr
+    live.destroy_publisher(publisher)
+    alone = _run(*play[:-2], '--discovery-wait', '1')
+    assert alone.returncode == 0, alone.stderr
+    assert 'warning' not in alone.stderr and 'published 5 messages' in alone.stderr
+
+
 # ---------------------------------------------------------------------------------------------
 # info, plot and bad input through the command line
 

@@ -5,7 +5,7 @@ Foxglove and the ``rosbags`` package open (file format: :mod:`arm2r.bag`)::
 
     bag record [-o FILE] [TOPIC ...] [--all] [--max-messages N] [--duration S]
     bag play FILE [--rate R] [--loop] [--topics T ...] [--remap OLD:=NEW ...]
-                  [--start-offset S] [--delay S] [--clock [HZ]]
+                  [--start-offset S] [--delay S] [--clock [HZ]] [--force]
     bag info FILE
     bag plot FILE [-o out.png] [--joint-topic T] [--pose-topic T] [--l1 M] [--l2 M]
 
@@ -13,7 +13,9 @@ Foxglove and the ``rosbags`` package open (file format: :mod:`arm2r.bag`)::
 receive time on the node's clock (wall time, or /clock with ``--use-sim-time``). Ctrl-C or
 SIGTERM finishes the file; a SIGKILL loses at most the open chunk (``--flush-interval``).
 ``play`` publishes the recorded bytes with the recorded spacing and QoS (reliability and
-durability of the original publishers, depth 10). ``info`` reads and checks every record; for
+durability of the original publishers, depth 10); it refuses to play onto a topic that
+already has a live publisher (a replay next to the live arm would drive it), unless
+``--force``. ``info`` reads and checks every record; for
 a truncated or corrupt file it prints what is readable, a warning line, and exits 1.
 
 From Python: :class:`BagRecorder` and :class:`BagPlayer` are nodes taking a Context;
@@ -68,6 +70,11 @@ EXCLUDED_TOPICS = ('/clock', '/diagnostics', '/rosout', '/parameter_events')
 # fast publisher for a moment and KEEP_LAST would then drop messages.
 RECORD_DEPTH = 1000
 PLAY_DEPTH = 10
+#: How long ``bag play`` lets discovery run before it looks for live publishers on its topics
+#: (s, wall): on one host the other participants are known within a few hundred ms.
+DISCOVERY_WAIT_S = 1.0
+#: Publishers named per topic in the refusal (the rest are counted).
+_NAMES_SHOWN = 4
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 DEFAULT_POSE_TOPIC = '/kinematics/end_effector_pose'
@@ -546,6 +553,18 @@ def _parse_remaps(remaps: Iterable[str]) -> dict[str, str]:
     return mapping
 
 
+#: How a publisher whose node is not (yet) known to discovery is named.
+_UNKNOWN_NODE = 'an undiscovered node'
+
+
+def _node_of(info) -> str:
+    """The fully qualified node name of a TopicEndpointInfo (rmw reports a participant whose
+    node names have not arrived yet as _NODE_NAME_UNKNOWN_)."""
+    if info.node_name == '_NODE_NAME_UNKNOWN_':
+        return _UNKNOWN_NODE
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
+
+
 class BagPlayer(Node):
     """Publish a bag's messages with their recorded timing: ``bag play`` as a node.
 
@@ -553,6 +572,11 @@ class BagPlayer(Node):
     :func:`playback_qos`; topics whose type is not installed are skipped with a warning, and
     having nothing left to play is a :class:`BagError`. :meth:`play` blocks until the end (or
     ``should_stop()``), sleeping between messages by ``(t_i - t_0) / rate`` of wall time.
+
+    Before any publisher is created, discovery runs for ``discovery_wait`` s and each topic to
+    be published (``/clock`` too with ``clock_hz``) is checked for live publishers
+    (:meth:`live_publishers`): if one has any, that is a :class:`BagError` naming the topics
+    and their publishers, or with ``force`` one warning line and the bag is played anyway.
     """
 
     def __init__(self, path: str | os.PathLike, *, context: Context | None = None,
@@ -560,8 +584,10 @@ class BagPlayer(Node):
                  rate: float = 1.0, loop: bool = False, start_offset: float = 0.0,
                  delay: float = 0.0, clock_hz: float | None = None,
                  progress_stream: TextIO | None = None, message_stream: TextIO | None = None,
-                 node_name: str = 'arm2r_bag_player') -> None:
+                 node_name: str = 'arm2r_bag_player', force: bool = False,
+                 discovery_wait: float = DISCOVERY_WAIT_S) -> None:
         _positive('--rate', rate)
+        _positive('--discovery-wait', discovery_wait, allow_zero=True)
         _positive('--start-offset', start_offset, allow_zero=True)
         _positive('--delay', delay, allow_zero=True)
         _positive('--clock', clock_hz)
@@ -607,6 +633,21 @@ class BagPlayer(Node):
         super().__init__(node_name, context=context, start_parameter_services=False)
         self._play_publishers: dict[str, object] = {}
         try:
+            targets = [self.remap.get(topic, topic) for topic in classes]
+            live = self.live_publishers(targets + (['/clock'] if clock_hz else []),
+                                        discovery_wait)
+        except Exception as exc:  # an invalid remapped name, ...
+            super().destroy_node()
+            raise BagError(f'cannot create publishers: {exc}') from None
+        if live:
+            listing = '; '.join(f'{topic} ({nodes})' for topic, nodes in live.items())
+            if not force:
+                super().destroy_node()
+                raise BagError(f'refusing to play: live publishers on {listing}; the bag '
+                               'would drive whatever subscribes (stop them, --remap the '
+                               'topics, or --force)')
+            self._warn(f'--force: playing next to live publishers on {listing}')
+        try:
             for topic, cls in classes.items():
                 self._play_publishers[topic] = self.create_publisher(
                     cls, self.remap.get(topic, topic), playback_qos(available[topic].qos_yaml))
@@ -640,6 +681,29 @@ class BagPlayer(Node):
 
     def _warn(self, text: str) -> None:
         _warn(self._console, self._logger_name, text)
+
+    def live_publishers(self, topics: Iterable[str], wait_s: float) -> dict[str, str]:
+        """The topics of ``topics`` (names as given to ``create_publisher``, resolved with
+        the node's remap rules) that other nodes publish after ``wait_s`` s of discovery, each
+        with its publishers' names (at most 4 named). Call before this node publishes them."""
+        resolved = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        deadline = time.monotonic() + wait_s
+        while True:
+            found = {t: [_node_of(info) for info in self.get_publishers_info_by_topic(t)]
+                     for t in resolved}
+            found = {t: names for t, names in found.items() if names}
+            # Early out once every topic has a publisher of known name; else discovery gets
+            # its full time.
+            named = all(_UNKNOWN_NODE not in names for names in found.values())
+            if (len(found) == len(resolved) and named) or time.monotonic() >= deadline:
+                break
+            time.sleep(0.05)
+        live = {}
+        for topic, names in found.items():
+            more = len(names) - _NAMES_SHOWN
+            live[topic] = ', '.join(names[:_NAMES_SHOWN]) + (f' and {more} more' if more > 0
+                                                               else '')
+        return live
 
     def wait_for_subscribers(self, timeout: float, should_stop: Callable[[], bool]) -> bool:
         """Wait up to ``timeout`` s until every publisher has a matched subscriber."""
@@ -741,7 +805,8 @@ def _run_play(args, ros_argv: list[str]) -> int:
     with _ros_session(ros_argv) as (context, stop, nodes):
         player = BagPlayer(
             args.file, context=context, topics=args.topics, remap=remap, rate=args.rate,
-            loop=args.loop, start_offset=args.start_offset, delay=args.delay,
+            loop=args.loop, start_offset=args.start_offset, delay=args.delay, force=args.force,
+            discovery_wait=args.discovery_wait,
             clock_hz=args.clock, message_stream=None if args.quiet else sys.stderr,
             progress_stream=sys.stderr if sys.stderr.isatty() and not args.quiet else None)
         nodes.append(player)
@@ -1060,6 +1125,11 @@ def build_parser() -> argparse.ArgumentParser:
                       'has a subscriber')
     play.add_argument('--clock', type=float, nargs='?', const=40.0, metavar='HZ',
                       help='publish /clock with the bag time at HZ (default 40 Hz)')
+    play.add_argument('-f', '--force', action='store_true',
+                      help='play even onto topics that live nodes already publish (warns)')
+    play.add_argument('--discovery-wait', type=float, default=DISCOVERY_WAIT_S, metavar='S',
+                      help='discovery time before checking the topics for live publishers '
+                           f'(default {DISCOVERY_WAIT_S:g} s)')
     play.add_argument('-q', '--quiet', action='store_true', help='no messages or progress')
     play.set_defaults(func=_run_play)
 
