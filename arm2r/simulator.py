@@ -6,7 +6,8 @@ and sim time (integer ns, :mod:`arm2r.stamps`); it has no clock of its own. Its 
 to advance, reset, pause or step; each such method returns whether a new state is due for
 publication (``t_ns``, ``q1 q2 qd1 qd2``, ``tau1 tau2``). :class:`Pacer` is the arithmetic of
 the free-running pace timer (how many periods are due at a wall time). :class:`DynamicsConfig`
-validates the simulator's parameters (:data:`PARAMETERS` plus the arm's).
+validates the simulator's parameters (:data:`PARAMETERS` plus the arm's). :class:`RateMeter`
+judges the achieved real-time factor against the configured one.
 
 Physics: a *publish period* is ``steps_per_publish`` physics steps of ``dt``, each
 :func:`arm2r.dynamics.physics_step_scalar` (torque saturated to ``tau_max``, one ``rk4`` or
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +45,16 @@ MAX_CATCH_UP_WALL_S = 0.1
 MIN_PACE_PERIOD_S = 0.001
 #: Bound of physics steps per publish period (a lockstep cycle integrates them in one callback).
 MAX_STEPS_PER_PUBLISH = 100_000
+#: Published stamps a tagged command may answer: the last this many (lockstep; free-running:
+#: at least this many, see :func:`recent_stamps`). Any other stamp is a foreign answer.
+RECENT_STAMPS = 64
+#: Free-running: the stamps of this much wall time at the pace are kept (a controller that far
+#: behind still answers this simulator's states), ...
+RECENT_WALL_S = 0.5
+#: ... but at most this many (the set of kept stamps stays small at any real_time_factor).
+MAX_RECENT_STAMPS = 4096
+#: The most characters of a source name quoted in a rejection reason (two fit in 200).
+SOURCE_CHARS_IN_REASON = 50
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('dt', 0.001, 'physics step (a whole number of nanoseconds)', 's', 1e-6, 0.1),
@@ -157,6 +169,42 @@ steps of dt = 0.001 s; it must be a whole number of steps (e.g. publish_rate 333
             dt_ns=dt_ns, steps_per_publish=steps, period_ns=steps * dt_ns)
 
 
+def recent_stamps(config: DynamicsConfig) -> int:
+    """How many of its latest published stamps the simulator recognises in an answer tag.
+
+    Lockstep: :data:`RECENT_STAMPS` (an answer more than a few periods late is useless there).
+    Free-running: the periods of ``RECENT_WALL_S`` of wall time at the pace, ``RECENT_WALL_S *
+    real_time_factor / period`` (a controller answers in wall time), clamped to
+    [RECENT_STAMPS, MAX_RECENT_STAMPS].
+
+    Example (100 Hz: 64; 1 kHz at 10x real time: 5000 periods in 0.5 s, clamped):
+        >>> recent_stamps(DynamicsConfig.from_values({}))
+        64
+        >>> recent_stamps(DynamicsConfig.from_values({'publish_rate': 1000.0,
+        ...                                           'real_time_factor': 10.0}))
+        4096
+    """
+    if config.lockstep:
+        return RECENT_STAMPS
+    periods = math.ceil(RECENT_WALL_S * config.real_time_factor * NS_PER_S / config.period_ns)
+    return min(MAX_RECENT_STAMPS, max(RECENT_STAMPS, periods))
+
+
+class CommandRefusedError(ValueError):
+    """A well-formed command the simulator refuses: another commanding source's, or an answer
+    to a state it did not publish. Its text is the rejection reason."""
+
+
+def _source_name(source: str | None) -> str:
+    if source is None:
+        return 'none yet'
+    if not source:
+        return 'untagged commands'
+    if len(source) > SOURCE_CHARS_IN_REASON:
+        source = source[:SOURCE_CHARS_IN_REASON - 3] + '...'
+    return f"'{source}'"
+
+
 class Simulator:
     """The arm integrated one publish period at a time, in sim time (integer ns).
 
@@ -175,6 +223,14 @@ class Simulator:
       advances nothing. An untagged one answers the last state, except that after a
       :meth:`lockstep_timeout` that followed an answered state the next untagged command is
       taken for the late answer and skipped (a lost answer costs one timeout, never a stall).
+    * **One commanding source** (both modes): a command names its source (``''``: untagged).
+      The source of the first valid command is adopted; while it has commanded within
+      ``command_timeout`` of sim time, a command of any other source raises
+      :class:`CommandRefusedError` and changes nothing (``other_source_commands``). After that much
+      silence the next valid command's source is adopted (one info log).
+    * **Foreign answers** (both modes): a tagged command naming a stamp that is not among the
+      last :func:`recent_stamps` this simulator published (a replay's, another simulator's, a
+      future one) raises :class:`CommandRefusedError` and changes nothing (``foreign_answers``).
     * **Pause**: nothing advances but :meth:`step_paused`; a lockstep answer received while
       paused is integrated at un-pause.
     * A period whose state would be non-finite is dropped: the state before it is kept, the
@@ -204,8 +260,17 @@ class Simulator:
         self.watchdog_trips = 0
         self.lockstep_timeouts = 0
         self.late_answers = 0  # lockstep: tagged commands answering a superseded state
+        self.other_source_commands = 0
+        self.foreign_answers = 0
         self.resets = 0
         self.internal_errors = 0
+        #: the commanding source obeyed ('' untagged), None before the first valid command
+        self.commanding_source: str | None = None
+        self._source_ns = 0  # sim time of the adopted source's last valid command
+        # The stamps published lately: a deque in publication order and a set for O(1) lookup.
+        self._recent_order: deque[int] = deque(maxlen=recent_stamps(config))
+        self._recent: set[int] = set()
+        self._published(0)
         # Held command (N m, saturated by each physics step with the arm of that step).
         self._cmd1 = self._cmd2 = 0.0
         self.has_command = False
@@ -240,6 +305,31 @@ class Simulator:
         next reset."""
         self.config = config
         self._load(config)
+        size = recent_stamps(config)
+        if size != self._recent_order.maxlen:
+            self._recent_order = deque(self._recent_order, maxlen=size)  # keeps the newest
+            self._recent = set(self._recent_order)
+
+    def check_limits(self, config: DynamicsConfig) -> None:
+        """Raise ValueError if the current state is outside ``config``'s joint limits (a runtime
+        limit change must not make the hard stop jump the arm to the new limit)."""
+        arm = config.arm
+        for i, q, lo, hi in ((1, self.q1, arm.q1_min, arm.q1_max),
+                             (2, self.q2, arm.q2_min, arm.q2_max)):
+            if not lo <= q <= hi:
+                bound, value = (f'q{i}_min', lo) if q < lo else (f'q{i}_max', hi)
+                raise ValueError(
+                    f"parameter '{bound}' = {value!r} rad would put the current joint {i} "
+                    f'position {q!r} rad outside the joint limits [{lo!r}, {hi!r}] rad (move '
+                    f'the arm inside them first)')
+
+    def _published(self, t_ns: int) -> None:
+        """Remember ``t_ns`` as a published stamp (the oldest kept one is forgotten)."""
+        order = self._recent_order
+        if len(order) == order.maxlen:
+            self._recent.discard(order[0])
+        order.append(t_ns)
+        self._recent.add(t_ns)
 
     @property
     def period_ns(self) -> int:
@@ -253,28 +343,50 @@ class Simulator:
             return 'timed out: zero torque'
         return 'ok' if self.has_command else 'no command yet'
 
+    @property
+    def source_text(self) -> str:
+        """The commanding source obeyed, in words, for diagnostics."""
+        source = self.commanding_source
+        return 'none yet' if source is None else source or 'untagged'
+
     def counters(self) -> dict[str, int | str]:
         """The counts since the start (and the watchdog state), by diagnostics key."""
         return {
             'physics_steps': self.physics_steps, 'publish_periods': self.periods,
             'watchdog': self.watchdog_state, 'watchdog_trips': self.watchdog_trips,
             'lockstep_timeouts': self.lockstep_timeouts, 'late_answers': self.late_answers,
-            'commands': self.commands, 'resets': self.resets,
+            'commands': self.commands, 'commanding_source': self.source_text,
+            'other_source_commands': self.other_source_commands,
+            'foreign_answers': self.foreign_answers, 'resets': self.resets,
             'internal_errors': self.internal_errors,
         }
 
     # ----------------------------------------------------------------- inputs
 
-    def command(self, tau1: float, tau2: float, answers_ns: int | None = None) -> bool:
-        """A valid command ``[tau1, tau2]`` (N m, finite; ValueError otherwise) arrived at the
-        current sim time, answering the state stamped ``answers_ns`` (None: untagged).
+    def command(self, tau1: float, tau2: float, answers_ns: int | None = None,
+                source: str = '') -> bool:
+        """A command ``[tau1, tau2]`` (N m, finite; ValueError otherwise) from ``source`` ('':
+        untagged) arrived at the current sim time, answering the state stamped ``answers_ns``
+        (None: untagged).
 
-        Held as the torque from the next period. In lockstep it advances one period if it is
-        the answer to the last state and not paused (see the class docstring); returns True
-        when it did (a new state to publish).
+        Refused (:class:`CommandRefusedError`, nothing changes) when it answers a stamp this
+        simulator did not publish lately, or comes from another source than the one obeyed
+        (see the class docstring). Otherwise held as the torque from the next period; in
+        lockstep it advances one period if it is the answer to the last state and not paused;
+        returns True when it did (a new state to publish).
         """
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             raise ValueError(f'non-finite effort: [{tau1}, {tau2}]')
+        if answers_ns is not None and answers_ns not in self._recent:
+            self.foreign_answers += 1
+            raise CommandRefusedError(
+                f'foreign answer: stamp {format_seconds(answers_ns)} is not among the latest '
+                f'joint states this simulator published (the last {self._recent_order.maxlen}'
+                f' are kept; now {format_seconds(self.t_ns)}): a replayed or another '
+                f"simulator's state")
+        if source != self.commanding_source:
+            self._adopt(source)
+        self._source_ns = self.t_ns
         self._cmd1 = tau1
         self._cmd2 = tau2
         self._cmd_ns = self.t_ns
@@ -301,6 +413,22 @@ class Simulator:
             return False
         self._advanced_by_command = True
         return self.advance()
+
+    def _adopt(self, source: str) -> None:
+        """Obey ``source`` if the one obeyed was silent for ``command_timeout`` of sim time (or
+        there was none); else raise CommandRefusedError naming both."""
+        old = self.commanding_source
+        silent = self.t_ns - self._source_ns
+        if old is not None and silent < self._timeout_ns:
+            self.other_source_commands += 1
+            raise CommandRefusedError(
+                f'another commanding source: {_source_name(source)} is not obeyed, '
+                f'{_source_name(old)} is (it commanded {format_seconds(silent)} ago; '
+                f'command_timeout {format_seconds(self._timeout_ns)})')
+        self.commanding_source = source
+        why = 'the first valid command' if old is None else (
+            f'{_source_name(old)} silent for {format_seconds(silent)}')
+        self.log.info(f'commanding source: obeying {_source_name(source)} ({why})')
 
     def lockstep_timeout(self) -> bool:
         """No answer to the last state within the lockstep timeout: advance with the held
@@ -353,6 +481,7 @@ class Simulator:
         self.tau1 = applied1
         self.tau2 = applied2
         self.t_ns = t_ns + n * self._dt_ns
+        self._published(self.t_ns)
         self.physics_steps += n
         self.periods += 1
         self._answered = False
@@ -377,6 +506,7 @@ class Simulator:
         self.qd1, self.qd2 = cfg.initial_velocities
         self.tau1 = self.tau2 = 0.0
         self.t_ns += self._period_ns
+        self._published(self.t_ns)
         self.has_command = False
         self._cmd1 = self._cmd2 = 0.0
         self._cmd_ns = self.t_ns
@@ -446,5 +576,65 @@ class Pacer:
         return max(n, 0), due > self.most
 
 
-__all__ = ['ALL_PARAMETERS', 'MAX_CATCH_UP_WALL_S', 'MAX_STEPS_PER_PUBLISH', 'MIN_PACE_PERIOD_S',
-           'PARAMETERS', 'DynamicsConfig', 'Pacer', 'Simulator']
+#: The achieved real-time factor is too slow below this fraction of ``real_time_factor``.
+RATE_WARN_FRACTION = 0.9
+#: :class:`RateMeter` judges windows of at least this many publish periods (the pacer's one
+#: period of granularity at each end is then at most a 4 % error, inside the 10 % margin) ...
+RATE_WINDOW_PERIODS = 50
+#: ... and at least this much wall time (s).
+RATE_WINDOW_S = 0.5
+
+
+class RateMeter:
+    """The achieved real-time factor, ``(t_ns - t0_ns) / 1e9 / (now - wall0)`` (sim s per wall
+    s), judged against the free-running pace.
+
+    A window runs from the last :meth:`restart` or judgement; :meth:`sample` judges it once it
+    is at least ``RATE_WINDOW_S`` and ``RATE_WINDOW_PERIODS`` publish periods of wall time long
+    (shorter ones, e.g. an on-demand /diagnostics right after the last, are reported but not
+    judged): ``slow`` when the factor is below ``RATE_WARN_FRACTION * target``. ``target`` None
+    (lockstep, paused) judges nothing. ``now`` is any monotonic clock in s.
+
+    Example (10 ms periods at 2x real time: 0.5 s windows; 0.6 s of sim time in 0.5 s is 1.2x):
+        >>> meter = RateMeter(0.01, 2.0, now=0.0, t_ns=0)
+        >>> meter.sample(0.25, 500_000_000)  # 0.25 s: too short to judge
+        (2.0, False)
+        >>> meter.sample(0.5, 600_000_000)
+        (1.2, True)
+    """
+
+    def __init__(self, period_s: float, target: float | None, now: float, t_ns: int) -> None:
+        self.factor = 0.0
+        self.slow = False
+        self.restart(period_s, target, now, t_ns)
+
+    def restart(self, period_s: float, target: float | None, now: float, t_ns: int) -> None:
+        """A new window from (``now``, ``t_ns``) at a new pace (``target`` None: not paced)."""
+        self.target = target
+        self._window_s = RATE_WINDOW_S if target is None else max(
+            RATE_WINDOW_S, RATE_WINDOW_PERIODS * period_s / target)
+        self._wall0 = now
+        self._t0_ns = t_ns
+        self.slow = False
+
+    def sample(self, now: float, t_ns: int) -> tuple[float, bool]:
+        """``(factor, slow)``: the factor of the window so far (of the last judged one when
+        this one is too short, if there was one) and whether the last judged one was slow."""
+        wall = now - self._wall0
+        if wall <= 0.0:
+            return self.factor, self.slow
+        factor = (t_ns - self._t0_ns) / NS_PER_S / wall
+        if wall >= self._window_s:
+            self.factor = factor
+            self.slow = self.target is not None and factor < RATE_WARN_FRACTION * self.target
+            self._wall0 = now
+            self._t0_ns = t_ns
+        elif not self.factor:
+            return factor, self.slow
+        return self.factor, self.slow
+
+
+__all__ = ['ALL_PARAMETERS', 'MAX_CATCH_UP_WALL_S', 'MAX_RECENT_STAMPS', 'MAX_STEPS_PER_PUBLISH',
+           'MIN_PACE_PERIOD_S', 'PARAMETERS', 'RATE_WARN_FRACTION', 'RATE_WINDOW_PERIODS',
+           'RATE_WINDOW_S', 'RECENT_STAMPS', 'RECENT_WALL_S', 'CommandRefusedError',
+           'DynamicsConfig', 'Pacer', 'RateMeter', 'Simulator', 'recent_stamps']

@@ -351,6 +351,140 @@ def test_answer_tags_decide_which_command_advances_the_lockstep(executor, ros_co
     assert probe.states[-1][3] == (1.0, 1.0)
 
 
+class Intruder(Node):
+    """A second controller next to the live one: answers every joint state, tagged with its
+    own source and its own torques."""
+
+    def __init__(self, context, namespace: str, source: str, torque) -> None:
+        super().__init__('intruder', context=context, namespace=namespace)
+        self.sent = 0
+        self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                         RELIABLE10)
+
+        def answer(msg: JointState) -> None:
+            stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+            self.pub.publish(_tagged(torque, answer_label(stamp, source)))
+            self.sent += 1
+
+        self.create_subscription(JointState, 'joint_states', answer, RELIABLE10)
+
+
+def test_a_second_controller_is_refused_and_named_in_an_error(executor, ros_context):
+    """Two tagged controllers answer every state in lockstep: the simulator obeys the first
+    (the trajectory of its torques alone), refuses the other's commands, and /diagnostics goes
+    ERROR naming both publishers within 1 s of the second one appearing."""
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    live, command = '/live_controller#0a1b2c3d', (3.0, -1.0)
+    t0 = 10**7  # the reset state
+    probe.answer = lambda stamp: [_tagged(command, answer_label(stamp, live))] \
+        if stamp >= t0 else []
+    name = node.get_fully_qualified_name()
+    errors = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: errors.extend(
+        st for st in m.status if st.name == name and st.level == DiagnosticStatus.ERROR), 10)
+    assert call(executor, probe.srv['reset'], Trigger.Request()).success
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t0 + 10**8)
+    assert errors == []
+
+    intruder = Intruder(ros_context, probe.get_namespace(), '/torque_controller#ffff0000',
+                        (50.0, 25.0))
+    executor.add_node(intruder)
+    assert spin_until(executor, lambda: intruder.pub.get_subscription_count() > 0)
+    assert spin_until(executor, lambda: errors, timeout=1.0), 'no ERROR within 1 s'
+    ns = probe.get_namespace()
+    assert errors[0].message == (
+        f'graph: 2 publishers on {ns}/effort_controller/commands, which must have one: '
+        f'{ns}/probe, {ns}/intruder') or errors[0].message == (
+        f'graph: 2 publishers on {ns}/effort_controller/commands, which must have one: '
+        f'{ns}/intruder, {ns}/probe')
+    n = 40
+    assert spin_until(executor, lambda: probe.states[-1][0] >= t0 + n * 10**7
+                      and intruder.sent >= 20)
+    after = [s for s in probe.states if s[0] >= t0]
+    assert [s[0] for s in after] == list(range(t0, after[-1][0] + 1, 10**7))
+    assert all(s[3] == command for s in after[1:]), 'only the first controller is obeyed'
+    q_ref, qd_ref = reference(ArmParams(), command, len(after) - 1)
+    assert_matches(after, t0, q_ref, qd_ref)
+    refused = node.diagnostics.rejections['effort_controller/commands: another commanding source']
+    assert refused >= 20 and node.simulator.other_source_commands == refused
+    _, values = latest_status(executor, probe, node)
+    assert values['commanding_source'] == live
+    assert '/torque_controller#ffff0000' in values[
+        'last[effort_controller/commands: another commanding source]']
+
+
+def test_runtime_limits_that_exclude_the_state_are_refused(executor, ros_context):
+    """q2_max below the current q2 (with initial_positions inside it, so the config alone is
+    valid): refused with the joint, the state and the limit; the arm moves on unchanged."""
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    assert call(executor, probe.srv['pause'], SetBool.Request(data=True)).success
+    before = node.config
+    result = node.set_parameters_atomically([Parameter('q2_max', value=0.5),
+                                             Parameter('initial_positions', value=[0.3, 0.2])])
+    assert not result.successful
+    assert result.reason.startswith("parameter 'q2_max' = 0.5 rad would put the current joint 2 "
+                                    'position 0.9 rad outside the joint limits')
+    assert node.config is before and node.get_parameter('q2_max').value == math.pi
+    probe.states.clear()
+    for _ in range(3):
+        assert call(executor, probe.srv['step'], Trigger.Request()).success
+    assert spin_until(executor, lambda: len(probe.states) == 3)
+    q_ref, qd_ref = reference(ArmParams(), (0.0, 0.0), 3)
+    assert_matches(probe.states, 0, q_ref, qd_ref)
+    # a limit that keeps the state inside is accepted
+    assert node.set_parameters([Parameter('q2_max', value=1.0)])[0].successful
+
+
+class Guarded:
+    """A sequence of ``n`` elements that counts the elements read and refuses iteration: a
+    handler that reads more than a fixed few of a huge array fails the test."""
+
+    def __init__(self, n: int, items=()) -> None:
+        self.n = n
+        self.items = list(items)
+        self.reads = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):
+        self.reads += 1
+        return self.items[i] if i < len(self.items) else 0.0
+
+    def __iter__(self):
+        raise AssertionError('iterated over a huge array')
+
+
+def test_a_huge_command_costs_a_fixed_number_of_element_reads(executor, ros_context):
+    """10^5 efforts: rejected by len(data) alone; 10^5 dims: only dims[0] read (the tag)."""
+    from types import SimpleNamespace
+
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    sub = next(s for s in node.subscriptions if s.topic_name.endswith('/commands'))
+    data = Guarded(10**5)
+    sub.callback(SimpleNamespace(data=data, layout=SimpleNamespace(dim=Guarded(10**5))))
+    assert data.reads == 0
+    assert node.diagnostics.last_reason['effort_controller/commands: wrong length'] == \
+        'wrong length: expected 2 efforts [tau1, tau2], got 100000'
+    dims = Guarded(10**5, [MultiArrayDimension(label=answer_label(0, '/c#1'), size=2,
+                                               stride=2)])
+    data = Guarded(2, [1.0, 2.0])
+    sub.callback(SimpleNamespace(data=data, layout=SimpleNamespace(dim=dims)))
+    assert dims.reads == 1 and data.reads == 2
+    assert node.sim_time_ns == 10**7 and node.simulator.tau1 == 1.0, 'the tag was read'
+
+    # the same over DDS: real messages of 10^5 elements
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] == 10**7)
+    count = len(probe.states)
+    probe.send(Float64MultiArray(data=[0.0] * 10**5))
+    huge = _tagged((4.0, 5.0), answer_label(10**7, '/c#1'))
+    huge.layout.dim += [MultiArrayDimension(label='x' * 10, size=1, stride=1)] * (10**5 - 1)
+    probe.send(huge)
+    assert spin_until(executor, lambda: len(probe.states) > count)
+    assert probe.states[-1][0] == 2 * 10**7 and probe.states[-1][3] == (4.0, 5.0)
+    assert node.diagnostics.rejections['effort_controller/commands: wrong length'] == 2
+
+
 def test_hard_stop_at_q2_limit(executor, ros_context):
     node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0,
                         q2_max=1.2, tau2_max=100.0)

@@ -22,9 +22,18 @@ from helpers import assert_close
 from arm2r import dynamics
 from arm2r import simulator as simulator_module
 from arm2r.model import ArmParams
-from arm2r.simulator import DynamicsConfig, Pacer, Simulator
+from arm2r.simulator import (
+    MAX_RECENT_STAMPS,
+    RECENT_STAMPS,
+    CommandRefusedError,
+    DynamicsConfig,
+    Pacer,
+    RateMeter,
+    Simulator,
+)
 
 MS = 1_000_000  # ns
+NS = 1_000_000_000
 P = 10 * MS  # the default publish period
 Q0 = (0.3, 0.9)  # the default initial_positions
 
@@ -164,16 +173,15 @@ def test_watchdog_counts_from_the_start_without_any_command():
 
 # --------------------------------------------------------------------------- lockstep
 
-def test_tagged_answer_to_the_last_state_advances_stale_or_future_tags_hold():
+def test_tagged_answer_to_the_last_state_advances_stale_tags_hold():
     sim, _ = make(lockstep=True, command_timeout=10.0)
     assert sim.command(3.0, -1.0, answers_ns=0)
     assert (sim.t_ns, sim.tau1, sim.tau2) == (P, 3.0, -1.0)
     assert not sim.command(7.0, 7.0, answers_ns=0)  # stale: the state before
-    assert not sim.command(6.0, 6.0, answers_ns=2 * P)  # names a state not yet published
-    assert sim.t_ns == P and sim.late_answers == 2 and sim.commands == 3
-    # held as the torque all the same: the next (timeout) period applies the last one
+    assert sim.t_ns == P and sim.late_answers == 1 and sim.commands == 2
+    # held as the torque all the same: the next (timeout) period applies it
     assert sim.lockstep_timeout()
-    assert (sim.t_ns, sim.tau1, sim.tau2) == (2 * P, 6.0, 6.0)
+    assert (sim.t_ns, sim.tau1, sim.tau2) == (2 * P, 7.0, 7.0)
     assert sim.command(1.0, 2.0, answers_ns=2 * P) and sim.t_ns == 3 * P
 
 
@@ -218,6 +226,169 @@ def test_free_running_commands_never_advance():
     assert not sim.command(1.0, 2.0) and not sim.command(1.0, 2.0, answers_ns=0)
     assert sim.t_ns == 0 and sim.commands == 2 and sim.late_answers == 0
     assert efforts(sim, 1) == [(1.0, 2.0)]
+
+
+# --------------------------------------------------------------------------- foreign answers
+
+def held_torque(sim: Simulator) -> tuple[float, float]:
+    """The torque the next period applies (integrates it: a timeout in lockstep)."""
+    assert sim.lockstep_timeout() if sim.lockstep else sim.advance()
+    return sim.tau1, sim.tau2
+
+
+@pytest.mark.parametrize('stamp', [P // 2, 2 * P, 10**20, P + 1])
+def test_an_answer_to_a_state_never_published_is_refused_and_changes_nothing(stamp):
+    # off the publish grid (a replay of another rate), ahead of now, absurd, one ns off
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(3.0, -1.0, answers_ns=0, source='a') and sim.t_ns == P
+    with pytest.raises(CommandRefusedError, match=re.escape(
+            'foreign answer: stamp ') + r'.* is not among the latest joint states this '
+            r'simulator published \(the last 64 are kept; now 0\.01 s\)'):
+        sim.command(99.0, 99.0, answers_ns=stamp, source='a')
+    assert (sim.t_ns, sim.commands, sim.late_answers, sim.foreign_answers) == (P, 1, 0, 1)
+    assert held_torque(sim) == (3.0, -1.0), 'not held'
+
+
+def test_refused_commands_do_not_adopt_their_source():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    with pytest.raises(CommandRefusedError, match='foreign answer'):
+        sim.command(1.0, 1.0, answers_ns=5 * P, source='replay')
+    assert sim.commanding_source is None and not sim.has_command
+    assert sim.command(2.0, 0.0, answers_ns=0, source='live') and sim.commanding_source == 'live'
+
+
+def test_the_last_recent_stamps_are_own_answers_older_ones_foreign():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    n = 100
+    for _ in range(n):
+        assert sim.lockstep_timeout()
+    # published: 0, P, ..., n P; kept: the last 64, (n - 63) P .. n P
+    assert not sim.command(1.0, 0.0, answers_ns=(n - RECENT_STAMPS + 1) * P)
+    assert sim.late_answers == 1 and held_torque(sim) == (1.0, 0.0)
+    with pytest.raises(CommandRefusedError, match='foreign answer'):
+        sim.command(2.0, 0.0, answers_ns=(n - RECENT_STAMPS + 1) * P)  # one more period: gone
+    assert held_torque(sim) == (1.0, 0.0)
+
+
+def test_answers_to_the_states_a_reset_replaced_are_late_not_foreign():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0, answers_ns=0)
+    sim.reset()  # t = 2 P
+    assert not sim.command(4.0, 0.0, answers_ns=P) and sim.late_answers == 1
+    assert sim.command(5.0, 0.0, answers_ns=2 * P) and sim.t_ns == 3 * P
+
+
+def test_free_running_keeps_half_a_wall_second_of_stamps_at_its_pace():
+    # 1 kHz at 4x real time: 2000 periods in 0.5 s of wall time (lockstep keeps 64)
+    sim, _ = make(publish_rate=1000.0, real_time_factor=4.0, command_timeout=100.0)
+    for _ in range(2100):
+        assert sim.advance()
+    assert not sim.command(1.0, 0.0, answers_ns=101 * MS)  # 2000 periods ago: own, late
+    with pytest.raises(CommandRefusedError, match='the last 2000 are kept'):
+        sim.command(1.0, 0.0, answers_ns=100 * MS)
+    # to lockstep: the newest 64 are kept
+    sim.configure(DynamicsConfig.from_values({'publish_rate': 1000.0, 'lockstep': True,
+                                              'command_timeout': 100.0}))
+    assert not sim.command(1.0, 0.0, answers_ns=sim.t_ns - 63 * MS)
+    with pytest.raises(CommandRefusedError, match='the last 64 are kept'):
+        sim.command(1.0, 0.0, answers_ns=sim.t_ns - 64 * MS)
+
+
+@pytest.mark.parametrize('values, kept', [
+    ({}, RECENT_STAMPS), ({'lockstep': True, 'real_time_factor': 1000.0}, RECENT_STAMPS),
+    ({'publish_rate': 1000.0}, 500), ({'publish_rate': 1e4, 'dt': 1e-4}, MAX_RECENT_STAMPS)])
+def test_recent_stamps_bounds(values, kept):
+    assert simulator_module.recent_stamps(DynamicsConfig.from_values(values)) == kept
+
+
+# --------------------------------------------------------------------------- commanding source
+
+def test_the_first_source_is_obeyed_others_are_refused_and_change_nothing():
+    sim, log = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(3.0, -1.0, answers_ns=0, source='/ctl#a') and sim.t_ns == P
+    assert log.records == [('info', "commanding source: obeying '/ctl#a' (the first valid "
+                                    'command)')]
+    # another tagged source answering the same state, and an untagged command
+    with pytest.raises(CommandRefusedError) as refused:
+        sim.command(50.0, 25.0, answers_ns=P, source='/ctl#b')
+    assert str(refused.value) == ("another commanding source: '/ctl#b' is not obeyed, '/ctl#a' "
+                                  'is (it commanded 0.01 s ago; command_timeout 10 s)')
+    with pytest.raises(CommandRefusedError, match="untagged commands is not obeyed, '/ctl#a'"):
+        sim.command(50.0, 25.0)
+    assert (sim.t_ns, sim.commands, sim.late_answers, sim.other_source_commands) == (P, 1, 0, 2)
+    assert held_torque(sim) == (3.0, -1.0)
+    assert sim.counters()['commanding_source'] == '/ctl#a'
+    assert sim.command(1.0, 1.0, answers_ns=2 * P, source='/ctl#a') and sim.t_ns == 3 * P
+
+
+def test_an_untagged_source_excludes_tagged_ones_too():
+    sim, _ = make(command_timeout=10.0)
+    assert sim.counters()['commanding_source'] == 'none yet'
+    sim.command(1.0, 2.0)
+    assert sim.counters()['commanding_source'] == 'untagged'
+    with pytest.raises(CommandRefusedError, match="'/ctl#a' is not obeyed, untagged commands"):
+        sim.command(5.0, 5.0, answers_ns=0, source='/ctl#a')
+    assert held_torque(sim) == (1.0, 2.0)
+    sim.command(3.0, 4.0)  # untagged commands (any number of ros2 topic pub) stay one source
+    assert held_torque(sim) == (3.0, 4.0)
+
+
+def test_the_next_source_is_adopted_after_command_timeout_of_silence():
+    sim, log = make(lockstep=True, command_timeout=0.05)  # 5 periods
+    assert sim.command(1.0, 0.0, answers_ns=0, source='a')  # a at t = 0
+    for _ in range(3):
+        assert sim.lockstep_timeout()
+    with pytest.raises(CommandRefusedError, match='it commanded 0.04 s ago'):
+        sim.command(2.0, 0.0, answers_ns=4 * P, source='b')
+    assert sim.lockstep_timeout() and sim.t_ns == 5 * P  # a silent for exactly 50 ms
+    assert sim.command(2.0, 0.0, answers_ns=5 * P, source='b') and sim.t_ns == 6 * P
+    assert log.records[-1] == ('info', "commanding source: obeying 'b' ('a' silent for "
+                                       '0.05 s)')
+    with pytest.raises(CommandRefusedError, match="'a' is not obeyed, 'b' is"):
+        sim.command(1.0, 0.0, answers_ns=6 * P, source='a')
+    assert sim.counters()['commanding_source'] == 'b'
+
+
+def test_the_source_outlives_a_reset_and_a_pause():
+    sim, _ = make(lockstep=True, command_timeout=10.0)
+    assert sim.command(1.0, 0.0, answers_ns=0, source='a')
+    sim.reset()
+    sim.set_paused(True)
+    with pytest.raises(CommandRefusedError, match="'b' is not obeyed"):
+        sim.command(2.0, 0.0, answers_ns=sim.t_ns, source='b')
+    assert not sim.command(3.0, 0.0, answers_ns=sim.t_ns, source='a')
+    assert sim.set_paused(False) and sim.tau1 == 3.0
+
+
+def test_long_source_names_are_cut_in_the_reason():
+    sim, _ = make(command_timeout=10.0)
+    sim.command(0.0, 0.0, source='a' * 120)
+    with pytest.raises(CommandRefusedError) as refused:
+        sim.command(0.0, 0.0, source='b' * 120)
+    text = str(refused.value)
+    assert f"'{'b' * 47}...' is not obeyed, '{'a' * 47}...' is" in text and len(text) < 200
+
+
+# --------------------------------------------------------------------------- runtime limits
+
+@pytest.mark.parametrize('values, message', [
+    ({'q2_max': 0.5, 'initial_positions': [0.3, 0.2]},
+     "parameter 'q2_max' = 0.5 rad would put the current joint 2 position 0.9 rad outside the "
+     'joint limits [-3.141592653589793, 0.5] rad'),
+    ({'q1_min': 0.5, 'initial_positions': [0.6, 0.9]},
+     "parameter 'q1_min' = 0.5 rad would put the current joint 1 position 0.3 rad outside the "
+     'joint limits [0.5, 6.283185307179586] rad'),
+    ({'q2_min': 1.0, 'q2_max': 2.0, 'initial_positions': [0.3, 1.5]}, "'q2_min' = 1.0 rad")])
+def test_limits_that_exclude_the_state_are_refused(values, message):
+    sim, _ = make()
+    with pytest.raises(ValueError, match=re.escape(message)):
+        sim.check_limits(DynamicsConfig.from_values(values))
+
+
+def test_limits_that_contain_the_state_are_allowed_even_on_the_boundary():
+    sim, _ = make()
+    sim.check_limits(DynamicsConfig.from_values({'q2_max': 0.9, 'q1_min': 0.3}))
+    sim.check_limits(DynamicsConfig.from_values({'q2_min': 0.9, 'q1_max': 0.3}))
 
 
 # --------------------------------------------------------------------------- reset, pause, step
@@ -393,6 +564,39 @@ def test_pacer_bound_is_at_least_one_period():
 def test_pacer_timer_period():
     assert Pacer(0.01, 2.0, now=0.0).wall_period_s == 0.005
     assert Pacer(0.001, 10.0, now=0.0).wall_period_s == 0.001  # MIN_PACE_PERIOD_S
+
+
+# --------------------------------------------------------------------------- rate meter
+
+def test_rate_meter_judges_a_window_below_90_percent_as_slow():
+    meter = RateMeter(0.01, 1.0, now=0.0, t_ns=0)
+    assert meter.sample(1.0, 90 * P) == (0.9, False)  # exactly 90 %: not slow
+    assert meter.sample(2.0, 90 * P + 89 * P) == (0.89, True)
+    assert meter.sample(3.0, 179 * P + 100 * P) == (1.0, False)
+
+
+def test_rate_meter_does_not_judge_a_short_window():
+    meter = RateMeter(0.01, 1.0, now=0.0, t_ns=0)
+    assert meter.sample(1.0, 100 * P) == (1.0, False)
+    # 0.1 s later (an on-demand status): 0 periods, reported as the last window, not judged
+    assert meter.sample(1.1, 100 * P) == (1.0, False)
+    assert meter.sample(2.0, 190 * P) == (0.9, False)  # judged from 1.0 s, not from 1.1 s
+
+
+def test_rate_meter_window_holds_fifty_periods():
+    meter = RateMeter(1.0, 1.0, now=0.0, t_ns=0)  # 1 s periods: 50 s windows
+    assert meter.sample(1.5, 0) == (0.0, False)
+    assert meter.sample(49.9, 49 * NS) == (pytest.approx(49 / 49.9), False)
+    assert meter.sample(50.0, 40 * NS) == (0.8, True)
+
+
+def test_rate_meter_without_a_target_or_after_a_restart_is_not_slow():
+    meter = RateMeter(0.01, None, now=0.0, t_ns=0)  # lockstep or paused
+    assert meter.sample(1.0, P) == (0.01, False)
+    meter.restart(0.01, 2.0, now=1.0, t_ns=P)
+    assert meter.sample(2.0, 2 * P) == (0.01, True)
+    meter.restart(0.01, 2.0, now=2.0, t_ns=2 * P)  # e.g. paused and resumed
+    assert meter.slow is False
 
 
 # --------------------------------------------------------------------------- config

@@ -4,8 +4,10 @@ Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray ``[tau1, t
 the optional answer tag :data:`arm2r.ros.common.ANSWER_LABEL`), publishes ``joint_states`` and
 ``/clock`` in sim time, serves ``~/reset``, ``~/pause``, ``~/step``, reports /diagnostics. The
 node converts messages and owns the parameters and the steady-clock timers (the free-running
-pace, :class:`arm2r.simulator.Pacer`, and the wall-time lockstep timeout); physics, watchdog
-and the lockstep answer rules are the Simulator's. Contract: ``docs/NODES.md`` sections
+pace, :class:`arm2r.simulator.Pacer`, and the wall-time lockstep timeout); physics, watchdog,
+the lockstep answer rules and the one-commanding-source rule are the Simulator's. It watches the
+graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on the command topic, nobody else on
+``joint_states`` and ``/clock``, no other node of its name. Contract: ``docs/NODES.md`` sections
 ``#dynamics``, ``#lockstep-answer-tag``, ``#time-and-stamps``, ``#rejections``,
 ``#diagnostics``, ``#parameters``.
 
@@ -34,11 +36,19 @@ from std_srvs.srv import SetBool, Trigger
 from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
-    answered_stamp,
+    answer_tag,
     parse_cli,
     run_node,
 )
-from arm2r.simulator import ALL_PARAMETERS, DynamicsConfig, Pacer, Simulator
+from arm2r.simulator import (
+    ALL_PARAMETERS,
+    RATE_WARN_FRACTION,
+    CommandRefusedError,
+    DynamicsConfig,
+    Pacer,
+    RateMeter,
+    Simulator,
+)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
 
 _monotonic = time.monotonic
@@ -50,9 +60,9 @@ class DynamicsNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('dynamics', **kwargs)
+        self.simulator: Simulator | None = None  # _build checks limits once it exists
         try:
-            self._binding = ParameterBinding(
-                self, ALL_PARAMETERS, DynamicsConfig.from_values, self._on_config)
+            self._binding = ParameterBinding(self, ALL_PARAMETERS, self._build, self._on_config)
         except Exception:
             self.destroy_node()
             raise
@@ -72,12 +82,14 @@ class DynamicsNode(Node):
         self._js_pub = self.create_publisher(JointState, 'joint_states', reliable10)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable10)
                            if cfg.publish_clock else None)
-        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10)
+        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
-        self._rtf_mark = (_monotonic(), 0)
+        outputs = [p.topic_name for p in (self._js_pub, self._clock_pub) if p is not None]
+        self.diagnostics.watch_graph(inputs=[sub.topic_name], outputs=outputs)
+        self._rate = RateMeter(cfg.period_ns / NS_PER_S, None, _monotonic(), 0)
         self._published_wall = _monotonic()
         self._pacer: Pacer | None = None  # made by _configure_timers in free-running mode
 
@@ -93,6 +105,14 @@ class DynamicsNode(Node):
     @property
     def config(self) -> DynamicsConfig:
         return self._binding.config
+
+    def _build(self, values: dict[str, Any]) -> DynamicsConfig:
+        """A config from parameter values (ValueError if invalid), refused at runtime when its
+        joint limits would not contain the current state (the hard stop would jump it)."""
+        cfg = DynamicsConfig.from_values(values)
+        if self.simulator is not None:
+            self.simulator.check_limits(cfg)
+        return cfg
 
     def _load_timing(self, cfg: DynamicsConfig) -> None:
         self._lockstep = cfg.lockstep
@@ -114,6 +134,8 @@ class DynamicsNode(Node):
         cfg = self.config
         paused = self.simulator.paused
         self._stop_timers()
+        paced = None if cfg.lockstep or paused else cfg.real_time_factor
+        self._rate.restart(cfg.period_ns / NS_PER_S, paced, _monotonic(), self.simulator.t_ns)
         if cfg.lockstep:
             self._lockstep_timer.timer_period_ns = self._lockstep_timeout_ns
             if not paused:
@@ -181,11 +203,22 @@ class DynamicsNode(Node):
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
-        answers = answered_stamp(msg.layout.dim) if msg.layout.dim else None
-        if answers.__class__ is str:
-            self.diagnostics.reject(COMMAND_TOPIC, answers)
+        # Only dims[0] is read (answer_tag), however many dims the message has.
+        dims = msg.layout.dim
+        tag = answer_tag(dims) if dims else None
+        if tag is None:
+            answers, source = None, ''
+        elif tag.__class__ is str:
+            self.diagnostics.reject(COMMAND_TOPIC, tag)
             return
-        if self._sim_command(tau1, tau2, answers):
+        else:
+            answers, source = tag
+        try:
+            advanced = self._sim_command(tau1, tau2, answers, source)
+        except CommandRefusedError as err:  # another source's, or a foreign answer
+            self.diagnostics.reject(COMMAND_TOPIC, str(err))
+            return
+        if advanced:
             self._publish()
         elif self.simulator.paused:
             self._stop_timers()
@@ -261,21 +294,22 @@ class DynamicsNode(Node):
 
     def _diagnostic_status(self) -> dict[str, Any]:
         sim = self.simulator
-        now = _monotonic()
-        wall0, t0 = self._rtf_mark
-        self._rtf_mark = (now, sim.t_ns)
-        rtf = (sim.t_ns - t0) / NS_PER_S / (now - wall0) if now > wall0 else 0.0
+        rtf, slow = self._rate.sample(_monotonic(), sim.t_ns)
         status = {
             'sim_time': f'{sim.t_ns / NS_PER_S:.6f}', 'real_time_factor': f'{rtf:.3f}',
             'mode': 'lockstep' if self._lockstep else 'free-running', 'paused': sim.paused,
             'integrator': self.config.integrator,
             'rejected_commands': self.diagnostics.rejected_total, **sim.counters()}
+        warnings = ['watchdog: no command, applying zero torque'] if sim.watchdog_timed_out \
+            else []
+        if slow and not sim.paused:
+            warnings.append(f'real-time factor {rtf:.3f} is below {RATE_WARN_FRACTION:.0%} of '
+                            f'real_time_factor {self._rate.target!r}')
         if sim.internal_errors:
             status['__level__'] = (DiagnosticStatus.ERROR,
                                    'the state became non-finite: paused (check dt)')
-        elif sim.watchdog_timed_out:
-            status['__level__'] = (DiagnosticStatus.WARN,
-                                   'watchdog: no command, applying zero torque')
+        elif warnings:
+            status['__level__'] = (DiagnosticStatus.WARN, '; '.join(warnings))
         elif sim.paused:
             status['__level__'] = (DiagnosticStatus.OK, 'paused')
         return status
