@@ -25,6 +25,10 @@ EXPECTED = {
                     ('/torque_controller/target_wrench', 26)),
     'impedance': ('cartesian', LOOP | {'/torque_controller/target_pose'},
                   ('/torque_controller/target_pose', 3)),
+    # no kinematics node: 30 s of joint targets at 20 Hz, both ends included
+    'excitation': ('joint', {'/joint_states', '/clock', '/effort_controller/commands',
+                             '/torque_controller/target_joints'},
+                   ('/torque_controller/target_joints', 601)),
 }
 
 
@@ -98,7 +102,9 @@ def test_metadata_holds_the_scenario_configuration(name):
         assert set(meta['parameters']) == {'dynamics'}
         assert meta['input_topics'] == []
     else:
-        assert set(meta['parameters']) == {'dynamics', 'kinematics', 'torque_controller'}
+        nodes = {'dynamics', 'torque_controller'} | (
+            set() if name == 'excitation' else {'kinematics'})
+        assert set(meta['nodes']) == set(meta['parameters']) == nodes
         assert meta['parameters']['torque_controller']['mode'] == mode
         assert meta['overrides']['torque_controller']['mode'] == mode
         assert meta['input_topics'] == [inputs[0]]
@@ -114,14 +120,16 @@ def test_joint_states_are_one_contiguous_run_covering_the_scenario(name):
     assert {b - a for a, b in itertools.pairwise(stamps)} == {PERIOD_NS}
 
 
-@pytest.mark.parametrize('name', ['reach', 'wrench_push', 'impedance'])
+@pytest.mark.parametrize('name', ['reach', 'wrench_push', 'impedance', 'excitation'])
 def test_inputs_are_stamped_after_the_first_recorded_state(name):
     """Replayable: each input takes effect at a stamp the replayed simulation still has ahead."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from sensor_msgs.msg import JointState
 
     path = _path(name)
     topic = EXPECTED[name][2][0]
-    cls = WrenchStamped if 'wrench' in topic else PoseStamped
+    cls = (WrenchStamped if 'wrench' in topic else JointState if 'joints' in topic
+           else PoseStamped)
     first = min(_joint_states(path))
     stamps = [_stamp(m) for m in _decoded(path, topic, cls)]
     assert stamps == sorted(stamps)
@@ -169,6 +177,35 @@ def test_wrench_push_moves_the_end_effector_along_the_force():
     # Pushed along +x by more than 2 cm (the motion is M_x^-1 F, not parallel to F: the arm's
     # Cartesian inertia is anisotropic, so only the component along F is checked).
     assert after.x - before.x > 0.02
+
+
+def test_excitation_bag_runs_an_unseen_arm_along_its_fourier_targets():
+    """The simulated arm is not the controller's (non-uniform, friction on); the targets are
+    the series q(t) = q(0) + sum a sin(2 pi f t + phi) of the scenario, computed here by hand,
+    and the arm follows them (the minimum-jerk smoothing delays it by a fraction of a second)."""
+    import numpy as np
+    from sensor_msgs.msg import JointState
+
+    path = _path('excitation')
+    params = json.loads(_metadata(path)['parameters'])
+    sim, ctrl = params['dynamics'], params['torque_controller']
+    for name in ('m1', 'm2', 'r1', 'r2', 'I1', 'I2', 'b1', 'b2', 'fc1', 'fc2'):
+        assert sim[name] != ctrl[name], name
+    assert min(sim['fc1'], sim['fc2'], sim['r1'], sim['I1']) > 0.0
+    targets = _decoded(path, '/torque_controller/target_joints', JointState)
+    t = np.array([_stamp(m) for m in targets]) * 1e-9 - 0.1
+    f = np.array([0.13, 0.31, 0.53, 0.87])
+    a = np.array([[0.55, 0.35, 0.2, 0.08], [0.5, 0.4, 0.25, 0.1]])
+    phi = np.array([[0.0, 1.1, 2.3, 0.7], [0.4, 2.0, 4.1, 1.3]])
+    series = np.sum(a * np.sin(2 * np.pi * f * t[:, None, None] + phi), -1)
+    positions = np.array([m.position for m in targets])
+    assert np.allclose(positions - positions[0], series - series[0], atol=1e-12)
+    assert np.allclose(positions[0], sim['initial_positions'], atol=1e-12)
+    states = _joint_states(path)
+    q = np.array([states[s][0] for s in sorted(states)])
+    effort = np.array([states[s][2] for s in sorted(states)])
+    assert np.all(np.abs(effort) < 0.8 * np.array([sim['tau1_max'], sim['tau2_max']]))
+    assert np.all(np.ptp(q, axis=0) > 0.9 * np.ptp(positions, axis=0))
 
 
 def test_free_fall_starts_horizontal_at_rest_and_loses_energy():
