@@ -1,21 +1,17 @@
 """Bringup: the three nodes wired together move the simulated arm to a requested pose.
 
 In-process (one executor, lockstep), namespaced, parameter precedence, the executable in a
-subprocess driven from this process over DDS (the cross-process bar), and the launch file (which
-cannot run here: launch/launch_ros are not installed; it is executed against recording stand-ins).
+subprocess driven from this process over DDS (the cross-process bar). The launch files are
+tested in test_launch.py.
 The end effector is measured from joint_states with the closed-form FK written here.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import py_compile
-import re
 import signal
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import pytest
@@ -372,77 +368,3 @@ def test_bringup_process_driven_from_another_process(executor, ros_context):
             _out, err = process.communicate()
     assert process.returncode == 0, err[-2000:]
     assert 'Traceback' not in err
-
-
-# ----------------------------------------------------------------------------- launch file
-
-LAUNCH_FILE = REPO / 'launch' / 'arm2r.launch.py'
-
-
-def _console_scripts() -> dict[str, str]:
-    text = (REPO / 'setup.py').read_text()
-    return dict(re.findall(r"'(\w+) = (arm2r\.[\w.]+):main'", text))
-
-
-def test_launch_file_compiles(tmp_path):
-    py_compile.compile(str(LAUNCH_FILE), doraise=True, cfile=str(tmp_path / 'launch.pyc'))
-
-
-def test_launch_file_wiring(monkeypatch):
-    """Run generate_launch_description against stand-ins for launch / launch_ros."""
-
-    class Recorded:
-        kind = ''
-
-        def __init__(self, *args, **kwargs):
-            self.args, self.kwargs = args, kwargs
-
-    def kind(name: str) -> type:
-        return type(name, (Recorded,), {'kind': name})
-
-    modules = {
-        'launch': {'LaunchDescription': kind('LaunchDescription')},
-        'launch.actions': {'DeclareLaunchArgument': kind('DeclareLaunchArgument')},
-        'launch.substitutions': {'LaunchConfiguration': kind('LaunchConfiguration')},
-        'launch_ros': {},
-        'launch_ros.actions': {'Node': kind('Node')},
-        'launch_ros.parameter_descriptions': {'ParameterValue': kind('ParameterValue')},
-        'ament_index_python': {},
-        'ament_index_python.packages': {
-            'get_package_share_directory': lambda pkg: str(REPO) if pkg == 'arm2r' else 1 / 0},
-    }
-    for name, attributes in modules.items():
-        module = types.ModuleType(name)
-        module.__dict__.update(attributes)
-        monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location('arm2r_launch', LAUNCH_FILE)
-    launch_module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(launch_module)
-    description = launch_module.generate_launch_description()
-
-    entities = description.args[0]
-    arguments = {e.args[0]: e for e in entities if e.kind == 'DeclareLaunchArgument'}
-    assert set(arguments) == {'namespace', 'lockstep'}
-    nodes = {e.kwargs['name']: e.kwargs for e in entities if e.kind == 'Node'}
-    assert set(nodes) == {'dynamics', 'kinematics', 'torque_controller',
-                          'robot_state_publisher'}
-    scripts = _console_scripts()
-    for name in ('dynamics', 'kinematics', 'torque_controller'):
-        node = nodes[name]
-        assert node['package'] == 'arm2r'
-        module = scripts[node['executable']]  # an installed executable
-        assert (REPO / (module.replace('.', '/') + '.py')).is_file()
-        params_file, overrides = node['parameters']
-        assert Path(params_file) == REPO / 'config' / 'arm2r.yaml' and Path(params_file).is_file()
-        assert overrides['use_sim_time'] is (name != 'dynamics')
-        namespace = node['namespace']
-        assert namespace.kind == 'LaunchConfiguration' and namespace.args == ('namespace',)
-    lockstep = nodes['dynamics']['parameters'][1]['lockstep']
-    assert lockstep.args[0].args == ('lockstep',) and lockstep.kwargs == {'value_type': bool}
-    assert nodes['torque_controller']['parameters'][1]['mode'] == 'joint'
-    remap_from, remap_to = bringup.IK_TO_CONTROLLER.split(':=')
-    assert nodes['torque_controller']['remappings'] == [(remap_from, remap_to)]
-    rsp = nodes['robot_state_publisher']
-    assert rsp['package'] == rsp['executable'] == 'robot_state_publisher'
-    assert rsp['parameters'][0]['robot_description'] == (REPO / 'urdf' / 'arm2r.urdf').read_text()
-    assert rsp['parameters'][0]['use_sim_time'] is True
