@@ -429,3 +429,14 @@ def test_real_launch_two_arms(prefix, tmp_path, monkeypatch):
             prefixes[namespace] = params['frame_prefix']
     assert clocks == ['/left_arm']
     assert prefixes == {'/left_arm': 'left_arm/', '/right_arm': 'right_arm/'}
+
+
+def test_real_launch_single_arm_auto_without_rsp(prefix, tmp_path, monkeypatch):
+    record = tmp_path / 'record'
+    monkeypatch.setenv('ARM2R_RECORD', str(record))
+    assert real_launch(prefix, record, SINGLE, 'namespace:=left_arm') == 0
+    runs = started(record)
+    assert sorted(Path(argv[0]).name for argv in runs) == sorted(
+        ['dynamics_node', 'kinematics_node', 'torque_controller_node'])
+    for argv in runs:
+        assert '__ns:=/left_arm' in argv
