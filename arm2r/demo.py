@@ -15,13 +15,23 @@ every run), isolated from other processes (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``
 variable is set). ``--real-time`` runs it free at real-time speed, visible to other processes,
 so the arm can be watched in RViz or Foxglove (the kinematics node's ``kinematics/markers``).
 
+Then the step "identify, reload, track" (:func:`identify_reload_track`, in process, no DDS:
+the core :class:`~arm2r.simulator.Simulator` and :class:`~arm2r.controller.TorqueController`
+in lockstep, a fraction of a second): the base parameters are identified from the shipped
+``bags/excitation.mcap`` (recorded from an arm whose true parameters differ from the defaults,
+:data:`arm2r.scenarios.TRUE_ARM`), written to ``<output>/identified.yaml``, that file is
+loaded back as the controller's parameters, and the same joint moves on the true arm are run
+with the default and with the identified model in the controller: tracking error to the
+controller's own minimum-jerk reference and the gravity-hold error at the end, in mm at the
+end effector.
+
 At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag.tool.plot_bag`)
 and prints a table: per step reached / refused (with the reason) / held / pushed, the final
 end-effector error in mm and the settling time (from the moment the target takes effect until
 the error stays below 1 mm), the energy balance of the run (:func:`energy_balance`), the wall
 time and the real-time factor. Exit code 0 only when every reachable target was reached within
-1 mm, the pose was held within 1 mm, the push moved the arm along the force and the unreachable
-target was refused.
+1 mm, the pose was held within 1 mm, the push moved the arm along the force, the unreachable
+target was refused and the identified model held the true arm within 0.1 mm.
 """
 
 from __future__ import annotations
@@ -53,6 +63,15 @@ from arm2r.stamps import NS_PER_S
 #: Wall seconds the lockstep simulator waits for the controller's answer before integrating
 #: anyway: long, so a loaded machine cannot change what is simulated (every period is answered).
 LOCKSTEP_TIMEOUT_S = 2.0
+#: The excitation bag the identification step reads (``make bags``).
+EXCITATION_BAG = Path(__file__).resolve().parents[1] / 'bags' / 'excitation.mcap'
+#: The tracking comparison: the start pose held HOLD_S s (gravity hold), then joint targets
+#: (takes effect at s, q1 rad, q2 rad), until TRACK_END_S.
+HOLD_S = 1.5
+TRACK_TARGETS = ((1.6, 0.9, 0.2), (3.1, -0.3, 1.5))
+TRACK_END_S = 4.6
+#: The identified model must hold the true arm this close (mm, issue 14).
+HOLD_BAR_MM = 0.1
 
 
 def demo_steps(home: tuple[float, float]) -> list[Step]:
@@ -162,6 +181,115 @@ def energy_balance(p, t_ns: np.ndarray, q: np.ndarray, qd: np.ndarray,
 
 
 # =============================================================================================
+# Identify, reload, track
+
+
+@dataclass
+class TrackingRun:
+    """Joint moves of the true arm under one controller model, errors at the end effector
+    (mm): ``rms_mm``/``max_mm`` between the arm and the controller's minimum-jerk reference
+    over the moves, ``hold_mm`` the largest distance from the start pose while it is held
+    (the first ``HOLD_S`` s: the controller's gravity model against the true arm's; after a
+    move the true arm's Coulomb friction, steep around zero speed, makes the last
+    tenth of a millimetre take seconds, which would measure the friction, not the model)."""
+
+    model: str
+    rms_mm: float
+    max_mm: float
+    hold_mm: float
+
+
+def track(true_values: dict, controller_values: dict, model: str,
+          targets=TRACK_TARGETS, end_s: float = TRACK_END_S) -> TrackingRun:
+    """Run ``targets`` on the arm of ``true_values`` (simulator parameters) with a controller
+    on ``controller_values`` (its parameters, incl. the arm model), both core classes in
+    lockstep: each state is answered before the next period is integrated."""
+    from arm2r.controller import ControllerConfig, TorqueController
+    from arm2r.kinematics import forward_kinematics
+    from arm2r.simulator import DynamicsConfig, Simulator
+    from arm2r.stamps import seconds_to_ns
+
+    sim = Simulator(DynamicsConfig.from_values({**true_values, 'lockstep': True}))
+    ctrl = TorqueController(ControllerConfig.from_values(controller_values))
+    p = sim.config.arm
+    for at, q1, q2 in targets:
+        reason = ctrl.offer_joint_target(seconds_to_ns(at), (q1, q2))
+        if reason is not None:
+            raise ValueError(f'joint target ({q1}, {q2}) refused: {reason}')
+    errors = []
+    start = np.asarray(forward_kinematics(p, (sim.q1, sim.q2)))
+    hold = 0.0
+    while sim.t_ns <= seconds_to_ns(end_s):
+        q, qd = (sim.q1, sim.q2), (sim.qd1, sim.qd2)
+        tau = ctrl.on_joint_state(sim.t_ns, q, qd)
+        path = ctrl.reference_path
+        if sim.t_ns <= seconds_to_ns(HOLD_S):
+            hold = max(hold, float(np.hypot(*(np.asarray(forward_kinematics(p, q)) - start))))
+        elif path is not None:
+            ref = path.sample(sim.t_ns / NS_PER_S)[0]
+            errors.append(np.hypot(*(np.asarray(forward_kinematics(p, q))
+                                     - np.asarray(forward_kinematics(p, ref)))))
+        if tau is None or not sim.command(*tau, answers_ns=sim.t_ns):
+            raise ValueError(f'the lockstep loop stopped at t = {sim.t_ns / NS_PER_S} s')
+    e = 1e3 * np.asarray(errors)
+    return TrackingRun(model, float(np.sqrt(np.mean(e ** 2))), float(e.max()), 1e3 * hold)
+
+
+@dataclass
+class IdentifyReport:
+    """What :func:`identify_reload_track` found; ``lines`` is its printed section."""
+
+    ok: bool
+    lines: list[str]
+    runs: list[TrackingRun] = field(default_factory=list)
+    relative_errors: dict[str, float] = field(default_factory=dict)
+
+
+def identify_reload_track(output: Path, bag: Path = EXCITATION_BAG) -> IdentifyReport:
+    """Identify the arm of ``bag``, write ``output/identified.yaml``, load it back as the
+    controller's parameters and compare tracking with the default and the identified model."""
+    import yaml
+
+    from arm2r.bag.identify import applied_torque, known_arm, params_yaml, read_joint_states
+    from arm2r.bag.mcap_io import BagError
+    from arm2r.identification import base_parameters, identify
+    from arm2r.params import arm_params_from_values
+    from arm2r.scenarios import SCENARIOS, TRUE_ARM
+
+    title = f'identify, reload, track ({bag.name}: an arm the controller has not seen):'
+    try:
+        samples = read_joint_states(bag)
+    except (BagError, OSError) as err:
+        # an installed package ships no bags/: the step is skipped, not failed
+        return IdentifyReport(True, [title, f'  SKIPPED: {err} (make bags)'])
+    t, q, qd, tau, held = applied_torque(samples)
+    known = known_arm(samples)
+    result = identify(known, t, q, qd, tau, effort_hold=held)
+    truth = base_parameters(arm_params_from_values(TRUE_ARM))
+    rel = {n: float(abs(v - w) / abs(w))
+           for n, v, w in zip(result.names, result.theta, truth, strict=True)}
+    path = output / 'identified.yaml'
+    path.write_text(params_yaml(result.arm_params, f'arm2r demo: identified from {bag.name}'))
+    reloaded = yaml.safe_load(path.read_text())['/**']['ros__parameters']
+    true_values = {**SCENARIOS['excitation'].overrides['dynamics'],
+                   'initial_positions': [0.3, 0.9]}
+    runs = [track(true_values, {}, 'default'), track(true_values, reloaded, 'identified')]
+    ok = runs[1].hold_mm < HOLD_BAR_MM and runs[1].rms_mm < runs[0].rms_mm
+    lines = [title, f'  {len(t)} samples, condition number {result.condition_number:.3g}; '
+             'largest error of a base parameter against the true arm: '
+             f'{100.0 * max(rel.values()):.3f} % ({max(rel, key=rel.get)})',
+             f"  wrote {path}; reloaded as the controller's arm model",
+             f'  {"controller model":18s} {"tracking RMS [mm]":>18s} {"max [mm]":>9s} '
+             f'{"gravity hold [mm]":>18s}']
+    lines += [f'  {r.model:18s} {r.rms_mm:18.4f} {r.max_mm:9.3f} {r.hold_mm:18.5f}'
+              for r in runs]
+    if not ok:
+        lines.append(f'  FAILED: the identified model must hold within {HOLD_BAR_MM} mm and '
+                     'track better than the default')
+    return IdentifyReport(ok, lines, runs, rel)
+
+
+# =============================================================================================
 # The demo
 
 
@@ -175,10 +303,12 @@ class DemoReport:
     bag_path: Path
     plot_path: Path | None
     notes: list[str] = field(default_factory=list)
+    identification: IdentifyReport | None = None
 
     @property
     def ok(self) -> bool:
-        return all(r.ok for r in self.results) and bool(self.results)
+        identified = self.identification is None or self.identification.ok
+        return all(r.ok for r in self.results) and bool(self.results) and identified
 
     @property
     def real_time_factor(self) -> float:
@@ -222,6 +352,8 @@ def format_report(report: DemoReport, real_time: bool) -> str:
         f'{report.real_time_factor:.2f})',
         f'bag: {report.bag_path}' + (f', plot: {report.plot_path}' if report.plot_path else ''),
     ]
+    if report.identification is not None:
+        lines += [''] + report.identification.lines + ['']
     lines += report.notes
     lines.append('result: ' + ('OK, every target reached and the unreachable one refused'
                                if report.ok else 'FAILED (see the rows in capitals above)'))
@@ -287,8 +419,9 @@ def run_demo(output: Path, real_time: bool = False, context=None,
     except Exception as err:  # the plot is a by-product: report, do not lose the table
         notes.append(f'note: plotting {bag_path} failed: {err}')
         plot_path = None
+    identification = identify_reload_track(output)
     return DemoReport(results, energy, sim_seconds, time.monotonic() - wall_start,
-                      scenario_wall, bag_path, plot_path, notes)
+                      scenario_wall, bag_path, plot_path, notes, identification)
 
 
 DESCRIPTION = """\

@@ -145,3 +145,38 @@ def test_energy_balance_of_a_constant_torque_simulation():
     holed = energy_balance(p, np.delete(t_ns, 5), np.delete(q[every], 5, axis=0),
                            np.delete(qd[every], 5, axis=0), effort[1:], 10_000_000)
     assert holed.gaps == 1
+
+
+def test_demo_identify_reload_track_section(demo_run):
+    process, out = demo_run
+    text = process.stdout
+    assert 'identify, reload, track (excitation.mcap' in text, text[-2000:]
+    runs = {m[1]: (float(m[2]), float(m[4])) for m in re.finditer(
+        r'^  (default|identified)\s+(\d+\.\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)$', text, re.M)}
+    assert set(runs) == {'default', 'identified'}, text[-2000:]
+    assert runs['identified'][1] < 0.1  # gravity hold, mm
+    assert runs['default'][1] > 1.0
+    assert runs['identified'][0] < runs['default'][0]  # tracking RMS, mm
+    assert (out / 'identified.yaml').read_text().startswith('# arm2r demo: identified from')
+
+
+def test_identify_reload_track_compares_the_models_on_the_true_arm(tmp_path):
+    """Without DDS: the identified model holds the unseen arm within 0.1 mm; the default one
+    sags (its gravity model is ~15 % light) and tracks worse."""
+    from arm2r.demo import identify_reload_track
+
+    report = identify_reload_track(tmp_path)
+    assert report.ok, report.lines
+    default, identified = report.runs
+    assert (default.model, identified.model) == ('default', 'identified')
+    assert identified.hold_mm < 0.1 < 1.0 < default.hold_mm
+    assert identified.rms_mm < 0.5 * default.rms_mm
+    assert max(report.relative_errors.values()) < 0.01
+
+
+def test_identify_reload_track_without_the_bag_says_so(tmp_path):
+    from arm2r.demo import identify_reload_track
+
+    report = identify_reload_track(tmp_path, bag=tmp_path / 'missing.mcap')
+    assert report.ok and not report.runs  # skipped (an installed package ships no bags/)
+    assert 'SKIPPED' in report.lines[1] and 'make bags' in report.lines[1]
