@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import subprocess
 import sys
 
@@ -30,6 +31,7 @@ from arm2r.ros.common import ns_to_stamp
 from arm2r.ros.torque_controller_node import TorqueControllerNode
 
 S = 1_000_000_000
+MS = 1_000_000
 ARM = ArmParams()  # the node's default arm model: l1 = 1, l2 = 0.8, m1 = 1, m2 = 0.8, rods
 KP, KD = (100.0, 50.0), (25.0, 6.0)  # the node's default gains
 _namespaces = itertools.count()
@@ -190,9 +192,23 @@ def test_one_command_per_joint_state(rig_factory):
     spin_until(rig.executor, lambda: False, timeout=0.2)  # nothing else may arrive
     assert len(rig.commands) == 40
     assert rig.controller.commands_published == rig.controller.states_processed == 40
-    # each names the joint state it answers (the lockstep correlation tag)
-    assert rig.labels == [[(f'answers_joint_state_ns:{k * 10_000_000}', 2, 2)]
+    # each names the joint state it answers (the lockstep correlation tag) and this controller
+    source = rig.controller.source
+    assert re.fullmatch(re.escape(rig.controller.get_fully_qualified_name()) + '#[0-9a-f]{8}',
+                        source)
+    assert rig.labels == [[(f'answers_joint_state_ns:{k * 10_000_000}@{source}', 2, 2)]
                           for k in range(40)]
+
+
+def test_two_controllers_of_one_name_sign_their_commands_differently(executor, ros_context):
+    ns = f'/tc_twins_{next(_namespaces)}'
+    twins = [TorqueControllerNode(context=ros_context, namespace=ns) for _ in range(2)]
+    try:
+        assert twins[0].source != twins[1].source
+        assert all(t.source.startswith(f'{ns}/torque_controller#') for t in twins)
+    finally:
+        for t in twins:
+            t.destroy_node()
 
 
 def test_joint_mode_holds_the_first_position(rig_factory):
@@ -355,12 +371,21 @@ def test_burst_beyond_the_pending_queue_is_rejected(rig_factory):
     rig.state((0.3, 0.9), t_ns=1 * S)
     for chunk in range(10):
         for k in range(100):
-            rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=(100 + chunk * 100 + k) * S))
+            t_ns = 5 * S + (chunk * 100 + k) * MS  # 5 to 6 s: within max_target_lead 10 s
+            rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=t_ns))
         assert spin_until(rig.executor,
                           lambda c=chunk: rig.controller.pending_targets == 100 * (c + 1))
-    rig.rejected(lambda: rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=2000 * S)),
+    rig.rejected(lambda: rig.joints_pub.publish(joint_state((0.5, 0.5), t_ns=9 * S)),
                  '~/target_joints', 'queue full')
     assert rig.controller.pending_targets == 1000
+    # A present target is not blocked: it evicts the farthest-future one (rejected late).
+    rig.joints_pub.publish(joint_state((1.3, 0.9)))
+    assert spin_until(rig.executor, lambda: rig.controller.controller.evicted_targets == 1)
+    rig.state((0.3, 0.9), t_ns=1 * S + 10 * MS)
+    assert rig.controller.controller.reference_path.qf.tolist() == [1.3, 0.9]
+    assert rig.controller.pending_targets == 999
+    assert any('evicted from the full pending queue' in r and '5.999 s' in r
+               for r in rig.controller.diagnostics.last_reason.values())
 
 
 # --------------------------------------------------------------------------- parameters
@@ -543,3 +568,68 @@ def test_closed_loop_joint_target_is_reached_smoothly(executor, ros_context):
     efforts = np.array([s[3] for s in loop.states if s[0] > loop.start_ns])
     assert np.max(np.abs(efforts[:, 0])) < 50.0 and np.max(np.abs(efforts[:, 1])) < 25.0
     assert np.max(np.abs(np.diff(efforts, axis=0))) < 2.0
+
+
+# --------------------------------------------------------------------------- a shared graph
+
+def test_a_replay_next_to_the_live_simulator_cannot_move_the_arm(executor, ros_context):
+    """A second joint_states publisher replaying old stamps (a bag played next to the live
+    nodes): the controller keeps commanding the live arm only; /diagnostics ERROR names both."""
+    q0 = (0.3, 0.9)
+    loop = Loop(executor, ros_context, {'initial_positions': list(q0), 'b1': 0.0, 'b2': 0.0},
+                {'mode': 'joint', 'b1': 0.0, 'b2': 0.0})
+    ns = loop.controller.get_namespace()
+    statuses: list[DiagnosticStatus] = []
+    loop.peer.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
+            s for s in m.status if s.name == loop.controller.get_fully_qualified_name()), 10)
+    loop.run_until(loop.start_ns + S)
+    replayer = Node('replayer', namespace=ns, context=ros_context)
+    replay_pub = replayer.create_publisher(
+        JointState, 'joint_states', QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    executor.add_node(replayer)
+    assert spin_until(executor, lambda: loop.controller._state_sub.get_publisher_count() == 2)
+    core = loop.controller.controller
+    # The recorded fall: old stamps, far from the live pose, one at a time next to the loop
+    # (a burst beyond the depth-10 queue would also push out live states: not this test).
+    for k in range(1, 101):
+        replay_pub.publish(joint_state((-1.0 - 0.01 * k, 0.2), (-2.0, 1.0), t_ns=k * 10 * MS))
+        assert spin_until(executor, lambda k=k: core.foreign_states == k)
+    loop.run_until(loop.start_ns + 3 * S)
+    assert core.time_jumps_back == 0 and core.hold_position == q0
+    # The recorder hears both publishers: the replay's stamps are <= 1 s, the live ones from
+    # start + 1 s on are the arm's while the replay ran and after.
+    live = [q for t, q, _, _ in loop.states if t >= loop.start_ns + S]
+    assert len(live) > 150
+    far = max(math.dist(end_effector(q), end_effector(q0)) for q in live)
+    assert far < 1e-3  # m: the live arm stayed at its held pose
+    reasons = [r for k, r in loop.controller.diagnostics.last_reason.items()
+               if k.startswith('joint_states')]
+    assert any(r.startswith('joint state from another source: stamp 1 s is not after') for r in
+               reasons), reasons
+    assert spin_until(executor, lambda: statuses and statuses[-1].level == DiagnosticStatus.ERROR)
+    message = statuses[-1].message
+    assert f'2 publishers on {ns}/joint_states' in message
+    assert f'{ns}/dynamics' in message and f'{ns}/replayer' in message
+
+
+def test_a_30000_name_joint_state_with_a_duplicate_at_the_end_is_rejected(rig_factory):
+    rig = rig_factory()
+    names = [f'j{k}' for k in range(29_999)] + ['j0']
+    huge = joint_state([0.0] * 30_000, [0.0] * 30_000, names=names)
+    rig.rejected(lambda: rig.state_pub.publish(huge), 'joint_states',
+                 '30000 names, 30000 positions, 30000 velocities: at most 64 each')
+    rig.rejected(lambda: rig.joints_pub.publish(huge), '~/target_joints', '30000 names')
+    q = (0.4, -0.6)
+    np.testing.assert_allclose(rig.state(q, t_ns=5 * S), gravity(q), atol=1e-12)
+
+
+def test_a_10_mb_frame_id_is_rejected_in_a_short_reason(rig_factory):
+    rig = rig_factory(mode='cartesian')
+    rig.state((0.3, 0.9), t_ns=S)
+    big = pose(1.0, 0.0, frame_id='x' * 10_000_000)
+    rig.rejected(lambda: rig.pose_pub.publish(big), '~/target_pose',
+                 'frame_id of 10000000 characters is not base_link')
+    wrench = rig.wrench(1.0, 0.0, frame_id='y' * 10_000_000)
+    rig.rejected(lambda: rig.wrench_pub.publish(wrench), '~/target_wrench', 'frame_id of')
+    assert max(len(r) for r in rig.controller.diagnostics.last_reason.values()) < 200

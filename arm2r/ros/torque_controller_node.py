@@ -17,6 +17,7 @@ Example::
 from __future__ import annotations
 
 import math
+import secrets
 import sys
 import time
 from collections.abc import Sequence
@@ -37,8 +38,12 @@ from arm2r.controller import (
     PARAMETERS,
     ControllerConfig,
     TorqueController,
+    frame_reason,
+    match_joint_names,
+    sizes_reason,
 )
 from arm2r.ros.common import (
+    MAX_SOURCE_CHARS,
     NodeDiagnostics,
     ParameterBinding,
     answer_label,
@@ -61,7 +66,6 @@ WRENCH_TOPIC = '~/target_wrench'
 JOINTS_TOPIC = '~/target_joints'
 POSE_TOPIC = '~/target_pose'
 MODE_TOPICS = {'wrench': WRENCH_TOPIC, 'joint': JOINTS_TOPIC, 'cartesian': POSE_TOPIC}
-ACCEPTED_FRAMES = ('', 'base_link')
 #: Wall period of the stale-joint-state check (detection latency <= state_timeout + this).
 STALE_CHECK_PERIOD_S = 0.05
 
@@ -92,18 +96,27 @@ class TorqueControllerNode(Node):
         self._command = Float64MultiArray()
         self._command.data = [0.0, 0.0]
         # Tagged with the stamp of the joint state each command answers (ros_common.ANSWER_LABEL)
-        # so a lockstep simulator never takes a late answer for the current one.
-        self._answer_dim = MultiArrayDimension(label=answer_label(0), size=2, stride=2)
+        # so a lockstep simulator never takes a late answer for the current one, and with this
+        # instance's source name (two controllers of one name differ by the random id), so the
+        # simulator can obey one commanding source.
+        fqn = self.get_fully_qualified_name()[:MAX_SOURCE_CHARS - 9]
+        #: Who commands: ``<fully qualified name>#<8 hex digits>``, made once per instance.
+        self.source = f'{fqn}#{secrets.token_hex(4)}'
+        self._answer_dim = MultiArrayDimension(label=answer_label(0, self.source), size=2,
+                                               stride=2)
         self._command.layout.dim = [self._answer_dim]
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Deep target queues: a replay can queue a full burst before un-pausing the simulator.
         deep = QoSProfile(depth=MAX_PENDING, reliability=ReliabilityPolicy.RELIABLE)
         self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10)
-        self.create_subscription(JointState, STATE_TOPIC, self._on_joint_state, reliable10)
+        self._state_sub = self.create_subscription(JointState, STATE_TOPIC,
+                                                   self._on_joint_state, reliable10)
         self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
         self.create_subscription(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
+        self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name],
+                                     outputs=[self._command_pub.topic_name])
 
         self._last_state_wall = time.monotonic()
         self.create_timer(STALE_CHECK_PERIOD_S, self._check_stale,
@@ -123,18 +136,11 @@ class TorqueControllerNode(Node):
 
     # ----------------------------------------------------------------- joint states
 
-    def _match_names(self, names: Sequence[str]) -> tuple[int, int] | str:
-        """Indices of joint_names[0], joint_names[1] in ``names``, or the rejection reason."""
-        expected = self._joint_names
-        if len(names) == 2 and names[0] == expected[0] and names[1] == expected[1]:
-            return 0, 1
-        names = list(names)
-        if len(set(names)) != len(names):
-            duplicate = next(n for n in names if names.count(n) > 1)
-            return f'duplicate joint name {duplicate!r} in {names!r}'
-        if sorted(names) != sorted(expected):
-            return f'joint names {names!r} do not match joint_names {expected!r}'
-        return names.index(expected[0]), names.index(expected[1])
+    def _match_names(self, msg: JointState) -> tuple[int, int] | str:
+        """Indices of joint_names[0], joint_names[1] in ``msg.name``, or the rejection reason
+        (the sizes are checked before any per-element work)."""
+        return sizes_reason(msg.name, msg.position, msg.velocity) or match_joint_names(
+            msg.name, self._joint_names)
 
     def _on_joint_state(self, msg: JointState) -> None:
         start = _perf_counter()
@@ -145,7 +151,7 @@ class TorqueControllerNode(Node):
         if len(names) == 2 and names[0] == expected[0] and names[1] == expected[1]:
             i, j = 0, 1
         else:
-            order = self._match_names(names)
+            order = self._match_names(msg)
             if isinstance(order, str):
                 self.diagnostics.reject(STATE_TOPIC, order)
                 return
@@ -164,13 +170,18 @@ class TorqueControllerNode(Node):
             return
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
+        # The matched publisher count: a message cannot arrive from an unmatched publisher.
+        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2),
+                             self._state_sub.get_publisher_count() <= 1)
+        if tau.__class__ is str:  # another source's state: changes nothing, answered by none
+            self.diagnostics.reject(STATE_TOPIC, tau)
+            return
         self._last_state_wall = _monotonic()
-        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2))
         if tau is None:  # non-finite: counted and logged by the controller
             return
         data = self._command.data
         data[0], data[1] = tau
-        self._answer_dim.label = answer_label(now_ns)
+        self._answer_dim.label = answer_label(now_ns, self.source)
         self._command_pub.publish(self._command)
         self.commands_published += 1
         self._cost_s += _perf_counter() - start
@@ -182,14 +193,8 @@ class TorqueControllerNode(Node):
         if reason is not None:  # an accepted target is the controller's now
             self.diagnostics.reject(topic, reason)
 
-    @staticmethod
-    def _frame_reason(frame_id: str) -> str | None:
-        if frame_id in ACCEPTED_FRAMES:
-            return None
-        return f'frame_id {frame_id!r} is not base_link (or empty)'
-
     def _on_target_wrench(self, msg: WrenchStamped) -> None:
-        reason = self._frame_reason(msg.header.frame_id)
+        reason = frame_reason(msg.header.frame_id)
         force, torque = msg.wrench.force, msg.wrench.torque
         if reason is None:
             unused = {'force.z': force.z, 'torque.x': torque.x, 'torque.y': torque.y,
@@ -210,18 +215,18 @@ class TorqueControllerNode(Node):
                 f'ignoring a joint target with no positions on {JOINTS_TOPIC} (an unsolvable '
                 'IK request?)', throttle_duration_sec=1.0)
             return
-        order = self._match_names(msg.name)
+        order = self._match_names(msg)
         if isinstance(order, str):
             reason: str | None = order
         elif len(msg.position) != 2:
-            reason = f'{len(msg.position)} positions for names {list(msg.name)!r}'
+            reason = f'{len(msg.position)} positions for the 2 joint names'
         else:
             reason = self.controller.offer_joint_target(
                 stamp_to_ns(msg.header.stamp), (msg.position[order[0]], msg.position[order[1]]))
         self._reject_or_pass(JOINTS_TOPIC, reason)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
-        reason = self._frame_reason(msg.header.frame_id)
+        reason = frame_reason(msg.header.frame_id)
         if reason is None:
             position = msg.pose.position
             reason = self.controller.offer_pose_target(stamp_to_ns(msg.header.stamp),
@@ -251,6 +256,8 @@ class TorqueControllerNode(Node):
             'stale_joint_states': c.stale,
             'wrench_timeouts': c.wrench_timeouts,
             'superseded_targets': c.superseded_targets,
+            'evicted_targets': c.evicted_targets,
+            'foreign_joint_states': c.foreign_states,
             'empty_joint_targets': self.empty_joint_targets,
             'time_jumps_back': c.time_jumps_back,
             'internal_errors': c.internal_errors,
