@@ -33,6 +33,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 MIB = 1024 * 1024
@@ -304,7 +306,100 @@ def attack_sigint(executor: str, rounds: int) -> str:
                f'slowest exit {worst:.2f} s after the signal')
 
 
-ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint}
+def _live_states(observer: Observer, since: float) -> list:
+    """The joint states of the live simulator received after ``since``: the stamp-increasing
+    subsequence (a replay or a second simulator started later has older stamps)."""
+    out, last = [], -1
+    for t, msg in observer.states:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp > last:
+            last = stamp
+            if t >= since:
+                out.append(msg)
+    return out
+
+
+def _errors_naming(observer: Observer, node: str, words: tuple[str, ...], since: float):
+    """Wall seconds after ``since`` of the first ERROR of ``node`` naming all ``words``."""
+    for t, msg in observer.diagnostics:
+        status = status_of(msg, node)
+        if t >= since and status is not None and status.level == b'\x02' and all(
+                w in status.message + ' '.join(v.value for v in status.values) for w in words):
+            return t - since
+    return None
+
+
+def attack_sources(executor: str, seconds: float) -> str:
+    """A replay of joint_states, a second controller with another target, a second simulator of
+    the same name, one after the other, next to the live lockstep arm holding its pose."""
+    from sensor_msgs.msg import JointState
+
+    from arm2r.kinematics import forward_kinematics
+    from arm2r.model import ArmParams
+
+    arm = ArmParams()
+    live = [start('arm2r.ros.dynamics_node', ['-p', 'lockstep:=true'], executor),
+            start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'], executor)]
+    observer = Observer()
+    intruders: list[subprocess.Popen] = []
+    figures, held = [], True
+    try:
+        observer.spin_for(20.0, lambda: len(observer.states) > 200)
+        observer.spin_for(1.0)
+        rest = _live_states(observer, 0.0)[-1]
+        target = forward_kinematics(arm, tuple(rest.position))
+        phases = [
+            ('replay', [PY, '-m', 'arm2r.bag.tool', 'play', str(REPO / 'bags' / 'free_fall.mcap'),
+                        '--force', '--topics', '/joint_states'],
+             '/torque_controller', ('publishers on /joint_states',)),
+            ('second controller', [PY, '-m', 'arm2r.ros.torque_controller_node', '--ros-args',
+                                   '-r', '__node:=torque_controller_2', '-p',
+                                   'use_sim_time:=true'],
+             '/dynamics', ('publishers on /effort_controller/commands',)),
+            ('second simulator', [PY, '-m', 'arm2r.ros.dynamics_node', '--ros-args', '-p',
+                                  'lockstep:=true', '-p', 'initial_positions:=[-1.0, 0.5]'],
+             '/torque_controller', ('publishers on /joint_states',)),
+        ]
+        topics = {'/torque_controller': '/joint_states', '/dynamics':
+                  '/effort_controller/commands'}
+        away = observer.node.create_publisher(JointState, '/torque_controller_2/target_joints',
+                                              10)
+        for name, cmd, watcher, words in phases:
+            topic = topics[watcher]
+            before = observer.node.count_publishers(topic)
+            intruder = subprocess.Popen(cmd, cwd=REPO, env=node_env(executor),
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True)
+            intruders.append(intruder)
+            # Detection is timed from the moment the intruder's publisher is in the graph.
+            observer.spin_for(
+                20.0, lambda t=topic, n=before: observer.node.count_publishers(t) > n)
+            t0 = time.monotonic()
+            if name == 'second controller':  # its own target, far from the live arm's pose
+                observer.spin_for(1.0)
+                away.publish(JointState(name=['joint1', 'joint2'], position=[-0.5, 1.8]))
+            observer.spin_for(seconds)
+            seen = _errors_naming(observer, watcher, words, t0)
+            states = _live_states(observer, t0)
+            worst = max((float(np.hypot(*(np.subtract(forward_kinematics(
+                arm, tuple(m.position)), target)))) for m in states), default=float('inf'))
+            ok = seen is not None and seen <= 1.0 and worst < 1e-3 and len(states) > 10
+            held = held and ok
+            started = 'n/a' if seen is None else f'{seen:.2f} s'
+            figures.append(f'{name}: ERROR after {started}, live arm off by at most '
+                           f'{worst * 1e3:.3f} mm over {len(states)} states')
+            stop(intruder)
+            observer.spin_for(1.0)
+    finally:
+        for process in intruders + live:
+            stop(process)
+        observer.close()
+    return row('sources: a replay, a second controller, a second simulator', executor, held,
+               '; '.join(figures))
+
+
+ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint,
+           'sources': attack_sources}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -321,7 +416,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name in args.attacks:
         for executor in executors:
-            extra = {'flood': args.seconds, 'huge': 5, 'sigint': args.rounds}[name]
+            extra = {'flood': args.seconds, 'huge': 5, 'sigint': args.rounds,
+                     'sources': 5.0}[name]
             rows.append(ATTACKS[name](executor, extra))
     return 0 if all('| held |' in r for r in rows) else 1
 
