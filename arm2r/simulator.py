@@ -40,6 +40,10 @@ from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
 
 #: Longest stretch of wall time the free-running pacer catches up in one timer tick.
 MAX_CATCH_UP_WALL_S = 0.1
+#: Longest one pace tick integrates (s of wall time) before it returns to the executor: when a
+#: period costs more wall time than the pace gives it (a high real_time_factor), commands,
+#: services and /diagnostics still run between ticks, and the pace is re-anchored.
+MAX_TICK_WALL_S = 0.05
 #: Shortest wall period of the free-running pacer (beyond ~1 kHz a timer only costs CPU: the
 #: catch-up integrates several periods per tick instead).
 MIN_PACE_PERIOD_S = 0.001
@@ -613,6 +617,10 @@ class RateMeter:
         self.target = target
         self._window_s = RATE_WINDOW_S if target is None else max(
             RATE_WINDOW_S, RATE_WINDOW_PERIODS * period_s / target)
+        self.anchor(now, t_ns)
+
+    def anchor(self, now: float, t_ns: int) -> None:
+        """A new window from (``now``, ``t_ns``) at the same pace; nothing judged slow yet."""
         self._wall0 = now
         self._t0_ns = t_ns
         self.slow = False
@@ -635,6 +643,7 @@ class RateMeter:
 
 
 __all__ = ['ALL_PARAMETERS', 'MAX_CATCH_UP_WALL_S', 'MAX_RECENT_STAMPS', 'MAX_STEPS_PER_PUBLISH',
-           'MIN_PACE_PERIOD_S', 'PARAMETERS', 'RATE_WARN_FRACTION', 'RATE_WINDOW_PERIODS',
-           'RATE_WINDOW_S', 'RECENT_STAMPS', 'RECENT_WALL_S', 'CommandRefusedError',
-           'DynamicsConfig', 'Pacer', 'RateMeter', 'Simulator', 'recent_stamps']
+           'MAX_TICK_WALL_S', 'MIN_PACE_PERIOD_S', 'PARAMETERS', 'RATE_WARN_FRACTION',
+           'RATE_WINDOW_PERIODS', 'RATE_WINDOW_S', 'RECENT_STAMPS', 'RECENT_WALL_S',
+           'CommandRefusedError', 'DynamicsConfig', 'Pacer', 'RateMeter', 'Simulator',
+           'recent_stamps']

@@ -579,6 +579,25 @@ def test_mode_and_rate_changes_at_runtime(executor, ros_context):
     assert all(b - a == 2 * 10**7 for a, b in itertools.pairwise(stamps))
 
 
+def test_a_pace_the_machine_cannot_keep_is_a_warning(executor, ros_context):
+    """1 kHz at 1000x real time is 10^6 periods per wall second, beyond any Python process:
+    the pace ticks stay short enough for /diagnostics to go on, and it goes WARN naming the
+    achieved and the configured factor."""
+    node, probe = setup(executor, ros_context, real_time_factor=1000.0, publish_rate=1000.0)
+    name = node.get_fully_qualified_name()
+    got = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: got.extend(
+        st for st in m.status if st.name == name), 10)
+    assert spin_until(executor, lambda: any(
+        'real-time factor' in st.message for st in got), timeout=10.0), [st.message for st in got]
+    status = next(st for st in got if 'real-time factor' in st.message)
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.WARN
+    assert f"real-time factor {values['real_time_factor']} is below 90 % of real_time_factor " \
+        '1000.0' in status.message
+    assert float(values['real_time_factor']) < 900.0
+
+
 def test_diverging_physics_publishes_nothing_and_pauses(executor, ros_context, monkeypatch):
     # The hard stops and the rest lock keep even absurd models finite now, so the divergence is
     # injected: the core kernel raises (as it does for a non-finite state) from its 15th call.

@@ -42,6 +42,7 @@ from arm2r.ros.common import (
 )
 from arm2r.simulator import (
     ALL_PARAMETERS,
+    MAX_TICK_WALL_S,
     RATE_WARN_FRACTION,
     CommandRefusedError,
     DynamicsConfig,
@@ -136,6 +137,7 @@ class DynamicsNode(Node):
         self._stop_timers()
         paced = None if cfg.lockstep or paused else cfg.real_time_factor
         self._rate.restart(cfg.period_ns / NS_PER_S, paced, _monotonic(), self.simulator.t_ns)
+        self._rate_from_tick = True  # the window starts at the first tick (spin may not yet)
         if cfg.lockstep:
             self._lockstep_timer.timer_period_ns = self._lockstep_timeout_ns
             if not paused:
@@ -246,10 +248,18 @@ class DynamicsNode(Node):
         sim = self.simulator
         if self._lockstep or sim.paused:
             return
-        n, lagging = self._pacer.take(_monotonic())
+        now = _monotonic()
+        if self._rate_from_tick:
+            self._rate_from_tick = False
+            self._rate.anchor(now, sim.t_ns)
+        n, lagging = self._pacer.take(now)
+        deadline = now + MAX_TICK_WALL_S
         for _ in range(n):
             if not self._published_or_stopped(sim.advance()):
                 return
+            if _monotonic() > deadline:  # slower than the pace: let the other callbacks run
+                lagging = True
+                break
         if lagging:
             self._pacer.anchor(_monotonic())
 
@@ -302,8 +312,9 @@ class DynamicsNode(Node):
             'rejected_commands': self.diagnostics.rejected_total, **sim.counters()}
         warnings = ['watchdog: no command, applying zero torque'] if sim.watchdog_timed_out \
             else []
+        percent = round(RATE_WARN_FRACTION * 100)
         if slow and not sim.paused:
-            warnings.append(f'real-time factor {rtf:.3f} is below {RATE_WARN_FRACTION:.0%} of '
+            warnings.append(f'real-time factor {rtf:.3f} is below {percent} % of '
                             f'real_time_factor {self._rate.target!r}')
         if sim.internal_errors:
             status['__level__'] = (DiagnosticStatus.ERROR,
