@@ -242,3 +242,46 @@ def test_cli_refusal_is_one_line_exit_1(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('bag identify: error: '), result.stderr
     assert 'b2, fc2' in lines[0] and not result.stdout
+
+
+def test_noisy_bag_within_5_percent_and_errors_within_3_sigma(bag_data):
+    """Issue 14's second bar: position noise 1e-4 rad and effort noise 1 % of each joint's
+    range added to the bag's samples (the velocities as recorded, as in test_identification).
+
+    The inertial and gravity parameters come within 5 %; the friction ones of this 30 s,
+    100 Hz bag have standard errors of 2-5 % at that noise (b1 about 5 %: 1 % of joint 1's
+    58 N m range per sample against a friction torque below 1 N m), so for them only the
+    honesty of the reported errors is asserted (test_identification meets 5 % for every
+    parameter on 40 s at 500 Hz)."""
+    samples, known, (t, q, qd, tau), _ = bag_data
+    rng = np.random.default_rng(14)
+    q_noisy = q + rng.normal(0.0, 1e-4, q.shape)
+    tau_noisy = tau + rng.normal(0.0, 1.0, tau.shape) * 0.01 * np.ptp(samples.effort, axis=0)
+    result = identify(known, t, q_noisy, qd, tau_noisy, effort_hold=True)
+    truth = _truth()
+    error = result.theta - truth
+    assert np.all(np.abs(error[:5]) < 0.05 * truth[:5]), dict(zip(result.names, error / truth,
+                                                                  strict=True))
+    assert np.all(np.abs(error) < 3.0 * result.standard_errors), (
+        dict(zip(result.names, error / result.standard_errors, strict=True)))
+
+
+def test_known_masses_give_the_true_centres_of_mass_and_inertias(tmp_path):
+    out = tmp_path / 'm.yaml'
+    run_identify(BAG, output=str(out), masses=(TRUE_ARM['m1'], TRUE_ARM['m2']))
+    values = yaml.safe_load(out.read_text())['/**']['ros__parameters']
+    for name in ('m1', 'm2', 'r1', 'r2', 'I1', 'I2', 'b1', 'b2', 'fc1', 'fc2'):
+        assert abs(values[name] - TRUE_ARM[name]) < 0.02 * TRUE_ARM[name], name
+
+
+def test_rosbag2_directory_is_read_through_its_one_mcap_file(tmp_path):
+    import shutil
+
+    bag_dir = tmp_path / 'run'
+    bag_dir.mkdir()
+    shutil.copy(BAG, bag_dir / 'run_0.mcap')
+    (bag_dir / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    assert len(read_joint_states(bag_dir).t) == len(read_joint_states(BAG).t)
+    shutil.copy(BAG, bag_dir / 'run_1.mcap')
+    with pytest.raises(BagError, match='2 .mcap files'):
+        read_joint_states(bag_dir)

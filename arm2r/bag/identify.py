@@ -65,6 +65,18 @@ def _known_parameters(reader: BagReader) -> dict:
     return {k: values[k] for k in _KNOWN if k in values}
 
 
+def bag_file(path: str | os.PathLike) -> str:
+    """``path``, or the one ``.mcap`` file of a rosbag2 bag directory (``metadata.yaml`` +
+    one storage file); BagError for a directory of none or several (a split bag)."""
+    if not os.path.isdir(path):
+        return str(path)
+    files = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
+    if len(files) != 1:
+        raise BagError(f'{path} is a directory with {len(files)} .mcap files (need one: '
+                       'a split bag is not supported)')
+    return os.path.join(str(path), files[0])
+
+
 def read_joint_states(path: str | os.PathLike, topic: str = 'joint_states') -> JointSamples:
     """The JointState samples of ``topic`` ('/' added) in ``path``; BagError with one line if
     the topic is missing, a message lacks two velocities or efforts, or stamps go back."""
@@ -72,9 +84,7 @@ def read_joint_states(path: str | os.PathLike, topic: str = 'joint_states') -> J
     from sensor_msgs.msg import JointState
 
     topic = '/' + topic.lstrip('/')
-    if os.path.isdir(path):
-        raise BagError(f'{path} is a directory: bag identify reads one .mcap file (the .mcap '
-                       'inside a rosbag2 directory)')
+    path = bag_file(path)
     try:
         reader = BagReader(path)
     except OSError as exc:
