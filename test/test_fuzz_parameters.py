@@ -209,6 +209,7 @@ def inconsistent_combinations(node_kind: str) -> list[dict[str, Any]]:
             {'dt': 1.0005e-6, 'publish_rate': 1.0},     # not a whole number of ns
             {'dt': 1e-6, 'publish_rate': 0.1},          # 1e7 physics steps per period
             {'q1_min': 0.5, 'q1_max': 1.0},             # initial q1 0.3 outside the new limits
+            {'q2_max': 0.5, 'initial_positions': [0.3, 0.2]},  # the current q2 0.9 outside them
             {'initial_positions': [0.0, 5.0]},          # q2 beyond its pi limit
             {'I2': 0.0, 'r2': 0.0},                     # link 2 with no inertia about joint 2
             {'I1': 0.0, 'r1': 0.0, 'I2': 0.0, 'r2': 0.0},
@@ -402,6 +403,10 @@ def test_random_set_parameters_are_applied_and_valid_or_rejected_and_change_noth
                 if n not in applied:
                     assert same(after_values[n], before_values[n]), f'{what}: {n} changed too'
             problems = check_invariants(node_kind, node.config)
+            if node_kind == 'dynamics':  # the (paused) state stays inside the joint limits
+                arm, sim = node.config.arm, node.simulator
+                if not (arm.q1_min <= sim.q1 <= arm.q1_max and arm.q2_min <= sim.q2 <= arm.q2_max):
+                    problems.append(f'state ({sim.q1}, {sim.q2}) outside the joint limits')
             assert problems == [], f'{what}: the accepted config is invalid: {problems}'
             assert node_class.__module__  # the node class is still the one we started
         else:
