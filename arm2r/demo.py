@@ -430,9 +430,12 @@ in one process) and drives it through a scripted scenario over its ROS interface
 (one outside the workspace, refused), a pose held against gravity, a push with a force target in
 wrench mode, Cartesian impedance moves, and back home. Records the run to OUTPUT/demo.mcap,
 plots it to OUTPUT/demo.png and prints per target the result, the final error and the settling
-time, the energy balance of the simulation, the wall time and the real-time factor.
-Exit code 0 only if every reachable target was reached within 1 mm and the unreachable one
-was refused."""
+time, the energy balance of the simulation, the wall time and the real-time factor. Then
+"identify, reload, track": the arm of bags/excitation.mcap identified, written to
+OUTPUT/identified.yaml, loaded as the controller's model, and tracking and gravity hold on
+that arm compared with the default model. Exit code 0 only if every reachable target was
+reached within 1 mm, the unreachable one was refused and the identified model held within
+0.1 mm."""
 
 
 def _add_arguments(parser) -> None:
