@@ -307,7 +307,9 @@ class IKRequests(Generic[RequestT]):
     scheduled by its stamp (:class:`arm2r.schedule.TargetSchedule`: 0 = at the next joint state)
     and answered by :func:`solve_ik_request` at the joint state that makes it due, from that
     state's joint angles. Every request offered is answered exactly once: accepted ones by
-    :meth:`answer_due` or :meth:`drop_all`, rejected ones by the reason :meth:`offer` returns.
+    :meth:`answer_due` or :meth:`drop_all`, rejected ones by the reason :meth:`offer` returns,
+    and one evicted from the full queue by a nearer request (the farthest-future one,
+    :class:`arm2r.schedule.TargetSchedule`) by :meth:`take_expired` right after that offer.
 
     Example:
         >>> requests = IKRequests(KinematicsConfig.from_values({}))
@@ -354,9 +356,15 @@ class IKRequests(Generic[RequestT]):
             self.clamped += answer.clamped_to is not None
             self._count(answer)
             answers.append((request, answer))
-        expired = [(request, reason)
-                    for _stamp, (request, _target), reason in self._schedule.take_expired()]
-        return answers, expired
+        return answers, self.take_expired()
+
+    def take_expired(self) -> list[tuple[RequestT, str]]:
+        """The accepted requests dropped without an answer since the last call, with the reason
+        (answer them as rejected): evicted from the full queue by a nearer one (after
+        :meth:`offer`), or queued before the first joint state and stale by then (after
+        :meth:`answer_due`, which returns them)."""
+        return [(request, reason)
+                for _stamp, (request, _target), reason in self._schedule.take_expired()]
 
     def drop_all(self) -> list[tuple[RequestT, IKAnswer]]:
         """The clock was reset (a joint state stamped before the previous one): every pending

@@ -233,6 +233,20 @@ def test_rejections_and_expiry_come_back_as_reasons():
     assert fresh.solved == 0 and fresh.unsolved == {}
 
 
+def test_a_full_queue_evicts_the_farthest_request_and_hands_it_back_for_its_answer():
+    requests = IKRequests(config())
+    now = 5 * NS
+    for k in range(1000):  # the queue bound: far-future requests fill it
+        assert requests.offer(now + (100 + k) * NS, k, (1.0, 0.6), now_ns=now) is None
+    assert requests.take_expired() == []
+    assert 'queue full' in requests.offer(now + 2000 * NS, 'farther', (1.0, 0.6), now_ns=now)
+    assert requests.offer(0, 'now', (1.0, 0.6), now_ns=now) is None  # not blocked
+    (evicted, reason), = requests.take_expired()
+    assert evicted == 999 and reason.startswith('evicted from the full pending queue')
+    answers, expired = requests.answer_due(now + NS, (0.0, 0.0))
+    assert [r for r, _ in answers] == ['now'] and expired == [] and len(requests) == 999
+
+
 def test_a_clock_reset_answers_every_pending_request_empty():
     requests = IKRequests(config())
     requests.offer(7 * NS, 'a', (1.0, 0.6), now_ns=5 * NS)

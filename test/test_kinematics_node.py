@@ -334,6 +334,24 @@ def test_clock_jump_back_answers_pending_requests_empty(rig, executor):
     assert fk(*probe.answers[1].position) == pytest.approx(TARGET, abs=1e-9)
 
 
+def test_a_request_into_a_full_queue_evicts_the_farthest_which_is_answered_at_once(
+        rig, executor):
+    node, probe = rig()
+    send_state(executor, probe, (0.3, 0.9), NS)
+    for batch in range(20):  # 1000 far-future requests fill the queue, in batches under depth
+        for k in range(50):
+            probe.request(*TARGET, stamp_ns=(100 + 50 * batch + k) * NS)
+        _spin_for(executor, lambda n=50 * (batch + 1): node.pending_requests == n)
+    probe.request(*TARGET)  # now: not blocked by them
+    _spin_for(executor, lambda: probe.answers)
+    assert [stamp_to_ns(a.header.stamp) for a in probe.answers] == [1099 * NS]
+    assert len(probe.answers[0].position) == 0 and node.pending_requests == 1000
+    assert 'evicted from the full pending queue' in ' '.join(node.diagnostics.last_reason.values())
+    send_state(executor, probe, (0.3, 0.9), 2 * NS)
+    _spin_for(executor, lambda: len(probe.answers) == 2)
+    assert fk(*probe.answers[1].position) == pytest.approx(TARGET, abs=1e-9)
+
+
 # ----------------------------------------------------------------------------- bad inputs
 
 def test_bad_requests_are_rejected_answered_empty_and_counted(rig, executor):

@@ -207,13 +207,19 @@ class KinematicsNode(Node):
         if reason is not None:
             self.diagnostics.reject('ik_request', reason)
             self._publish_answer(msg.header, None)
+        else:  # it may have evicted the farthest-future request from a full queue
+            self._answer_expired(self._requests.take_expired())
 
     def _serve_due_requests(self, sample: JointSample) -> None:
         answers, expired = self._requests.answer_due(self._now_ns, sample.q)
         for request, answer in answers:
             self._publish_ik(request, answer)
+        self._answer_expired(expired)
+
+    def _answer_expired(self, expired: list[tuple[PoseStamped, str]]) -> None:
+        # Evicted, or queued before the first joint state and stale by then: rejected like on
+        # arrival, answered empty.
         for request, reason in expired:
-            # Queued before the first joint state and stale by then: rejected like on arrival.
             self.diagnostics.reject('ik_request', reason)
             self._publish_answer(request.header, None)
 
