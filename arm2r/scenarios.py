@@ -192,7 +192,9 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         mode='joint', end=31.0, steps=(EXCITATION,), without_kinematics=True,
         overrides={'dynamics': {**TRUE_ARM, 'initial_positions':
                                 [float(x) for x in EXCITATION.positions([0.0])[0]]},
-                   'torque_controller': {'max_joint_velocity': 4.0}}),
+                   # the whole stream is preloaded: its last target is 30 s ahead
+                   'torque_controller': {'max_joint_velocity': 4.0,
+                                         'max_target_lead': 60.0}}),
 )}
 
 
