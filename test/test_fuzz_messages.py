@@ -69,7 +69,7 @@ DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: History depth of the nodes' depth-10 subscriptions minus one: a batch never overflows it.
 SMALL_BATCH = 9
 TARGET_TIMEOUT_NS = S // 2        # the default target_timeout of both nodes
-MAX_LEAD_NS = 3600 * S            # the default max_target_lead
+MAX_LEAD_NS = 3600 * S            # max_target_lead (kinematics' default; set on controllers)
 MAX_PENDING = 1000                # NODES.md: pending queue bound
 Q_LIMITS = ((-2 * math.pi, 2 * math.pi), (-math.pi, math.pi))  # the default joint limits
 WAIT_S = 10.0
@@ -177,6 +177,11 @@ class ScheduleOracle:
             self.stamped.clear()
         self.immediate = 0
         del self.stamped[:bisect.bisect_right(self.stamped, ns)]
+
+
+def unsigned(commands) -> list[tuple[list[str], list[float]]]:
+    """Commands without the source after '@' in their answer tags (one per controller)."""
+    return [([d.label.partition('@')[0] for d in c.layout.dim], list(c.data)) for c in commands]
 
 
 def names_ok(names: Sequence[str]) -> bool:
@@ -437,7 +442,9 @@ def summary(title: str, tallies: dict[str, Tally], monitor: Monitor) -> str:
 def test_controller_storm_counts_rejections_and_leaves_no_trace(executor, ros_context):
     rng = random.Random(20240611)
     ns_a, ns_b, ns_c = (f'/fuzz_tc_{k}_{next(_namespaces)}' for k in 'abc')
-    sim = [Parameter('use_sim_time', value=True)]
+    # The oracle's lead (the controller's default is 10 s; the stamps here span an hour).
+    sim = [Parameter('use_sim_time', value=True),
+           Parameter('max_target_lead', value=MAX_LEAD_NS / S)]
     a = TorqueControllerNode(context=ros_context, namespace=ns_a, parameter_overrides=sim)
     b = TorqueControllerNode(context=ros_context, namespace=ns_b, parameter_overrides=sim)
     outputs = [(Float64MultiArray, f'{ns}/effort_controller/commands') for ns in (ns_a, ns_b)]
@@ -555,7 +562,9 @@ def test_controller_storm_counts_rejections_and_leaves_no_trace(executor, ros_co
         targets_batch(rng.randint(150, 400) if burst else rng.randint(1, 25))
         states_batch(rng.randint(1, SMALL_BATCH))
         assert monitor.non_finite == [], monitor.non_finite[:5]
-        assert monitor.received[cmd_a] == monitor.received[cmd_b], 'A and B commands differ'
+        # The same commands, answering the same states; each signed by its own controller.
+        assert unsigned(monitor.received[cmd_a]) == unsigned(monitor.received[cmd_b]), \
+            'A and B commands differ'
 
     print(summary('controller storm', tallies, monitor))
     for kind, topic in node_topic.items():
