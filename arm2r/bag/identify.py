@@ -212,10 +212,11 @@ def params_yaml(params: ArmParams, header: str = '') -> str:
     return '\n'.join(lines) + '\n'
 
 
-def report(result: IdentificationResult, truth_free: Validation | None = None,
+def report(result: IdentificationResult, identified: Validation | None = None,
            baseline: Validation | None = None) -> str:
     """The printed summary: base parameters with standard errors, condition number, torque
-    residual per joint, warnings, and the re-simulation errors."""
+    residual per joint, warnings, and the re-simulation errors with the identified model and
+    with the model known before (``baseline``: the defaults of config/arm2r.yaml)."""
     lines = ['base parameters (value +- standard error):']
     for name, value, se in zip(result.names, result.theta, result.standard_errors, strict=True):
         rel = f'{100.0 * se / abs(value):.3g} %' if value != 0.0 else '-'
@@ -226,9 +227,10 @@ def report(result: IdentificationResult, truth_free: Validation | None = None,
     p = result.arm_params
     lines.append('physical parameters: ' + ', '.join(
         f'{n} {float(getattr(p, n)):.6g}' for n in WRITTEN[2:]))
-    for label, v in (('identified', truth_free), ('before (the given model)', baseline)):
+    for label, v in (('the identified model', identified),
+                     ('the default model (config/arm2r.yaml)', baseline)):
         if v is not None:
-            lines.append(f're-simulated with the {label} model ({v.windows} windows of '
+            lines.append(f're-simulated with {label} ({v.windows} windows of '
                          f'{v.window:g} s): |q| max {v.q_max:.3g} rad (RMS {v.q_rms:.3g}), '
                          f'|qd| max {v.qd_max:.3g} rad/s (RMS {v.qd_rms:.3g})')
     lines += [f'warning: {w}' for w in result.warnings]
