@@ -196,7 +196,13 @@ def recent_stamps(config: DynamicsConfig) -> int:
 
 class CommandRefusedError(ValueError):
     """A well-formed command the simulator refuses: another commanding source's, or an answer
-    to a state it did not publish. Its text is the rejection reason."""
+    to a state it did not publish. Its text is the rejection reason; ``alarm``: the first
+    refusal of another source after a :meth:`Simulator.health` period without one (report it
+    at once)."""
+
+    def __init__(self, reason: str, alarm: bool = False) -> None:
+        super().__init__(reason)
+        self.alarm = alarm
 
 
 def _source_name(source: str | None) -> str:
@@ -270,6 +276,10 @@ class Simulator:
         self.internal_errors = 0
         #: the commanding source obeyed ('' untagged), None before the first valid command
         self.commanding_source: str | None = None
+        #: the source of the last command refused as another source's
+        self.refused_source = ''
+        self._refusals_seen = 0  # other_source_commands at the last health()
+        self._refusing = False  # health() saw refusals in its period
         self._source_ns = 0  # sim time of the adopted source's last valid command
         # The stamps published lately: a deque in publication order and a set for O(1) lookup.
         self._recent_order: deque[int] = deque(maxlen=recent_stamps(config))
@@ -353,6 +363,22 @@ class Simulator:
         source = self.commanding_source
         return 'none yet' if source is None else source or 'untagged'
 
+    def health(self) -> tuple[list[str], list[str]]:
+        """``(errors, warnings)`` for diagnostics, once per status period: a non-finite state
+        (since it happened), commands of another source refused in the period since the last
+        call (naming both sources), the watchdog."""
+        errors, warnings = [], []
+        if self.internal_errors:
+            errors.append('the state became non-finite: paused (check dt)')
+        self._refusing = self.other_source_commands > self._refusals_seen
+        self._refusals_seen = self.other_source_commands
+        if self._refusing:
+            errors.append(f'another commanding source: {_source_name(self.refused_source)} '
+                          f'refused, {_source_name(self.commanding_source)} obeyed')
+        if self.watchdog_timed_out:
+            warnings.append('watchdog: no command, applying zero torque')
+        return errors, warnings
+
     def counters(self) -> dict[str, int | str]:
         """The counts since the start (and the watchdog state), by diagnostics key."""
         return {
@@ -424,11 +450,13 @@ class Simulator:
         old = self.commanding_source
         silent = self.t_ns - self._source_ns
         if old is not None and silent < self._timeout_ns:
+            alarm = not self._refusing and self.other_source_commands == self._refusals_seen
             self.other_source_commands += 1
+            self.refused_source = source
             raise CommandRefusedError(
                 f'another commanding source: {_source_name(source)} is not obeyed, '
                 f'{_source_name(old)} is (it commanded {format_seconds(silent)} ago; '
-                f'command_timeout {format_seconds(self._timeout_ns)})')
+                f'command_timeout {format_seconds(self._timeout_ns)})', alarm)
         self.commanding_source = source
         why = 'the first valid command' if old is None else (
             f'{_source_name(old)} silent for {format_seconds(silent)}')

@@ -390,13 +390,17 @@ def test_a_second_controller_is_refused_and_named_in_an_error(executor, ros_cont
                         (50.0, 25.0))
     executor.add_node(intruder)
     assert spin_until(executor, lambda: intruder.pub.get_subscription_count() > 0)
-    assert spin_until(executor, lambda: errors, timeout=1.0), 'no ERROR within 1 s'
     ns = probe.get_namespace()
-    assert errors[0].message == (
-        f'graph: 2 publishers on {ns}/effort_controller/commands, which must have one: '
-        f'{ns}/probe, {ns}/intruder') or errors[0].message == (
-        f'graph: 2 publishers on {ns}/effort_controller/commands, which must have one: '
-        f'{ns}/intruder, {ns}/probe')
+    sources = (f"another commanding source: '/torque_controller#ffff0000' refused, '{live}' "
+               'obeyed')
+    graph = [f'graph: 2 publishers on {ns}/effort_controller/commands, which must have one: '
+             f'{a}, {b}' for a, b in ((f'{ns}/probe', f'{ns}/intruder'),
+                                      (f'{ns}/intruder', f'{ns}/probe'))]
+    # the commands name their sources, the graph the publishing nodes
+    assert spin_until(executor, lambda: any(sources in st.message for st in errors),
+                      timeout=1.0), 'no ERROR naming both sources within 1 s'
+    assert spin_until(executor, lambda: any(g in st.message for st in errors for g in graph),
+                      timeout=1.0), 'no ERROR naming both publishers within 1 s'
     n = 40
     assert spin_until(executor, lambda: probe.states[-1][0] >= t0 + n * 10**7
                       and intruder.sent >= 20)

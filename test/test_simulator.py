@@ -321,6 +321,36 @@ def test_the_first_source_is_obeyed_others_are_refused_and_change_nothing():
     assert sim.command(1.0, 1.0, answers_ns=2 * P, source='/ctl#a') and sim.t_ns == 3 * P
 
 
+def test_refusals_are_an_error_per_status_period_and_alarm_once_per_episode():
+    sim, _ = make(command_timeout=10.0)
+    sim.command(1.0, 0.0, source='a')
+    assert sim.health() == ([], [])
+    alarms = []
+    for _ in range(3):
+        with pytest.raises(CommandRefusedError) as refused:
+            sim.command(2.0, 0.0, source='b')
+        alarms.append(refused.value.alarm)
+    assert alarms == [True, False, False], 'the first refusal of the episode alarms'
+    assert sim.health() == (["another commanding source: 'b' refused, 'a' obeyed"], [])
+    with pytest.raises(CommandRefusedError) as refused:
+        sim.command(2.0, 0.0, source='b')
+    assert not refused.value.alarm, 'the episode goes on: the last period had refusals'
+    assert sim.health()[0] and sim.health() == ([], []), 'a period without refusals: ok'
+    with pytest.raises(CommandRefusedError) as refused:
+        sim.command(2.0, 0.0)
+    assert refused.value.alarm, 'a new episode'
+    assert sim.health() == (["another commanding source: untagged commands refused, 'a' "
+                             'obeyed'], [])
+
+
+def test_health_reports_faults_and_the_watchdog():
+    sim, _ = make(command_timeout=0.01)
+    assert sim.advance() and sim.advance()  # the period starting at 10 ms trips
+    assert sim.health() == ([], ['watchdog: no command, applying zero torque'])
+    sim.internal_errors = 1
+    assert sim.health()[0] == ['the state became non-finite: paused (check dt)']
+
+
 def test_an_untagged_source_excludes_tagged_ones_too():
     sim, _ = make(command_timeout=10.0)
     assert sim.counters()['commanding_source'] == 'none yet'

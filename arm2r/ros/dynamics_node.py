@@ -40,16 +40,8 @@ from arm2r.ros.common import (
     parse_cli,
     run_node,
 )
-from arm2r.simulator import (
-    ALL_PARAMETERS,
-    MAX_TICK_WALL_S,
-    RATE_WARN_FRACTION,
-    CommandRefusedError,
-    DynamicsConfig,
-    Pacer,
-    RateMeter,
-    Simulator,
-)
+from arm2r.simulator import (ALL_PARAMETERS, MAX_TICK_WALL_S, RATE_WARN_FRACTION,
+                             CommandRefusedError, DynamicsConfig, Pacer, RateMeter, Simulator)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
 
 _monotonic = time.monotonic
@@ -219,6 +211,8 @@ class DynamicsNode(Node):
             advanced = self._sim_command(tau1, tau2, answers, source)
         except CommandRefusedError as err:  # another source's, or a foreign answer
             self.diagnostics.reject(COMMAND_TOPIC, str(err))
+            if err.alarm:  # a second commanding source: ERROR now, not at the next status
+                self.diagnostics.publish()
             return
         if advanced:
             self._publish()
@@ -310,17 +304,14 @@ class DynamicsNode(Node):
             'mode': 'lockstep' if self._lockstep else 'free-running', 'paused': sim.paused,
             'integrator': self.config.integrator,
             'rejected_commands': self.diagnostics.rejected_total, **sim.counters()}
-        warnings = ['watchdog: no command, applying zero torque'] if sim.watchdog_timed_out \
-            else []
-        percent = round(RATE_WARN_FRACTION * 100)
+        errors, warnings = sim.health()
         if slow and not sim.paused:
-            warnings.append(f'real-time factor {rtf:.3f} is below {percent} % of '
-                            f'real_time_factor {self._rate.target!r}')
-        if sim.internal_errors:
-            status['__level__'] = (DiagnosticStatus.ERROR,
-                                   'the state became non-finite: paused (check dt)')
-        elif warnings:
-            status['__level__'] = (DiagnosticStatus.WARN, '; '.join(warnings))
+            warnings.append(f'real-time factor {rtf:.3f} is below '
+                            f'{round(RATE_WARN_FRACTION * 100)} % of real_time_factor '
+                            f'{self._rate.target!r}')
+        if errors or warnings:
+            level = DiagnosticStatus.ERROR if errors else DiagnosticStatus.WARN
+            status['__level__'] = (level, '; '.join(errors or warnings))
         elif sim.paused:
             status['__level__'] = (DiagnosticStatus.OK, 'paused')
         return status
