@@ -459,6 +459,34 @@ def test_player_refuses_topics_with_live_publishers_unless_forced(tmp_path, ros_
     assert 'warning' not in quiet.getvalue()
 
 
+def test_player_stops_when_a_live_publisher_appears_while_it_plays(tmp_path, ros_context):
+    """Discovery can be late on a loaded host: a publisher found during the replay stops it."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from arm2r.bag.tool import BagPlayer
+
+    bag = tmp_path / 'late.mcap'
+    _joint_bag(bag, 100, 30_000_000, topic='/bag_test/late_js')  # 3 s of joint states
+    player = BagPlayer(bag, context=ros_context, topics=['/bag_test/late_js'])
+    late = Node('late_sim', context=ros_context, namespace='/bag_test')
+    timer = threading.Timer(0.5, lambda: late.create_publisher(
+        JointState, '/bag_test/late_js', 10))
+    timer.start()
+    try:
+        with pytest.raises(BagError) as stopped:
+            player.play()
+    finally:
+        timer.join()
+        player.destroy_node()
+        late.destroy_node()
+    assert re.fullmatch(
+        r'stopped after \d+ messages: live publishers appeared on /bag_test/late_js '
+        r'\(/bag_test/late_sim\) \(discovered after the start; stop them, --remap the topics, '
+        r'or --force\)', str(stopped.value))
+    assert 0 < int(str(stopped.value).split()[2]) < 100
+
+
 def test_play_process_refuses_a_live_topic_in_one_line_and_plays_with_force(
         tmp_path, ros_context, executor):
     from rclpy.node import Node

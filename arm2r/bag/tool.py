@@ -75,6 +75,10 @@ PLAY_DEPTH = 10
 DISCOVERY_WAIT_S = 1.0
 #: Publishers named per topic in the refusal (the rest are counted).
 _NAMES_SHOWN = 4
+#: While playing, the played topics are checked for other publishers this often (s, wall):
+#: discovery can take a few seconds on a loaded host (a missed announcement is repeated after
+#: Fast DDS's 3 s period), so a live publisher found late still stops the replay.
+GRAPH_CHECK_S = 0.5
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 DEFAULT_POSE_TOPIC = '/kinematics/end_effector_pose'
@@ -542,6 +546,10 @@ class _Stopped(Exception):  # noqa: N818 - control flow, not an error
     pass
 
 
+class _LivePublishers(Exception):  # noqa: N818 - control flow: carries the listing
+    pass
+
+
 def _parse_remaps(remaps: Iterable[str]) -> dict[str, str]:
     mapping = {}
     for rule in remaps:
@@ -577,6 +585,8 @@ class BagPlayer(Node):
     be published (``/clock`` too with ``clock_hz``) is checked for live publishers
     (:meth:`live_publishers`): if one has any, that is a :class:`BagError` naming the topics
     and their publishers, or with ``force`` one warning line and the bag is played anyway.
+    Without ``force`` the check is repeated every ``GRAPH_CHECK_S`` while playing: a publisher
+    discovered late stops :meth:`play` with a :class:`BagError` saying how much was played.
     """
 
     def __init__(self, path: str | os.PathLike, *, context: Context | None = None,
@@ -634,8 +644,9 @@ class BagPlayer(Node):
         self._play_publishers: dict[str, object] = {}
         try:
             targets = [self.remap.get(topic, topic) for topic in classes]
-            live = self.live_publishers(targets + (['/clock'] if clock_hz else []),
-                                        discovery_wait)
+            watched = list(dict.fromkeys(self.resolve_topic_name(t) for t in (
+                targets + (['/clock'] if clock_hz else []))))
+            live = self.live_publishers(watched, discovery_wait)
         except Exception as exc:  # an invalid remapped name, ...
             super().destroy_node()
             raise BagError(f'cannot create publishers: {exc}') from None
@@ -647,6 +658,8 @@ class BagPlayer(Node):
                                'would drive whatever subscribes (stop them, --remap the '
                                'topics, or --force)')
             self._warn(f'--force: playing next to live publishers on {listing}')
+        self._watched = [] if force else watched
+        self._next_graph_check = 0.0
         try:
             for topic, cls in classes.items():
                 self._play_publishers[topic] = self.create_publisher(
@@ -683,19 +696,16 @@ class BagPlayer(Node):
         _warn(self._console, self._logger_name, text)
 
     def live_publishers(self, topics: Iterable[str], wait_s: float) -> dict[str, str]:
-        """The topics of ``topics`` (names as given to ``create_publisher``, resolved with
-        the node's remap rules) that other nodes publish after ``wait_s`` s of discovery, each
-        with its publishers' names (at most 4 named). Call before this node publishes them."""
-        resolved = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        """The topics of ``topics`` (resolved names) that other nodes publish after ``wait_s``
+        s of discovery, each with its publishers' names (at most 4 named)."""
+        topics = list(topics)
         deadline = time.monotonic() + wait_s
         while True:
-            found = {t: [_node_of(info) for info in self.get_publishers_info_by_topic(t)]
-                     for t in resolved}
-            found = {t: names for t, names in found.items() if names}
+            found = self._other_publishers(topics)
             # Early out once every topic has a publisher of known name; else discovery gets
             # its full time.
             named = all(_UNKNOWN_NODE not in names for names in found.values())
-            if (len(found) == len(resolved) and named) or time.monotonic() >= deadline:
+            if (len(found) == len(topics) and named) or time.monotonic() >= deadline:
                 break
             time.sleep(0.05)
         live = {}
@@ -704,6 +714,26 @@ class BagPlayer(Node):
             live[topic] = ', '.join(names[:_NAMES_SHOWN]) + (f' and {more} more' if more > 0
                                                                else '')
         return live
+
+    def _other_publishers(self, topics: list[str]) -> dict[str, list[str]]:
+        """The node names of the publishers on each of ``topics`` that has one, but this."""
+        me = self.get_fully_qualified_name()
+        found = {}
+        for topic in topics:
+            names = [name for name in map(_node_of, self.get_publishers_info_by_topic(topic))
+                     if name != me]
+            if names:
+                found[topic] = names
+        return found
+
+    def _check_still_alone(self, now: float) -> None:
+        """Raise _LivePublishers (with the listing) when a played topic gained a publisher."""
+        if not self._watched or now < self._next_graph_check:
+            return
+        self._next_graph_check = now + GRAPH_CHECK_S
+        if self._other_publishers(self._watched):
+            listing = self.live_publishers(self._watched, 0.0)
+            raise _LivePublishers('; '.join(f'{t} ({nodes})' for t, nodes in listing.items()))
 
     def wait_for_subscribers(self, timeout: float, should_stop: Callable[[], bool]) -> bool:
         """Wait up to ``timeout`` s until every publisher has a matched subscriber."""
@@ -723,6 +753,7 @@ class BagPlayer(Node):
             should_stop = lambda: not context.ok()  # noqa: E731
         result = PlayResult()
         started = time.monotonic()
+        late = None
         try:
             if self.delay > 0:
                 self.wait_for_subscribers(self.delay, should_stop)
@@ -736,14 +767,21 @@ class BagPlayer(Node):
                     break
         except _Stopped:
             result.interrupted = True
+        except _LivePublishers as exc:
+            result.interrupted = True
+            late = str(exc)
         result.wall_time = time.monotonic() - started
-        for publisher in self._play_publishers.values():
+        for publisher in self._play_publishers.values() if late is None else ():
             try:  # let reliable readers get the tail before the publishers go away
                 publisher.wait_for_all_acked(Duration(seconds=1.0))
             except Exception:  # noqa: BLE001 - best effort only, e.g. unsupported by the rmw
                 pass
         if self._progress:
             self._progress.close()
+        if late is not None:
+            raise BagError(f'stopped after {result.published} messages: live publishers '
+                           f'appeared on {late} (discovered after the start; stop them, '
+                           '--remap the topics, or --force)')
         return result
 
     def _play_once(self, should_stop: Callable[[], bool], result: PlayResult) -> None:
@@ -763,6 +801,7 @@ class BagPlayer(Node):
                 if should_stop():
                     raise _Stopped
                 now = time.monotonic()
+                self._check_still_alone(now)
                 if period is not None and now >= next_clock:
                     self._publish_clock(bag_time(now))
                     next_clock = max(next_clock + period, now - period)
