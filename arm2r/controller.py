@@ -23,12 +23,13 @@ Time: *now* is the stamp of the latest joint state (never a clock of its own), s
 loop or a bag replay is deterministic; internally times are seconds since the first joint state
 (float precision with wall-clock stamps). Targets are scheduled by
 :class:`arm2r.schedule.TargetSchedule`: stamp 0 = effective at the next joint state, a future
-stamp waits (bounded queue of :data:`MAX_PENDING`), stale and far-future stamps are rejected
-with the reason. A target's *effective time* is its stamp (the joint state's for stamp 0); a
-joint target's path starts there, so a target that arrives one cycle late gives the commands
-of one on time from the next cycle on. A target that becomes effective with a stamp older than
-the target (or hold) in force arrived out of order: on time it would already have been
-replaced, so it is ignored (``superseded_targets``).
+stamp waits (bounded queue of :data:`MAX_PENDING`; when it is full a nearer target evicts the
+farthest-future one, rejected late through ``reject``), stale and far-future stamps (more than
+``max_target_lead``, 10 s by default) are rejected with the reason. A target's *effective time*
+is its stamp (the joint state's for stamp 0); a joint target's path starts there, so a target
+that arrives one cycle late gives the commands of one on time from the next cycle on. A target
+that becomes effective with a stamp older than the target (or hold) in force arrived out of
+order: on time it would already have been replaced, so it is ignored (``superseded_targets``).
 
 Joint and pose targets are goals (in force until replaced); wrenches are a stream: when the
 wrench in force is older than ``target_timeout`` the controller holds the current pose (logged
@@ -38,8 +39,16 @@ Holding the pose: with no target yet, after a mode switch, after a wrench timeou
 went back, the arm holds the position measured at that joint state, q_hold:
 tau = Kp (q_hold - q) - Kd qd + g(q) (the joint law at rest). On a mode switch the targets of
 the new mode that took effect before it are forgotten; a target for an inactive mode is checked
-and scheduled as usual and discarded when it becomes effective. Time going backwards (a
-restarted simulator) drops the pending targets, restarts the time base and holds.
+and scheduled as usual and discarded when it becomes effective. Time going backwards with one
+joint_states publisher (a restarted simulator) drops the pending targets, restarts the time
+base and holds.
+
+One simulator: while joint_states has more than one publisher (the caller says so with
+``single_source``), a state stamped at or before the last accepted one comes from another source
+(a bag replay, a second simulator) and is rejected without changing anything.
+
+Message checks (:func:`sizes_reason`, :func:`match_joint_names`, :func:`frame_reason`): sizes
+before any per-element work, O(n) passes, inputs quoted short (:func:`quote`).
 
 Example (default arm: l1 = 1, l2 = 0.8 m, uniform rods of 1 and 0.8 kg, gravity -9.81 m/s^2 y):
     >>> c = TorqueController(ControllerConfig.from_values({'mode': 'wrench'}))

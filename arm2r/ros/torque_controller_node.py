@@ -5,9 +5,11 @@ tag of each command in `#lockstep-answer-tag`, stamps in `#time-and-stamps`, rej
 in `#rejections`, /diagnostics keys in `#diagnostics`, parameters in `#parameters`.
 
 The controller itself is :class:`arm2r.controller.TorqueController` (ROS-free). This node
-converts messages into its calls (JointState names matched and reordered, frames and unused
-wrench components checked), owns the parameters, the wall-clock stale-state check and the
-diagnostics, and publishes what the controller returns.
+converts messages into its calls (sizes bounded, JointState names matched and reordered, frames
+and unused wrench components checked; the checks are :mod:`arm2r.controller`'s), tells it
+whether ``joint_states`` has one publisher, watches the graph (:class:`arm2r.ros.graph.
+GraphWatch`), owns the parameters, the wall-clock stale-state check and the diagnostics, and
+publishes what the controller returns, signed with this instance's source name.
 
 Example::
 
@@ -170,7 +172,8 @@ class TorqueControllerNode(Node):
             return
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
-        # The matched publisher count: a message cannot arrive from an unmatched publisher.
+        # The matched publisher count (an rcl call, ~1.2 us), asked per state: a message cannot
+        # arrive from an unmatched publisher, so the first state of a second source is seen.
         tau = self._on_state(now_ns, (q1, q2), (qd1, qd2),
                              self._state_sub.get_publisher_count() <= 1)
         if tau.__class__ is str:  # another source's state: changes nothing, answered by none
