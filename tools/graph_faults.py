@@ -306,12 +306,16 @@ def attack_sigint(executor: str, rounds: int) -> str:
                f'slowest exit {worst:.2f} s after the signal')
 
 
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def _live_states(observer: Observer, since: float) -> list:
     """The joint states of the live simulator received after ``since``: the stamp-increasing
     subsequence (a replay or a second simulator started later has older stamps)."""
     out, last = [], -1
     for t, msg in observer.states:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_ns(msg)
         if stamp > last:
             last = stamp
             if t >= since:
@@ -344,13 +348,16 @@ def attack_sources(executor: str, seconds: float) -> str:
     intruders: list[subprocess.Popen] = []
     figures, held = [], True
     try:
-        observer.spin_for(20.0, lambda: len(observer.states) > 200)
+        # Past the replayed bag's 8 s of stamps first: the observer (like the controller) tells
+        # the live states from the replayed ones by their stamps only.
+        observer.spin_for(60.0, lambda: observer.states and stamp_ns(
+            observer.states[-1][1]) > 12_000_000_000)
         observer.spin_for(1.0)
         rest = _live_states(observer, 0.0)[-1]
         target = forward_kinematics(arm, tuple(rest.position))
         phases = [
             ('replay', [PY, '-m', 'arm2r.bag.tool', 'play', str(REPO / 'bags' / 'free_fall.mcap'),
-                        '--force', '--topics', '/joint_states'],
+                        '--force', '--loop', '--topics', '/joint_states'],
              '/torque_controller', ('publishers on /joint_states',)),
             ('second controller', [PY, '-m', 'arm2r.ros.torque_controller_node', '--ros-args',
                                    '-r', '__node:=torque_controller_2', '-p',
