@@ -71,8 +71,10 @@ EXCLUDED_TOPICS = ('/clock', '/diagnostics', '/rosout', '/parameter_events')
 RECORD_DEPTH = 1000
 PLAY_DEPTH = 10
 #: How long ``bag play`` lets discovery run before it looks for live publishers on its topics
-#: (s, wall): on one host the other participants are known within a few hundred ms.
-DISCOVERY_WAIT_S = 1.0
+#: (s, wall). Measured on 2 cores at load 8: of 15 new participants, 11 knew the live arm's
+#: publishers within 0.5 s of creating their node, 4 took 1.17 to 1.80 s (a lost first answer
+#: waits for the next announcement). The check while playing covers the rest.
+DISCOVERY_WAIT_S = 2.0
 #: Publishers named per topic in the refusal (the rest are counted).
 _NAMES_SHOWN = 4
 #: While playing, the played topics are checked for other publishers this often (s, wall):
