@@ -1,5 +1,6 @@
-"""The ROS-free simulator (arm2r.simulator): sim-time watchdog, lockstep answer rules, reset,
-pause and step, faults, runtime configuration, the free-running pacer and DynamicsConfig.
+"""The ROS-free simulator (arm2r.simulator): sim-time watchdog, lockstep answer rules, foreign
+answers, one commanding source, runtime limits, reset, pause and step, faults, runtime
+configuration, the free-running pacer, the rate meter and DynamicsConfig.
 
 No DDS and no rclpy here (test_dynamics_node.py checks the wiring). Expected stamps, torques
 and counts are hand arithmetic on the defaults (dt 1 ms, publish_rate 100 Hz: a 10 ms period of
