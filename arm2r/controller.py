@@ -45,7 +45,8 @@ base and holds.
 
 One simulator: while joint_states has more than one publisher (the caller says so with
 ``single_source``), a state stamped at or before the last accepted one comes from another source
-(a bag replay, a second simulator) and is rejected without changing anything.
+(a bag replay, a second simulator) and is rejected without changing anything, unless the
+followed source went quiet (stale: then it is a restart).
 
 Message checks (:func:`sizes_reason`, :func:`match_joint_names`, :func:`frame_reason`): sizes
 before any per-element work, O(n) passes, inputs quoted short (:func:`quote`).
@@ -432,11 +433,14 @@ class TorqueController:
         replay or a second simulator next to the live one) the controller follows the states
         whose stamps keep increasing: a state stamped at or before the last accepted one is
         from another source and returns the rejection reason (a str), answered by nothing and
-        changing nothing (counted in ``foreign_states``). With one publisher, time going back
-        is a restarted simulator (the time base restarts, the arm holds).
+        changing nothing (counted in ``foreign_states``). With one publisher, or once the
+        followed source has gone quiet (:attr:`stale`: a killed simulator stays a matched
+        publisher until its DDS lease ends), time going back is a restarted simulator (the time
+        base restarts, the arm holds).
         """
         now_before = self._now_ns
-        if not single_source and now_before is not None and now_ns <= now_before:
+        if not single_source and now_before is not None and now_ns <= now_before \
+                and not self._stale:
             self.foreign_states += 1
             return (f'joint state from another source: stamp {format_seconds(now_ns)} is not '
                     f'after {format_seconds(now_before)}, the last accepted (joint_states has '

@@ -343,18 +343,26 @@ def test_time_going_back_with_one_publisher_is_still_a_restart():
     assert c.time_jumps_back == 1 and c.hold_position == q and c.foreign_states == 0
 
 
-def test_another_sources_state_does_not_end_the_stale_warning():
+def test_once_the_followed_source_is_quiet_time_going_back_is_a_restart():
+    """A killed simulator stays a matched publisher until its DDS lease ends: the restarted
+    one's states, stamped from zero, must be followed once the old one has gone quiet."""
     c = controller()
     c.on_joint_state(5 * S, (0.3, 0.9), REST)
-    assert c.check_stale(1.0)
     assert isinstance(c.on_joint_state(4 * S, (0.3, 0.9), REST, single_source=False), str)
-    assert c.stale
+    assert not c.check_stale(0.4)  # within state_timeout 0.5 s: still followed
+    assert isinstance(c.on_joint_state(4 * S, (0.3, 0.9), REST, single_source=False), str)
+    assert c.check_stale(0.6)
+    q = (-1.0, 0.2)
+    assert_close(c.on_joint_state(10 * MS, q, REST, single_source=False), gravity(q),
+                 atol=1e-12)
+    assert c.time_jumps_back == 1 and c.hold_position == q and not c.stale
+    assert c.foreign_states == 2
 
 
 # --------------------------------------------------------------------------- message checks
 
 def test_a_huge_or_duplicated_name_list_is_refused_in_short():
-    names = [f'j{k}' for k in range(29_999)] + ['j7']
+    names = [f'j{k}' for k in range(29_999)] + ['j29998']
     reason = sizes_reason(names, [0.0] * 30_000, [])
     assert reason == f'30000 names, 30000 positions, 0 velocities: at most {MAX_JOINTS} each'
     assert 'velocities' in sizes_reason(['joint1', 'joint2'], [0.0] * 2, [0.0] * 65)
