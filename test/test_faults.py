@@ -314,6 +314,58 @@ def test_killed_simulator_stops_the_controller_which_says_so_and_recovers(
         assert 'Traceback' not in p.output(), p.output()[-3000:]
 
 
+# --------------------------------------------------------------------------- a replay next to it
+
+REPLAY_QD = (9.0, -9.0)  # marks the replayed states among the ones the observer hears
+
+
+def end_effector(q, l1: float = 1.0, l2: float = 0.8) -> tuple[float, float]:
+    """The default arm's end effector (relative angles): l1 (cos, sin) th1 + l2 (cos, sin) th2."""
+    th1, th2 = q[0], q[0] + q[1]
+    return (l1 * math.cos(th1) + l2 * math.cos(th2), l1 * math.sin(th1) + l2 * math.sin(th2))
+
+
+@pytest.mark.parametrize('kind', ['single', 'events'])
+def test_a_replay_next_to_the_live_nodes_cannot_move_the_arm(executor, ros_context, processes,
+                                                             monkeypatch, kind):
+    """A second joint_states publisher with old stamps (a bag played next to the live nodes),
+    from outside the controller's process: the controller keeps commanding the live arm, which
+    stays within 1 mm of the pose it holds; its /diagnostics is ERROR naming both publishers."""
+    monkeypatch.setenv('ARM2R_EXECUTOR', kind)
+    ns = f'/faults_replay_{os.getpid()}_{next(_namespaces)}'
+    observer = Observer(ros_context, ns)
+    executor.add_node(observer)
+    start_sim(processes, ns)
+    start_controller(processes, ns)
+    wait(executor, lambda: resting(observer.states, 50), STARTUP_S, 'the arm held at rest')
+    held = observer.states[-1][1]
+    replayer = Node(f'replayer_{next(_namespaces)}', namespace=ns, context=ros_context)
+    executor.add_node(replayer)
+    replay = replayer.create_publisher(JointState, f'{ns}/joint_states', RELIABLE)
+    mark = len(observer.states)
+    for k in range(1, 201):  # 2 s of a recorded fall at 100 Hz, stamped from 10 ms on
+        msg = JointState(name=['joint1', 'joint2'], position=[-1.0 - 0.005 * k, 0.2],
+                         velocity=list(REPLAY_QD))
+        msg.header.stamp.nanosec = k * 10_000_000 % S
+        msg.header.stamp.sec = k * 10_000_000 // S
+        replay.publish(msg)
+        spin_until(executor, lambda: False, 0.01)
+
+    def error_names_both() -> bool:
+        d = observer.last_diagnostic('torque_controller')
+        return d is not None and d['__level__'] == level(DiagnosticStatus.ERROR) \
+            and f'2 publishers on {ns}/joint_states' in d.get('graph', '') \
+            and f'{ns}/dynamics' in d['graph'] and replayer.get_name() in d['graph']
+
+    wait(executor, error_names_both, 5.0, 'the controller ERROR naming both publishers')
+    d = observer.last_diagnostic('torque_controller')
+    assert int(d['foreign_joint_states']) > 0 and int(d['time_jumps_back']) == 0
+    live = [s[1] for s in observer.states[mark:] if s[2] != REPLAY_QD]
+    assert len(live) > 100
+    far = max(math.dist(end_effector(q), end_effector(held)) for q in live)
+    assert far < 1e-3, f'the live arm moved {far:.4f} m'
+
+
 # --------------------------------------------------------------------------- pause / resume
 
 def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context, processes):
