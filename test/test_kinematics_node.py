@@ -481,22 +481,39 @@ def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, 
     assert f'other publisher(s) on {ns}/kinematics/ik_solution' in graph
     # while two publish joint_states, an old stamp is another source's, not a clock reset:
     # rejected, the pending request stays pending and the FK pose is not published from it
-    poses = len(probe.poses)
     msg = JointState(name=['joint1', 'joint2'], position=[0.0, 0.0])
     msg.header.stamp = ns_to_stamp(NS)
-    # published until it arrives (one sent before the node matched the replay is just lost)
-    _spin_for(executor, lambda: replay_pub.publish(msg) or node.diagnostics.rejected_total)
-    assert 'joint state from another source: stamp 1.000000 s is not after 10.000000 s' in \
+    live_ns = [10 * NS]
+
+    def live_then_replay():  # the live simulator goes on; the replay is sent until it arrives
+        live_ns[0] += NS // 100
+        probe.state((0.3, 0.9), stamp_ns=live_ns[0])
+        replay_pub.publish(msg)
+        return node.diagnostics.rejected_total
+
+    _spin_for(executor, live_then_replay)
+    assert 'joint state from another source: stamp 1.000000 s is not after 10.' in \
         ' '.join(node.diagnostics.last_reason.values())
-    assert len(probe.poses) == poses and probe.answers == [] and node.pending_requests == 1
+    assert all(stamp_to_ns(pose.header.stamp) > 10 * NS for pose in probe.poses[1:])
+    assert probe.answers == [] and node.pending_requests == 1
     assert node.ik_unsolved.get('clock_jumped_back', 0) == 0
+    # after half a second without joint states an old stamp is a restarted simulator (a killed
+    # one stays matched until its lease ends), even with two publishers
+    spin_until(executor, lambda: False, 0.6)
+    rejected = node.diagnostics.rejected_total
+    msg.header.stamp = ns_to_stamp(2 * NS)
+    replay_pub.publish(msg)
+    _spin_for(executor, lambda: probe.answers)
+    assert node.ik_unsolved['clock_jumped_back'] == 1
+    assert node.diagnostics.rejected_total == rejected
     # the replay gone, the graph is clean again and a stamp going back is a clock reset
     replay.destroy_publisher(replay_pub)
     replay.destroy_publisher(stray)
     _spin_for(executor, lambda: not node.diagnostics.graph.problems, timeout=10.0)
-    probe.state((0.0, 0.0), stamp_ns=2 * NS)
-    _spin_for(executor, lambda: probe.answers)
-    assert node.ik_unsolved['clock_jumped_back'] == 1
+    send_request(executor, node, probe, *TARGET, stamp_ns=20 * NS)
+    probe.state((0.0, 0.0), stamp_ns=NS)
+    _spin_for(executor, lambda: len(probe.answers) == 2)
+    assert node.ik_unsolved['clock_jumped_back'] == 2
 
 
 # ----------------------------------------------------------------------------- parameters

@@ -46,6 +46,9 @@ from arm2r.ik import (
 from arm2r.ros.common import NodeDiagnostics, ParameterBinding, parse_cli, run_node, stamp_to_ns
 from arm2r.stamps import NS_PER_S, seconds_to_ns
 
+#: Wall seconds without a joint state after which a stamp going back is a restarted simulator
+#: even while two publishers are matched (a killed one stays matched until its DDS lease ends).
+RESTART_QUIET_S = 0.5
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
 
@@ -63,6 +66,7 @@ class KinematicsNode(Node):
                                          self._on_config)
         self._requests: IKRequests[PoseStamped] = IKRequests(self._binding.config)
         self._now_ns: int | None = None
+        self._last_state_wall = 0.0
         self._joint_states_processed = 0
         self._internal_errors = 0
         self._internal_errors_reported = 0
@@ -146,7 +150,8 @@ class KinematicsNode(Node):
             # One simulator's stamps only increase: with more than one publisher an old stamp
             # is another source's (a replay), not a clock reset that would drop every request.
             publishers = self._states_sub.get_publisher_count()
-            if publishers > 1:
+            quiet = time.monotonic() - self._last_state_wall
+            if publishers > 1 and quiet < RESTART_QUIET_S:
                 self.diagnostics.reject('joint_states', (
                     f'joint state from another source: stamp {stamp_ns / NS_PER_S:.6f} s is '
                     f'not after {self._now_ns / NS_PER_S:.6f} s ({publishers} publishers)'))
@@ -154,6 +159,7 @@ class KinematicsNode(Node):
             if stamp_ns < self._now_ns:
                 self._clock_jumped_back(stamp_ns)
         self._now_ns = stamp_ns
+        self._last_state_wall = time.monotonic()
         self._joint_states_processed += 1
         self._publish_forward_kinematics(msg.header, sample)
         self._serve_due_requests(sample)
