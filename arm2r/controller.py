@@ -80,14 +80,16 @@ from arm2r.control import (
     pd_gravity_torque_floats,
     wrench_torque,
 )
+from arm2r.dynamics import inverse_dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.schedule import TargetSchedule
 from arm2r.stamps import format_seconds, seconds_to_ns
+from arm2r.trajectory import MAX_POINTS, Tolerances, Trajectory, TrajectoryPoint
 
 __all__ = ['ALL_PARAMETERS', 'MAX_FRAME_CHARS', 'MAX_JOINTS', 'MAX_NAME_CHARS', 'MAX_PENDING',
            'MODES', 'PARAMETERS', 'ControllerConfig', 'Log', 'RecordingLog', 'TorqueController',
-           'frame_reason', 'match_joint_names', 'quote', 'sizes_reason']
+           'frame_reason', 'match_joint_names', 'quote', 'sizes_reason', 'trajectory_sizes_reason']
 
 MODES = ('wrench', 'joint', 'cartesian')
 #: Bound of each mode's pending target queue (docs/NODES.md#time-and-stamps).
@@ -160,6 +162,20 @@ def match_joint_names(names: Sequence[str], expected: Sequence[str]) -> tuple[in
     return names.index(expected[0]), names.index(expected[1])
 
 
+def trajectory_sizes_reason(joint_names: Sequence[str], points: Sequence[object]) -> str | None:
+    """Why a JointTrajectory is too big to look at (None if not): more than MAX_JOINTS joint
+    names, more than MAX_POINTS points, or a name longer than MAX_NAME_CHARS; only lengths are
+    read before the names are known to be few.
+
+    Example:
+        >>> trajectory_sizes_reason(['joint1', 'joint2'], [()] * 20_000)
+        '20000 points: at most 10000'
+    """
+    if len(points) > MAX_POINTS:
+        return f'{len(points)} points: at most {MAX_POINTS}'
+    return sizes_reason(joint_names, (), ())
+
+
 def frame_reason(frame_id: str) -> str | None:
     """Why a target's ``frame_id`` is refused (None: '' or 'base_link'); the length is checked
     before any comparison.
@@ -201,6 +217,24 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               's', 0.01, 3600.0),
     ParamSpec('joint_names', ['joint1', 'joint2'], 'names of the joints in joint_states',
               length=2, read_only=True),
+    ParamSpec('trajectory_kp', [400.0, 400.0],
+              'computed-torque stiffness per joint of ~/joint_trajectory tracking (wn^2)',
+              '1/s^2', 0.0, 1e6, length=2),
+    ParamSpec('trajectory_kd', [40.0, 40.0],
+              'computed-torque damping per joint of ~/joint_trajectory tracking (2 wn)',
+              '1/s', 0.0, 1e4, length=2),
+    ParamSpec('path_tolerance', [0.1, 0.1],
+              'largest |q_ref - q| per joint while a trajectory runs (0 = unchecked)', 'rad',
+              0.0, 100.0, length=2),
+    ParamSpec('goal_tolerance', [0.01, 0.01],
+              'largest |q_goal - q| per joint at the end of a trajectory (0 = unchecked)', 'rad',
+              0.0, 100.0, length=2),
+    ParamSpec('goal_time', 1.0,
+              'time after the end of a trajectory to be within goal_tolerance (0 = no limit)', 's',
+              0.0, 3600.0),
+    ParamSpec('stopped_velocity_tolerance', 0.01,
+              'largest |qd| per joint at the goal of a trajectory (0 = unchecked)', 'rad/s',
+              0.0, 100.0),
 )
 
 #: The arm model's parameters and the controller's: everything the node declares.
@@ -236,6 +270,12 @@ arm's effort limit tau1_max = 50.0 N m
     max_target_lead: float
     state_timeout: float
     joint_names: tuple[str, str]
+    trajectory_kp: tuple[float, float] = (400.0, 400.0)
+    trajectory_kd: tuple[float, float] = (40.0, 40.0)
+    path_tolerance: tuple[float, float] = (0.1, 0.1)
+    goal_tolerance: tuple[float, float] = (0.01, 0.01)
+    goal_time: float = 1.0
+    stopped_velocity_tolerance: float = 0.01
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> ControllerConfig:
@@ -257,7 +297,11 @@ arm's effort limit tau1_max = 50.0 N m
             cartesian_stiffness=tuple(v['cartesian_stiffness']),
             cartesian_damping=tuple(v['cartesian_damping']), max_effort=max_effort,
             target_timeout=v['target_timeout'], max_target_lead=v['max_target_lead'],
-            state_timeout=v['state_timeout'], joint_names=tuple(v['joint_names']))
+            state_timeout=v['state_timeout'], joint_names=tuple(v['joint_names']),
+            trajectory_kp=tuple(v['trajectory_kp']), trajectory_kd=tuple(v['trajectory_kd']),
+            path_tolerance=tuple(v['path_tolerance']),
+            goal_tolerance=tuple(v['goal_tolerance']), goal_time=v['goal_time'],
+            stopped_velocity_tolerance=v['stopped_velocity_tolerance'])
 
 
 class Log(Protocol):
@@ -326,6 +370,12 @@ class TorqueController:
         self._wrench_ns = 0                   # effective time of the wrench in force
         self._in_force_ns = 0                 # effective time of the target (or hold) in force
         self._pose: tuple[float, float] | None = None
+        # The joint-mode trajectory (~/joint_trajectory): in force from its t0_ns on, the
+        # minimum-jerk path before; None when a joint target or the hold is in force.
+        self._traj: Trajectory | None = None
+        self._traj_checked = False            # tolerances checked (until reached or aborted)
+        self._traj_state = ''
+        self.trajectory_aborts = 0
         self._active = 'hold'
         self._stale = False
         self.states_processed = 0
@@ -353,6 +403,12 @@ class TorqueController:
         self._gravity_compensation = cfg.gravity_compensation
         self._target_timeout_ns = seconds_to_ns(cfg.target_timeout)
         self._q_limits = ((cfg.arm.q1_min, cfg.arm.q1_max), (cfg.arm.q2_min, cfg.arm.q2_max))
+        self._traj_kp = (float(cfg.trajectory_kp[0]), float(cfg.trajectory_kp[1]))
+        self._traj_kd = (float(cfg.trajectory_kd[0]), float(cfg.trajectory_kd[1]))
+        self._tolerances = Tolerances(
+            path=cfg.path_tolerance, goal=cfg.goal_tolerance,
+            goal_time_ns=seconds_to_ns(cfg.goal_time),
+            stopped_velocity=cfg.stopped_velocity_tolerance, joint_names=cfg.joint_names)
         for schedule in self._schedules.values():
             schedule.target_timeout_ns = self._target_timeout_ns
             schedule.max_lead_ns = seconds_to_ns(cfg.max_target_lead)
@@ -415,6 +471,69 @@ class TorqueController:
         if not (math.isfinite(fx) and math.isfinite(fy)):
             return f'non-finite force ({fx!r}, {fy!r})'
         return self._offer('wrench', stamp_ns, (fx, fy))
+
+    def offer_trajectory(self, start_ns: int, joint_names: Sequence[str],
+                         points: Sequence[tuple[int, Sequence[float], Sequence[float],
+                                                Sequence[float]]]) -> str | None:
+        """A joint trajectory (JointTrajectoryController semantics, :mod:`arm2r.trajectory`),
+        followed in joint mode by computed torque from ``max(start_ns, now)`` on.
+
+        ``start_ns``: the header stamp (ns, 0 = now, the latest joint state's stamp);
+        ``joint_names`` in any order (each of ``joint_names`` once, nothing else); ``points``:
+        ``(time_from_start_ns, positions, velocities, accelerations)`` in the order of
+        ``joint_names`` (rad, rad/s, rad/s^2; empty velocities / accelerations = not given).
+        Sizes are checked first (:func:`trajectory_sizes_reason`), then the names, then each
+        point (:func:`arm2r.trajectory.validate_points`: increasing times, lengths, finite,
+        inside the joint limits, at rest at the end, not ending in the past).
+
+        A trajectory in force is replaced from the new one's start time (it is sampled until
+        then); otherwise the new one starts from the joint-mode reference state at its start.
+        The reason if refused (nothing changes): also outside joint mode and before the first
+        joint state (the start state is unknown).
+        """
+        reason = trajectory_sizes_reason(joint_names, points)
+        if reason is not None:
+            return reason
+        order = match_joint_names(joint_names, self._config.joint_names)
+        if isinstance(order, str):
+            return order
+        if self._mode != 'joint':
+            return f'a trajectory is followed in joint mode only (mode is {self._mode})'
+        now_ns = self._now_ns
+        if now_ns is None or self._switch_pending:
+            return 'no joint state since the start (or a restart) yet: the start state is unknown'
+        i, j = order
+
+        def arm_order(values: Sequence[float]) -> Sequence[float] | None:
+            if len(values) == 0:
+                return None
+            return (values[i], values[j]) if len(values) == 2 else values
+
+        rows = [TrajectoryPoint(t, arm_order(pos) or (), arm_order(vel), arm_order(acc))
+                for t, pos, vel, acc in points]
+        names = self._config.joint_names
+        old = self._traj
+        try:
+            if old is not None and old.t0_ns <= now_ns:
+                new = old.replace_from(rows, start_ns, now_ns, limits=self._q_limits,
+                                       joint_names=names)
+            else:
+                junction = max(start_ns, now_ns)
+                path = self._path
+                assert path is not None  # set by the hold at the first joint state
+                q0, v0, a0 = path.sample_floats((junction - self._epoch_ns) * 1e-9)
+                new = Trajectory(junction, q0, v0, a0, rows, start_ns or now_ns,
+                                 limits=self._q_limits, joint_names=names)
+        except ValueError as err:
+            return str(err)
+        junction = max(start_ns, now_ns)
+        self._in_force_ns = max(self._in_force_ns, junction)
+        self._traj = new
+        self._traj_checked = True
+        self._traj_state = 'running'
+        self._active = (f'trajectory of {len(rows)} points (spline order {new.order}) from '
+                        f'{format_seconds(junction)} to {format_seconds(new.end_ns)}')
+        return None
 
     def _offer(self, mode: str, stamp_ns: int, values: tuple[float, float]) -> str | None:
         return self._schedules[mode].offer(stamp_ns, (stamp_ns, values), self._now_ns)
@@ -514,6 +633,7 @@ class TorqueController:
         self._path = MinimumJerkPath.hold(q, t0=t)
         self._wrench = None
         self._pose = None
+        self._traj = None
         self._active = 'hold'
 
     def _take_due_targets(self, now_ns: int) -> None:
@@ -569,6 +689,13 @@ class TorqueController:
         assert path is not None  # set by _start_hold at the first joint state
         t0 = max(t_effective, path.t0)
         q0, v0, a0 = path.sample(t0)
+        traj = self._traj
+        if traj is not None:  # a joint target replaces the trajectory from its reference
+            t0 = t_effective
+            q0, v0, a0 = traj.sample(self._epoch_ns + seconds_to_ns(t0))
+            self._traj = None
+            if self._traj_state == 'running':
+                self._traj_state = 'replaced by a joint target'
         cfg = self._config
         try:
             self._path = MinimumJerkPath(q0, q_target, cfg.max_joint_velocity,
@@ -587,6 +714,9 @@ class TorqueController:
         mode = self._mode
         kp1, kp2 = self._kp
         kd1, kd2 = self._kd
+        traj = self._traj
+        if mode == 'joint' and traj is not None and now_ns >= traj.t0_ns:
+            return self._track(traj, q, qd, now_ns)
         if mode == 'joint':
             path = self._path
             assert path is not None
@@ -610,6 +740,42 @@ class TorqueController:
         h1, h2 = self._hold_q
         return pd_gravity_torque_floats(p, q[0], q[1], qd[0], qd[1], h1, h2, 0.0, 0.0, kp1, kp2,
                                         kd1, kd2, None)
+
+    def _track(self, traj: Trajectory, q: tuple[float, float], qd: tuple[float, float],
+               now_ns: int) -> tuple[float, float]:
+        """Computed torque on the trajectory, after its tolerance checks at ``now_ns``:
+
+        tau = M(q) (qdd_ref + Kp (q_ref - q) + Kd (qd_ref - qd)) + C(q, qd) qd + g(q) + f(qd)
+        (:func:`arm2r.dynamics.inverse_dynamics` of the commanded acceleration; Kp in 1/s^2,
+        Kd in 1/s per joint: with the model exact the error obeys e'' + Kd e' + Kp e = 0).
+        A path tolerance exceeded, or the goal not reached within goal_time, aborts the
+        trajectory: the arm holds the position measured now (``Trajectory.hold``).
+        """
+        q_ref, qd_ref, qdd_ref = traj.sample(now_ns)
+        if self._traj_checked:
+            tol = self._tolerances
+            if now_ns < traj.end_ns:
+                verdict = tol.check_path(q, q_ref)
+            else:
+                verdict = tol.check_goal(now_ns, q, qd, traj)
+            if verdict == 'reached':
+                self._traj_checked = False
+                self._traj_state = 'reached'
+                self.log.info(f'trajectory goal reached at {format_seconds(now_ns)}')
+            elif verdict is not None:
+                self._traj_checked = False
+                self._traj_state = f'aborted at {format_seconds(now_ns)}: {verdict}'
+                self.trajectory_aborts += 1
+                self.log.warning(f'trajectory {self._traj_state}; holding the current position')
+                traj = self._traj = Trajectory.hold(now_ns, q)
+                self._active = f'hold {list(q)!r} rad (trajectory aborted)'
+                q_ref, qd_ref, qdd_ref = traj.sample(now_ns)
+        kp1, kp2 = self._traj_kp
+        kd1, kd2 = self._traj_kd
+        u1 = qdd_ref[0] + kp1 * (q_ref[0] - q[0]) + kd1 * (qd_ref[0] - qd[0])
+        u2 = qdd_ref[1] + kp2 * (q_ref[1] - q[1]) + kd2 * (qd_ref[1] - qd[1])
+        tau1, tau2 = inverse_dynamics(self._arm, q, qd, (u1, u2)).tolist()
+        return tau1, tau2
 
     # ----------------------------------------------------------------- inspection
 
@@ -642,6 +808,17 @@ class TorqueController:
     def hold_position(self) -> tuple[float, float]:
         """The position (rad) the arm holds when no target of the mode is in force."""
         return self._hold_q
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The joint-mode trajectory (or its abort hold) in force or waiting for its start."""
+        return self._traj
+
+    @property
+    def trajectory_state(self) -> str:
+        """The latest trajectory's outcome: '' (none yet), ``running``, ``reached``,
+        ``aborted at <t>: <reason>`` or ``replaced by a joint target``."""
+        return self._traj_state
 
     @property
     def evicted_targets(self) -> int:

@@ -23,6 +23,7 @@ from arm2r.controller import (
     frame_reason,
     match_joint_names,
     sizes_reason,
+    trajectory_sizes_reason,
 )
 from arm2r.model import ArmParams
 
@@ -496,6 +497,188 @@ def test_config_rejects_bad_combinations_by_name():
     with pytest.raises(ValueError, match='not one of'):
         ControllerConfig.from_values({'mode': 'position'})
     assert ControllerConfig.from_values({'mode': 'cartesian'}).mode == 'cartesian'
+
+
+# --------------------------------------------------------------------------- trajectories
+
+#: A 5-point trajectory over 4 s from (0.3, 0.9) rad with velocities (cubic): time_from_start
+#: (ns), positions, velocities (rad/s), accelerations (none), in the arm's joint order.
+TRAJ_POINTS = [(800 * MS * (k + 1), (0.3 + 0.25 * math.sin(k + 1), 0.9 - 0.2 * (k + 1)),
+                (0.0, 0.0) if k == 4 else (0.06 * math.cos(k + 1), -0.2), ())
+               for k in range(5)]
+NAMES = ['joint1', 'joint2']
+
+
+def swapped(points):
+    """The same points with the joints listed as joint2, joint1."""
+    return [(t, p[::-1], v[::-1], a[::-1]) for t, p, v, a in points]
+
+
+def fly(c: TorqueController, q, until_ns: int, t_ns: int = 0, qd=REST, physics_ms: int = 1):
+    """Close the loop with the RK4 plant (arm2r.dynamics.step_scalar), 10 ms per joint state;
+    yields (t_ns, q) of each state before it is answered."""
+    from arm2r.dynamics import step_scalar
+
+    tau = c.on_joint_state(t_ns, q, qd)
+    while t_ns < until_ns:
+        for _ in range(10 // physics_ms):
+            q1, q2, v1, v2 = step_scalar(c.config.arm, q[0], q[1], qd[0], qd[1], tau[0],
+                                         tau[1], physics_ms * 1e-3)
+            q, qd = (q1, q2), (v1, v2)
+        t_ns += 10 * MS
+        yield t_ns, q, qd
+        tau = c.on_joint_state(t_ns, q, qd)
+
+
+def test_trajectory_is_tracked_through_its_points_and_ends_on_the_last():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, ['joint2', 'joint1'], swapped(TRAJ_POINTS)) is None
+    assert c.trajectory_state == 'running'
+    states = {t: (q, qd) for t, q, qd in fly(c, (0.3, 0.9), 6 * S)}
+    for t, pos, _, _ in TRAJ_POINTS:  # at each due time the arm is at the point (2 mrad)
+        assert_close(states[t][0], pos, atol=2e-3)
+    assert_close(states[4 * S][0], TRAJ_POINTS[-1][1], atol=1e-4)
+    assert_close(states[6 * S][0], TRAJ_POINTS[-1][1], atol=1e-6)
+    assert c.trajectory_state == 'reached'
+    assert c.trajectory_aborts == 0
+
+
+def test_computed_torque_law_by_hand():
+    # No gravity, no friction, q2 = pi/2, at rest: tau = M(q) u, u = Kp e + Kd edot + qdd_ref.
+    c = controller(gravity=[0.0, 0.0], trajectory_kp=[400.0, 100.0], trajectory_kd=[40.0, 10.0])
+    q = (0.0, math.pi / 2)
+    c.on_joint_state(0, q, REST)
+    # Linear from the start state to (0.1, pi/2) at 1 s: at 0.5 s q_ref = (0.05, pi/2),
+    # qd_ref = (0.1, 0), qdd_ref = 0: u = (400 * 0.05 + 40 * 0.1, 0) = (24, 0).
+    assert c.offer_trajectory(0, NAMES, [(S, (0.1, math.pi / 2), (), ())]) is None
+    tau = c.on_joint_state(500 * MS, q, REST)
+    # M11 = I1 + I2 + m1 r1^2 + m2 (l1^2 + r2^2) = 1/12 + 0.64 * 0.8 / 12 + 0.25 + 0.928,
+    # M21 = I2 + m2 r2^2 = 0.0426667 + 0.128 (uniform rods, c2 = 0).
+    m11 = 1.0 / 12 + 0.8 * 0.64 / 12 + 0.25 + 0.8 * 1.16
+    m21 = 0.8 * 0.64 / 12 + 0.8 * 0.16
+    assert_close(tau, (m11 * 24.0, m21 * 24.0), atol=1e-9)
+
+
+def test_trajectory_names_in_any_order_give_the_same_commands():
+    a, b = controller(), controller()
+    for c, names, points in ((a, NAMES, TRAJ_POINTS), (b, NAMES[::-1], swapped(TRAJ_POINTS))):
+        c.on_joint_state(0, (0.3, 0.9), REST)
+        assert c.offer_trajectory(0, names, points) is None
+    for t in (300 * MS, 1700 * MS, 3900 * MS):
+        assert a.on_joint_state(t, (0.5, 0.4), (0.1, -0.2)) == \
+            b.on_joint_state(t, (0.5, 0.4), (0.1, -0.2))
+
+
+@pytest.mark.parametrize(('names', 'points', 'expected'), [
+    (['joint1', 'elbow'], TRAJ_POINTS, "do not match joint_names ['joint1', 'joint2']"),
+    (['joint1'], TRAJ_POINTS, 'do not match joint_names'),
+    (['joint1', 'joint1'], TRAJ_POINTS, "duplicate joint name 'joint1'"),
+    (NAMES, [(S, (0.1, 0.2), (), ()), (S, (0.2, 0.2), (), ())],
+     'time_from_start does not increase at point 1'),
+    (NAMES, [(S, (math.nan, 0.2), (), ())], 'nan'),
+    (NAMES, [(S, (0.1, 0.2, 0.3), (), ())], 'point 0 has 3 positions for 2 joints'),
+    (NAMES, [(S, (0.1, 0.2), (1.0,), ())], 'point 0 has 1 velocities for 2 joints'),
+    (NAMES, [(S, (0.1, 9.0), (), ())], 'limit'),
+    (NAMES, [], 'point'),
+], ids=['unknown', 'missing', 'duplicate', 'not-increasing', 'nan', 'positions', 'velocities',
+        'limits', 'empty'])
+def test_bad_trajectories_are_rejected_with_the_reason(names, points, expected):
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    reason = c.offer_trajectory(0, names, points)
+    assert reason is not None and expected.lower() in reason.lower(), reason
+    assert c.trajectory is None and c.trajectory_state == ''
+    assert c.on_joint_state(10 * MS, (0.3, 0.9), REST) == pytest.approx(tuple(gravity((0.3, 0.9))))
+
+
+def test_huge_trajectory_is_refused_before_any_per_point_work():
+    class Untouchable:
+        def __getitem__(self, _):
+            raise AssertionError('a point was read')
+
+        def __iter__(self):
+            raise AssertionError('the points were iterated')
+
+        def __len__(self):
+            return 10_001
+
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, Untouchable()) == '10001 points: at most 10000'
+    assert trajectory_sizes_reason(['j'] * 100_000, []) == \
+        f'100000 names, 0 positions, 0 velocities: at most {MAX_JOINTS} each'
+
+
+def test_trajectory_outside_joint_mode_or_before_a_state_is_refused():
+    c = controller()
+    assert 'start state is unknown' in c.offer_trajectory(0, NAMES, TRAJ_POINTS)
+    c.set_mode('wrench')
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) == \
+        'a trajectory is followed in joint mode only (mode is wrench)'
+
+
+def test_a_path_tolerance_violation_holds_the_measured_position():
+    c = controller(path_tolerance=[0.01, 0.0])
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    stuck = (0.25, 0.9)  # the arm did not follow: joint1 0.05 rad from the reference
+    c.on_joint_state(10 * MS, stuck, REST)
+    assert c.trajectory_state.startswith('aborted at 0.01 s: path tolerance exceeded: joint1')
+    assert c.trajectory_aborts == 1
+    assert any('holding the current position' in w for w in levels(c, 'warning'))
+    # The hold: at the held position and at rest the command is g(q) (no error, no motion).
+    for t in (20 * MS, 3 * S, 10 * S):
+        assert c.on_joint_state(t, stuck, REST) == pytest.approx(tuple(gravity(stuck)), abs=1e-9)
+    assert c.trajectory_aborts == 1
+
+
+def test_goal_not_reached_within_goal_time_aborts():
+    c = controller(goal_time=0.5, path_tolerance=[0.0, 0.0])
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, [(S, (0.4, 0.9), (), ())]) is None
+    c.on_joint_state(S, (0.3, 0.9), REST)  # the end, 0.1 rad short: waits for goal_time
+    assert c.trajectory_state == 'running'
+    c.on_joint_state(1500 * MS, (0.3, 0.9), REST)
+    assert c.trajectory_state == 'running'
+    c.on_joint_state(1510 * MS, (0.3, 0.9), REST)
+    assert c.trajectory_state.startswith('aborted at 1.51 s: goal not reached')
+    assert 'joint1 error 0.1 rad > 0.01 rad' in c.trajectory_state
+
+
+def test_a_new_trajectory_replaces_the_old_one_from_its_start_time():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, [(2 * S, (0.5, 0.9), (), ())]) is None
+    c.on_joint_state(500 * MS, (0.35, 0.9), REST)
+    # Starts at 1 s: until then the old one (linear 0.3 -> 0.5 over 2 s), then the new one.
+    assert c.offer_trajectory(S, NAMES, [(S, (0.0, 0.9), (), ())]) is None
+    traj = c.trajectory
+    assert traj.sample(750 * MS)[0] == pytest.approx((0.375, 0.9))
+    assert traj.sample(S)[0] == pytest.approx((0.4, 0.9))
+    assert traj.sample(1500 * MS)[0] == pytest.approx((0.2, 0.9))  # 0.4 -> 0.0 over 1 s
+    assert traj.final_positions == (0.0, 0.9)
+
+
+def test_a_joint_target_replaces_the_trajectory_and_a_mode_switch_drops_it():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    assert c.offer_joint_target(S, (0.0, 0.0)) is None
+    reference = c.trajectory.sample(S)
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    assert c.trajectory is None and c.trajectory_state == 'replaced by a joint target'
+    assert c.active.startswith('joint target [0.0, 0.0] rad')
+    # The move starts from the trajectory's reference at 1 s (continuous), not from the hold.
+    q0, v0, _ = c.reference_path.sample(1.0)
+    assert_close(q0, reference[0], atol=1e-12)
+    assert_close(v0, reference[1], atol=1e-12)
+    assert abs(v0[1]) > 0.1  # mid-motion: a restart from rest would differ
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    c.set_mode('wrench')
+    c.on_joint_state(2 * S, (0.3, 0.9), REST)
+    assert c.trajectory is None
 
 
 def test_doctests():
