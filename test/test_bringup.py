@@ -308,9 +308,14 @@ def _call(executor, client, request, timeout: float = 10.0):
 
 
 def test_bringup_process_driven_from_another_process(executor, ros_context):
-    """The executable runs in its own process; this one requests, watches, resets, configures."""
+    """The executable runs in its own process; this one requests, watches, resets, configures.
+
+    In lockstep: the closed loop inside the bringup process then runs on sim time whatever the
+    machine's load (free-running at 4x real time, a starved process applies each command
+    several periods late and the arm swung at saturated torque in CI-like runs at load 7-8);
+    the user's -p still has to reach the node."""
     process = subprocess.Popen(
-        _bringup_cmd('--ros-args', '-p', 'dynamics:real_time_factor:=4.0'),
+        _bringup_cmd('--lockstep', '--ros-args', '-p', 'dynamics:real_time_factor:=4.0'),
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         operator = Operator(ros_context)
