@@ -376,6 +376,8 @@ class TorqueController:
         self._traj_checked = False            # tolerances checked (until reached or aborted)
         self._traj_state = ''
         self.trajectory_aborts = 0
+        self._aborts_told = 0
+        self._abort_reason = ''
         self._active = 'hold'
         self._stale = False
         self.states_processed = 0
@@ -473,18 +475,20 @@ class TorqueController:
         return self._offer('wrench', stamp_ns, (fx, fy))
 
     def offer_trajectory(self, start_ns: int, joint_names: Sequence[str],
-                         points: Sequence[tuple[int, Sequence[float], Sequence[float],
-                                                Sequence[float]]]) -> str | None:
+                         points: Sequence[Any],
+                         fields: Callable[[Any], tuple] | None = None) -> str | None:
         """A joint trajectory (JointTrajectoryController semantics, :mod:`arm2r.trajectory`),
         followed in joint mode by computed torque from ``max(start_ns, now)`` on.
 
         ``start_ns``: the header stamp (ns, 0 = now, the latest joint state's stamp);
         ``joint_names`` in any order (each of ``joint_names`` once, nothing else); ``points``:
-        ``(time_from_start_ns, positions, velocities, accelerations)`` in the order of
-        ``joint_names`` (rad, rad/s, rad/s^2; empty velocities / accelerations = not given).
-        Sizes are checked first (:func:`trajectory_sizes_reason`), then the names, then each
-        point (:func:`arm2r.trajectory.validate_points`: increasing times, lengths, finite,
-        inside the joint limits, at rest at the end, not ending in the past).
+        ``(time_from_start_ns, positions, velocities, accelerations[, effort])`` in the order
+        of ``joint_names`` (rad, rad/s, rad/s^2; empty velocities / accelerations = not given;
+        a non-empty effort is refused, as JTC does), or anything ``fields`` turns into that
+        (called per point only once the sizes are bounded). Sizes are checked first
+        (:func:`trajectory_sizes_reason`), then the names, then each point
+        (:func:`arm2r.trajectory.validate_points`: increasing times, lengths, finite, inside the
+        joint limits, at rest at the end, not ending in the past).
 
         A trajectory in force is replaced from the new one's start time (it is sampled until
         then); otherwise the new one starts from the joint-mode reference state at its start.
@@ -503,6 +507,9 @@ class TorqueController:
         if now_ns is None or self._switch_pending:
             return 'no joint state since the start (or a restart) yet: the start state is unknown'
         i, j = order
+        given = points if fields is None else [fields(p) for p in points]
+        if any(len(p) > 4 and len(p[4]) for p in given):
+            return 'effort is not supported (positions, velocities and accelerations only)'
 
         def arm_order(values: Sequence[float]) -> Sequence[float] | None:
             if len(values) == 0:
@@ -510,7 +517,7 @@ class TorqueController:
             return (values[i], values[j]) if len(values) == 2 else values
 
         rows = [TrajectoryPoint(t, arm_order(pos) or (), arm_order(vel), arm_order(acc))
-                for t, pos, vel, acc in points]
+                for t, pos, vel, acc, *_ in given]
         names = self._config.joint_names
         old = self._traj
         try:
@@ -766,6 +773,7 @@ class TorqueController:
                 self._traj_checked = False
                 self._traj_state = f'aborted at {format_seconds(now_ns)}: {verdict}'
                 self.trajectory_aborts += 1
+                self._abort_reason = self._traj_state
                 self.log.warning(f'trajectory {self._traj_state}; holding the current position')
                 traj = self._traj = Trajectory.hold(now_ns, q)
                 self._active = f'hold {list(q)!r} rad (trajectory aborted)'
@@ -813,6 +821,13 @@ class TorqueController:
     def trajectory(self) -> Trajectory | None:
         """The joint-mode trajectory (or its abort hold) in force or waiting for its start."""
         return self._traj
+
+    def take_trajectory_warning(self) -> str | None:
+        """The abort reason while its hold is in force or when a trajectory was aborted since
+        the last call (a diagnostics period: so a short-lived abort is told once), else None."""
+        told, self._aborts_told = self._aborts_told, self.trajectory_aborts
+        holding = self._traj is not None and self._traj_state.startswith('aborted')
+        return self._abort_reason if holding or told != self.trajectory_aborts else None
 
     @property
     def trajectory_state(self) -> str:

@@ -634,6 +634,43 @@ def test_a_path_tolerance_violation_holds_the_measured_position():
     assert c.trajectory_aborts == 1
 
 
+def test_an_abort_is_told_while_its_hold_is_in_force_and_once_after():
+    c = controller(path_tolerance=[0.01, 0.01])
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    assert c.take_trajectory_warning() is None
+    c.on_joint_state(10 * MS, (0.25, 0.9), REST)
+    assert c.take_trajectory_warning().startswith('aborted at 0.01 s: path tolerance')
+    assert c.take_trajectory_warning() is not None  # the hold is in force
+    c.set_mode('wrench')
+    c.on_joint_state(20 * MS, (0.25, 0.9), REST)
+    assert c.take_trajectory_warning() is None  # the hold ended, the abort was told
+    c.set_mode('joint')
+    c.on_joint_state(30 * MS, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    c.on_joint_state(40 * MS, (0.25, 0.9), REST)  # aborted, then replaced before it is told
+    assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) is None
+    assert c.take_trajectory_warning().startswith('aborted at 0.04 s')  # told once
+    assert c.take_trajectory_warning() is None  # a new trajectory runs
+    assert c.trajectory_aborts == 2
+
+
+def test_effort_is_refused_and_fields_converts_each_point():
+    c = controller()
+    c.on_joint_state(0, (0.3, 0.9), REST)
+    assert c.offer_trajectory(0, NAMES, [(S, (0.4, 0.9), (), (), (1.0, 2.0))]) == \
+        'effort is not supported (positions, velocities and accelerations only)'
+    seen = []
+
+    def fields(point):
+        seen.append(point)
+        return (point['t'], point['q'], (), (), ())
+
+    assert c.offer_trajectory(0, NAMES, [{'t': S, 'q': (0.4, 0.9)}], fields) is None
+    assert seen == [{'t': S, 'q': (0.4, 0.9)}]
+    assert c.trajectory.final_positions == (0.4, 0.9)
+
+
 def test_goal_not_reached_within_goal_time_aborts():
     c = controller(goal_time=0.5, path_tolerance=[0.0, 0.0])
     c.on_joint_state(0, (0.3, 0.9), REST)
