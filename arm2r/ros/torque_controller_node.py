@@ -31,6 +31,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from arm2r.controller import (
@@ -52,6 +53,7 @@ from arm2r.ros.common import (
     parse_cli,
     run_node,
     stamp_to_ns,
+    truncate,
 )
 from arm2r.stamps import NS_PER_S
 
@@ -67,9 +69,16 @@ STATE_TOPIC = 'joint_states'
 WRENCH_TOPIC = '~/target_wrench'
 JOINTS_TOPIC = '~/target_joints'
 POSE_TOPIC = '~/target_pose'
+TRAJECTORY_TOPIC = '~/joint_trajectory'
 MODE_TOPICS = {'wrench': WRENCH_TOPIC, 'joint': JOINTS_TOPIC, 'cartesian': POSE_TOPIC}
 #: Wall period of the stale-joint-state check (detection latency <= state_timeout + this).
 STALE_CHECK_PERIOD_S = 0.05
+
+
+def _point_fields(p: Any) -> tuple:
+    """JointTrajectoryPoint -> (time_from_start ns, positions, velocities, accel., effort)."""
+    d = p.time_from_start
+    return d.sec * NS_PER_S + d.nanosec, p.positions, p.velocities, p.accelerations, p.effort
 
 
 class TorqueControllerNode(Node):
@@ -116,6 +125,8 @@ class TorqueControllerNode(Node):
         self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
         self.create_subscription(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
+        self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory,
+                                 reliable10)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
         self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name],
                                      outputs=[self._command_pub.topic_name])
@@ -236,6 +247,10 @@ class TorqueControllerNode(Node):
                                                        (position.x, position.y))
         self._reject_or_pass(POSE_TOPIC, reason)
 
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        self._reject_or_pass(TRAJECTORY_TOPIC, self.controller.offer_trajectory(
+            stamp_to_ns(msg.header.stamp), msg.joint_names, msg.points, _point_fields))
+
     # ----------------------------------------------------------------- watchdog, diagnostics
 
     def _check_stale(self) -> None:
@@ -259,6 +274,8 @@ class TorqueControllerNode(Node):
             'stale_joint_states': c.stale,
             'wrench_timeouts': c.wrench_timeouts,
             'superseded_targets': c.superseded_targets,
+            'trajectory': c.trajectory_state or 'none',
+            'trajectory_aborts': c.trajectory_aborts,
             'evicted_targets': c.evicted_targets,
             'foreign_joint_states': c.foreign_states,
             'empty_joint_targets': self.empty_joint_targets,
@@ -273,6 +290,8 @@ class TorqueControllerNode(Node):
         elif c.stale:
             status['__level__'] = (DiagnosticStatus.WARN,
                                    f'no joint states for more than {self.config.state_timeout} s')
+        elif (aborted := c.take_trajectory_warning()) is not None:
+            status['__level__'] = (DiagnosticStatus.WARN, truncate(aborted))
         return status
 
     # ----------------------------------------------------------------- inspection
@@ -313,7 +332,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         'torque_controller_node',
         'Torque controller of the planar 2R arm: joint_states in, one effort command per joint '
         'state out on effort_controller/commands; modes wrench | joint | cartesian (parameter '
-        'mode), targets on ~/target_wrench, ~/target_joints, ~/target_pose.', argv,
+        'mode), targets on ~/target_wrench, ~/target_joints, ~/target_pose, trajectories '
+        '(joint mode) on ~/joint_trajectory.', argv,
         ALL_PARAMETERS)
     return run_node(TorqueControllerNode, ros_argv)
 
