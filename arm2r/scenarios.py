@@ -41,8 +41,11 @@ Determinism, so that a bag can be replayed and compared to 1e-9 (test/test_bag_r
 
 Recorded topics: ``/joint_states``, ``/clock``, ``/effort_controller/commands``, the scenario's
 input topic, and the kinematics outputs (``end_effector_pose``, ``end_effector_twist``,
-``ik_solution``); not the markers (size). Log times are the recorder's wall clock; the sim
-time is in the stamps.
+``ik_solution``); not the markers (size). Log times are sim time: the recorder runs with
+``use_sim_time`` (``bag record --use-sim-time``), so each message is logged at the recorded
+/clock's time when it arrived (a message can be logged one period before its stamp: /clock and
+the message reach the recorder in either order), and ``bag play --clock`` or a Foxglove timeline
+shows the simulated seconds, not the lockstep run's shorter wall time.
 """
 
 from __future__ import annotations
@@ -302,7 +305,8 @@ def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recor
         # After the nodes and the driver: every recorded topic has its publisher by now.
         recorder = BagRecorder(str(path), topics=['/' + t.lstrip('/')
                                                   for t in scenario.recorded_topics],
-                               context=context, overwrite=True, discovery_period=0.1)
+                               context=context, overwrite=True, discovery_period=0.1,
+                               use_sim_time=True)
         recorder.writer.add_metadata(METADATA_NAME, metadata)
         executor.add_node(recorder)
         driver.start_lockstep(preload=scenario.steps)

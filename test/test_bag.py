@@ -299,8 +299,9 @@ def test_missing_empty_and_foreign_files_raise(tmp_path):
     (tmp_path / 'text.mcap').write_text('hello\n' * 10)
     with pytest.raises(BagError, match='not an MCAP file'):
         list(read_messages(tmp_path / 'text.mcap'))
-    with pytest.raises(BagError, match='directory'):
-        bag_summary(tmp_path)
+    (tmp_path / 'not_a_bag').mkdir()
+    with pytest.raises(BagError, match='directory with neither metadata.yaml nor .mcap'):
+        bag_summary(tmp_path / 'not_a_bag')
 
 
 # ---------------------------------------------------------------------------------------------

@@ -19,6 +19,9 @@ File layout written by :class:`BagWriter` (what rosbag2's MCAP storage plugin wr
 Reading (:class:`BagReader`, :func:`read_messages`, :func:`bag_summary`) streams the file
 record by record, checks every CRC present and never trusts the summary section, so a truncated
 or bit-flipped file yields everything that is still readable and then reports what was wrong.
+A bag is one ``.mcap`` file or a rosbag2 bag directory (what ``ros2 bag record`` writes:
+``metadata.yaml`` and the split files it lists, :func:`bag_files`), read as one bag over its
+files in order. Topic names select with or without their leading slash (:func:`topic_key`).
 
 Only the standard library and the ``mcap`` package (with its ``zstandard``/``lz4``
 dependencies) are used; no rclpy.
@@ -76,6 +79,80 @@ _MAX_DEFINITION_DEPTH = 50
 
 class BagError(Exception):
     """A bag cannot be read or written; the message says which file and why, in one line."""
+
+
+#: The file that makes a directory a rosbag2 bag.
+METADATA_FILE = 'metadata.yaml'
+_SPLIT_INDEX_RE = re.compile(r'_(\d+)\.mcap$')
+
+
+def topic_key(topic: str) -> str:
+    """The name a topic is selected by: with one leading slash (``joint_states`` and
+    ``/joint_states`` select the same topic, however the bag recorded it, as ``ros2 bag play
+    --topics`` resolves relative names in the root namespace).
+
+    Example:
+        >>> topic_key('joint_states'), topic_key('/joint_states')
+        ('/joint_states', '/joint_states')
+
+    """
+    return '/' + topic.lstrip('/')
+
+
+def _rosbag2_file_list(directory: Path) -> list[str]:
+    """``relative_file_paths`` of a bag directory's metadata.yaml (storage ``mcap`` only)."""
+    import yaml  # PyYAML: a dependency of rclpy
+
+    where = directory / METADATA_FILE
+    try:
+        document = yaml.safe_load(where.read_text(encoding='utf-8'))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        reason = getattr(exc, 'strerror', None) or str(exc).splitlines()[0]
+        raise BagError(f'cannot read {where}: {reason}') from None
+    info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
+    if not isinstance(info, dict):
+        raise BagError(f'{where} is not rosbag2 metadata (no rosbag2_bagfile_information)')
+    storage = info.get('storage_identifier', 'mcap')
+    if storage != 'mcap':
+        raise BagError(f'{directory} is a {storage!r} bag; only mcap storage is read')
+    if info.get('compression_mode') not in (None, '', 'MESSAGE'):
+        raise BagError(f'{directory} is file-compressed ({info.get("compression_format")}, '
+                       f'mode {info.get("compression_mode")}); decompress its files first')
+    files = info.get('relative_file_paths')
+    if not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files):
+        raise BagError(f'{where} lists no relative_file_paths')
+    return files
+
+
+def bag_files(path: str | os.PathLike) -> list[Path]:
+    """The MCAP files of a bag, in reading order.
+
+    A file: ``[path]``. A rosbag2 bag directory: the ``relative_file_paths`` of its
+    ``metadata.yaml`` in the order listed (a split bag's parts, as ``ros2 bag play`` reads
+    them; a path is taken relative to the directory, else by its file name, as older rosbag2
+    versions wrote the directory name in front); without a metadata.yaml, its ``*.mcap`` files
+    by split index (``<name>_<i>.mcap``, as ``ros2 bag reindex`` orders them). A missing path,
+    a listed file that does not exist and a directory without MCAP files are a BagError.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such file')
+    if not path.is_dir():
+        return [path]
+    if (path / METADATA_FILE).is_file():
+        files = []
+        for name in _rosbag2_file_list(path):
+            candidates = [path / name, path / Path(name).name]
+            found = next((c for c in candidates if c.is_file()), None)
+            if found is None:
+                raise BagError(f'{path}/{METADATA_FILE} lists {name}, which is not in {path}')
+            files.append(found)
+        return files
+    files = sorted(path.glob('*.mcap'), key=lambda f: (
+        int(m.group(1)) if (m := _SPLIT_INDEX_RE.search(f.name)) else -1, f.name))
+    if not files:
+        raise BagError(f'{path} is a directory with neither {METADATA_FILE} nor .mcap files')
+    return files
 
 
 # ---------------------------------------------------------------------------------------------
@@ -685,13 +762,19 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
 
 class BagReader:
-    """Sequential, validating reader of one MCAP file; survives truncation and corruption.
+    """Sequential, validating reader of a bag; survives truncation and corruption.
 
+    ``path`` is an MCAP file or a rosbag2 bag directory (:func:`bag_files`: its split files are
+    read one after the other, in the order metadata.yaml lists them, as one bag).
     :meth:`messages` yields ``(ChannelInfo, log_time_ns, publish_time_ns, data)`` in file order
-    (log-time order inside each chunk). When it ends, ``complete`` says whether the file was
+    (log-time order inside each chunk). When it ends, ``complete`` says whether every file was
     whole and every check passed, and ``error`` (one line) says what was wrong otherwise; the
     messages yielded are all the readable ones. A file that is missing or is not MCAP at all
     raises :class:`BagError` at once.
+
+    A topic in several files is one :class:`ChannelInfo` (the first file's; each file numbers
+    its channels itself, so ``channel_id`` is this reader's, unique in the bag). ``header`` is
+    the first file's, ``size`` the sum of the files' sizes.
 
     Checks: record framing against the file size, chunk decompression, chunk CRC and size,
     data-section CRC, summary CRC, footer and closing magic, messages on undeclared channels,
@@ -700,19 +783,17 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        if not self.path.exists():
-            raise BagError(f'{self.path}: no such file')
-        if self.path.is_dir():
-            raise BagError(f'{self.path} is a directory, not an MCAP file')
-        try:
-            with open(self.path, 'rb') as handle:
-                magic = handle.read(len(MAGIC))
-        except OSError as exc:
-            raise BagError(f'cannot read {self.path}: {exc.strerror or exc}') from None
-        if magic != MAGIC:
-            what = 'is empty' if not magic else 'is not an MCAP file (bad magic)'
-            raise BagError(f'{self.path} {what}')
-        self.size = self.path.stat().st_size
+        self.files = bag_files(self.path)
+        for part in self.files:
+            try:
+                with open(part, 'rb') as handle:
+                    magic = handle.read(len(MAGIC))
+            except OSError as exc:
+                raise BagError(f'cannot read {part}: {exc.strerror or exc}') from None
+            if magic != MAGIC:
+                what = 'is empty' if not magic else 'is not an MCAP file (bad magic)'
+                raise BagError(f'{part} {what}')
+        self.size = sum(part.stat().st_size for part in self.files)
         self.header: Header | None = None
         self.channels: dict[int, ChannelInfo] = {}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -724,6 +805,11 @@ class BagReader:
         self._unknown_channel_messages = 0
         self._statistics: Statistics | None = None
         self.messages_read = 0
+        # The file being read: its path and size, and its channel ids -> this reader's channels.
+        self._part = self.files[0]
+        self._part_size = 0
+        self._local: dict[int, ChannelInfo] = {}
+        self._by_key: dict[tuple[str, str, str], ChannelInfo] = {}
 
     @property
     def error(self) -> str | None:
@@ -740,14 +826,22 @@ class BagReader:
         self._schemas.setdefault(schema.id, schema)
 
     def _add_channel(self, channel: Channel) -> None:
-        if channel.id in self.channels:
+        if channel.id in self._local:
             return
         schema = self._schemas.get(channel.schema_id)
         definition = ''
         if schema is not None:
             definition = schema.data.decode('utf-8', errors='replace')
+        key = (channel.topic, schema.name if schema is not None else '',
+               channel.message_encoding)
+        if key in self._by_key:  # the same topic in an earlier file of the bag
+            self._local[channel.id] = self._by_key[key]
+            return
+        channel_id = channel.id
+        if channel_id in self.channels:
+            channel_id = max(self.channels) + 1
         info = ChannelInfo(
-            channel_id=channel.id,
+            channel_id=channel_id,
             topic=channel.topic,
             type_name=schema.name if schema is not None else '',
             message_encoding=channel.message_encoding,
@@ -756,7 +850,8 @@ class BagReader:
             qos_yaml=channel.metadata.get('offered_qos_profiles', ''),
             type_hash=channel.metadata.get('topic_type_hash', ''),
         )
-        self.channels[channel.id] = info
+        self.channels[channel_id] = info
+        self._local[channel.id] = self._by_key[key] = info
 
     def _chunk_messages(self, offset: int, body: bytes) -> list[tuple[int, int, int, bytes]]:
         """Decode a chunk record body into ``(channel_id, log, publish, data)`` messages."""
@@ -805,28 +900,36 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | None = None
                  ) -> Iterator[tuple[ChannelInfo, int, int, bytes]]:
-        """Yield every readable message (optionally only on ``topics``); then set the status."""
-        wanted = None if topics is None else set(topics)
+        """Yield every readable message (optionally only on ``topics``, matched by
+        :func:`topic_key`), file after file; then set the status."""
+        wanted = None if topics is None else {topic_key(t) for t in topics}
         self.errors = []
-        self.complete = False
         self.messages_read = 0
         self._unknown_channel_messages = 0
-        try:
-            handle = open(self.path, 'rb')  # noqa: SIM115 - closed in finally
-        except OSError as exc:
-            raise BagError(f'cannot read {self.path}: {exc.strerror or exc}') from None
-        try:
-            yield from self._scan(handle, wanted)
-        finally:
-            handle.close()
+        complete = True
+        for part in self.files:
+            self._part, self._part_size = part, part.stat().st_size
+            self._schemas, self._local, self._statistics = {}, {}, None
+            self.complete = False
+            errors_before, read_before = len(self.errors), self.messages_read
+            try:
+                handle = open(part, 'rb')  # noqa: SIM115 - closed in finally
+            except OSError as exc:
+                raise BagError(f'cannot read {part}: {exc.strerror or exc}') from None
+            try:
+                yield from self._scan(handle, wanted)
+            finally:
+                handle.close()
+            found = self.messages_read - read_before
+            if (len(self.errors) == errors_before and self._statistics is not None
+                    and wanted is None and self._statistics.message_count != found):
+                self._fail(f'{part}: the summary counts {self._statistics.message_count} '
+                           f'messages but {found} were found')
+            complete = complete and self.complete
         if self._unknown_channel_messages:
             self._fail(f'{self._unknown_channel_messages} messages on undeclared channels '
                        'were skipped')
-        if (not self.errors and self._statistics is not None and wanted is None
-                and self._statistics.message_count != self.messages_read):
-            self._fail(f'the summary counts {self._statistics.message_count} messages but '
-                       f'{self.messages_read} were found')
-        self.complete = self.complete and not self.errors
+        self.complete = complete and not self.errors
 
     def _scan(self, handle, wanted: set[str] | None):
         handle.read(len(MAGIC))
@@ -838,19 +941,19 @@ class BagReader:
             head = handle.read(9)
             if len(head) < 9:
                 where = 'before its footer' if not head else 'inside a record header'
-                self._fail(f'{self.path} is truncated: the file ends {where} at byte {offset} '
+                self._fail(f'{self._part} is truncated: the file ends {where} at byte {offset} '
                            '(the recording did not finish)')
                 return
             opcode, length = _RECORD_HEADER.unpack(head)
             name = _OPCODE_NAMES.get(opcode, f'opcode 0x{opcode:02x}')
-            remaining = self.size - offset - 9
+            remaining = self._part_size - offset - 9
             if length > remaining:
-                self._fail(f'{self.path} is truncated or corrupt: the {name} record at byte '
+                self._fail(f'{self._part} is truncated or corrupt: the {name} record at byte '
                            f'{offset} needs {length} bytes, only {max(remaining, 0)} are left')
                 return
             body = handle.read(length)
             if len(body) != length:
-                self._fail(f'{self.path} is truncated: short read at byte {offset}')
+                self._fail(f'{self._part} is truncated: short read at byte {offset}')
                 return
             if opcode == Opcode.DATA_END:
                 in_summary = True
@@ -861,7 +964,8 @@ class BagReader:
                     raise _CorruptRecordError('the file does not start with a header record')
                 first = False
                 if opcode == Opcode.HEADER:
-                    self.header = _parse(Header, body)
+                    header = _parse(Header, body)
+                    self.header = self.header or header
                 elif opcode == Opcode.CHUNK:
                     self.chunk_count += 1
                     for channel_id, log_time, publish_time, data in self._chunk_messages(
@@ -889,22 +993,22 @@ class BagReader:
                 elif opcode == Opcode.DATA_END:
                     (expected,) = struct.unpack_from('<I', body) if length >= 4 else (0,)
                     if expected != 0 and expected != data_crc:
-                        self._fail(f'{self.path} is corrupt: data section CRC mismatch')
+                        self._fail(f'{self._part} is corrupt: data section CRC mismatch')
                 elif opcode == Opcode.FOOTER:
                     self._finish(handle, head, body)
                     return
             except _CorruptRecordError as exc:
-                self._fail(f'{self.path} is corrupt: {name} record at byte {offset}: {exc}'
+                self._fail(f'{self._part} is corrupt: {name} record at byte {offset}: {exc}'
                            + ('; its messages were skipped' if opcode == Opcode.CHUNK else ''))
             offset += 9 + length
 
     def _message(self, channel_id, log_time, publish_time, data, wanted):
-        channel = self.channels.get(channel_id)
+        channel = self._local.get(channel_id)
         if channel is None:
             self._unknown_channel_messages += 1
             return None
         self.messages_read += 1
-        if wanted is not None and channel.topic not in wanted:
+        if wanted is not None and topic_key(channel.topic) not in wanted:
             return None
         return channel, log_time, publish_time, bytes(data)
 
@@ -913,9 +1017,9 @@ class BagReader:
         if footer.summary_crc != 0:
             crc = zlib.crc32(head + body[:16], self._summary_crc_seed(handle, footer))
             if crc != footer.summary_crc:
-                self._fail(f'{self.path} is corrupt: summary CRC mismatch')
+                self._fail(f'{self._part} is corrupt: summary CRC mismatch')
         if handle.read(len(MAGIC)) != MAGIC:
-            self._fail(f'{self.path} is truncated or corrupt: no closing magic after the footer')
+            self._fail(f'{self._part} is truncated or corrupt: no closing magic after the footer')
             return
         self.complete = True
 
@@ -995,6 +1099,7 @@ class BagSummary:
     ros_distro: str = ''
     complete: bool = True
     error: str | None = None
+    files: list[str] = field(default_factory=list)  # the MCAP files read, in order
 
     @property
     def duration_ns(self) -> int:
@@ -1045,9 +1150,9 @@ def bag_summary(path: str | os.PathLike, topics: Iterable[str] | None = None) ->
         end = log_time if end is None else max(end, log_time)
         count += 1
     ordered: dict[str, TopicSummary] = {}
-    wanted = None if topics is None else set(topics)
+    wanted = None if topics is None else {topic_key(t) for t in topics}
     for channel in sorted(reader.channels.values(), key=lambda c: c.channel_id):
-        if wanted is not None and channel.topic not in wanted:
+        if wanted is not None and topic_key(channel.topic) not in wanted:
             continue
         ordered.setdefault(channel.topic,
                            per_topic.get(channel.topic) or _topic_summary(channel))
@@ -1070,6 +1175,7 @@ def bag_summary(path: str | os.PathLike, topics: Iterable[str] | None = None) ->
         ros_distro=distro,
         complete=reader.complete,
         error=reader.error,
+        files=[str(part) for part in reader.files],
     )
 
 

@@ -1,7 +1,8 @@
 """The ``bag`` command: record, play, inspect and plot rosbag2-compatible MCAP bags.
 
 A small stand-in for ``ros2 bag`` (not on PyPI), writing single ``.mcap`` files that rosbag2,
-Foxglove and the ``rosbags`` package open (file format: :mod:`arm2r.bag`)::
+Foxglove and the ``rosbags`` package open (file format: :mod:`arm2r.bag`); FILE may also be a
+rosbag2 bag directory (``metadata.yaml`` and its split files, read in order)::
 
     bag record [-o FILE] [TOPIC ...] [--all] [--max-messages N] [--duration S]
     bag play FILE [--rate R] [--loop] [--topics T ...] [--remap OLD:=NEW ...]
@@ -15,7 +16,9 @@ SIGTERM finishes the file; a SIGKILL loses at most the open chunk (``--flush-int
 ``play`` publishes the recorded bytes with the recorded spacing and QoS (reliability and
 durability of the original publishers, depth 10); it refuses to play onto a topic that
 already has a live publisher (a replay next to the live arm would drive it), unless
-``--force``. ``info`` reads and checks every record; for
+``--force``; with ``--clock`` a recorded /clock is not played (one /clock, the bag time);
+channels whose message encoding is not CDR are skipped. ``--topics`` and the topic options
+match a name with or without its leading slash. ``info`` reads and checks every record; for
 a truncated or corrupt file it prints what is readable, a warning line, and exits 1.
 
 From Python: :class:`BagRecorder` and :class:`BagPlayer` are nodes taking a Context;
@@ -63,6 +66,7 @@ from arm2r.bag import (
     split_type_name,
     type_hash,
 )
+from arm2r.bag.mcap_io import MESSAGE_ENCODING, topic_key
 
 # Not recorded unless named or --all is given (as `ros2 bag record -a` leaves out /rosout etc.).
 EXCLUDED_TOPICS = ('/clock', '/diagnostics', '/rosout', '/parameter_events')
@@ -196,6 +200,14 @@ def _hash_string(topic_type_hash) -> str:
 
 def _absolute(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
+
+
+def _not_cdr(summary) -> str:
+    """Why a topic of the bag cannot be decoded here ('' if it can): not CDR-encoded."""
+    if summary.message_encoding == MESSAGE_ENCODING:
+        return ''
+    return (f'{summary.topic} has message encoding {summary.message_encoding!r}, not '
+            f'{MESSAGE_ENCODING!r}')
 
 
 def _is_hidden(topic: str) -> bool:
@@ -619,33 +631,43 @@ class BagPlayer(Node):
         if not available:
             raise BagError(f'{path} has no messages to play')
         if topics:
-            wanted = [_absolute(t) for t in topics]
-            selected = [t for t in wanted if t in available]
+            wanted = list(dict.fromkeys(topic_key(t) for t in topics))
+            selected = [t for t in available if topic_key(t) in wanted]
             if not selected:
                 raise BagError(f'no topic of {path} matches --topics {" ".join(wanted)} '
                                f'(it has {", ".join(available)})')
             for topic in wanted:
-                if topic not in available:
+                if not any(topic_key(t) == topic for t in selected):
                     self._warn(f'{topic} is not in the bag (or has no messages)')
         else:
             selected = list(available)
         classes = {}
         for topic in selected:
+            refused = _not_cdr(available[topic])
+            if refused:  # the bytes are published as CDR: anything else would be misread
+                self._warn(f'skipping {refused} (only CDR is played)')
+                continue
             try:
                 classes[topic] = message_class(available[topic].type_name)
             except BagError as exc:
                 self._warn(f'skipping {topic}: {exc}')
         if not classes:
-            raise BagError(f'nothing to play in {path}: no selected topic has an installed '
-                           'message type')
-        self.remap = dict(remap or {})
+            raise BagError(f'nothing to play in {path}: no selected topic is CDR-encoded with an '
+                           'installed message type')
+        self.remap = {topic_key(old): new for old, new in (remap or {}).items()}
         for old in self.remap:
-            if old not in classes:
+            if not any(topic_key(t) == old for t in classes):
                 self._warn(f'--remap {old}: that topic is not played')
         super().__init__(node_name, context=context, start_parameter_services=False)
         self._play_publishers: dict[str, object] = {}
         try:
-            targets = [self.remap.get(topic, topic) for topic in classes]
+            if clock_hz:  # one /clock: the bag time replaces a recorded clock
+                for topic in [t for t in classes
+                              if self.resolve_topic_name(self._target(t)) == '/clock']:
+                    del classes[topic]
+                    self._warn(f'--clock: not playing the recorded {topic} (/clock is '
+                               'published from the bag time instead)')
+            targets = [self._target(topic) for topic in classes]
             watched = list(dict.fromkeys(self.resolve_topic_name(t) for t in (
                 targets + (['/clock'] if clock_hz else []))))
             live = self.live_publishers(watched, discovery_wait)
@@ -665,7 +687,7 @@ class BagPlayer(Node):
         try:
             for topic, cls in classes.items():
                 self._play_publishers[topic] = self.create_publisher(
-                    cls, self.remap.get(topic, topic), playback_qos(available[topic].qos_yaml))
+                    cls, self._target(topic), playback_qos(available[topic].qos_yaml))
             self._clock_publisher = None
             if clock_hz:
                 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -685,7 +707,7 @@ class BagPlayer(Node):
             raise BagError(f'--start-offset {start_offset:g} s is past the end of the bag '
                            f'({self.summary.duration_s:.3f} s long)')
         for topic in classes:
-            target = self.remap.get(topic, topic)
+            target = self._target(topic)
             self._console.say(f'playing {topic}' + (f' as {target}' if target != topic else '')
                               + f' [{available[topic].type_name}, {available[topic].count} '
                               'messages]')
@@ -693,6 +715,10 @@ class BagPlayer(Node):
     @property
     def played_topics(self) -> list[str]:
         return list(self._play_publishers)
+
+    def _target(self, topic: str) -> str:
+        """The name ``topic`` of the bag is published as: its --remap target, else itself."""
+        return self.remap.get(topic_key(topic), topic)
 
     def _warn(self, text: str) -> None:
         _warn(self._console, self._logger_name, text)
@@ -873,8 +899,8 @@ def _format_time(stamp_ns: int) -> str:
 
 def format_info(summary: BagSummary) -> str:
     """``ros2 bag info``-style text for a :class:`BagSummary` (plus rate per topic)."""
-    lines = [
-        f'Files:             {summary.path}',
+    files = summary.files or [summary.path]
+    lines = [f'Files:             {files[0]}'] + [' ' * 19 + name for name in files[1:]] + [
         f'Bag size:          {human_size(summary.size_bytes)}',
         'Storage id:        mcap',
     ]
@@ -964,25 +990,34 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     _positive('--l2', l2)
     summary = bag_summary(path)
     by_type = {}
+    refused = {}  # topic -> why it cannot be decoded (not CDR)
     for topic in summary.topics.values():
         if topic.count:
+            if _not_cdr(topic):
+                refused[topic.topic] = _not_cdr(topic)
+                continue
             by_type.setdefault(topic.type_name, []).append(topic.topic)
+
+    def pick(name: str, type_name: str) -> str:
+        """The recorded name of topic ``name`` (with or without its slash) of ``type_name``."""
+        match = [t for t in by_type.get(type_name, []) if topic_key(t) == topic_key(name)]
+        if match:
+            return match[0]
+        why = next((r for t, r in refused.items() if topic_key(t) == topic_key(name)), '')
+        raise BagError(f'{path}: ' + (f'cannot plot: {why}' if why else
+                                      f'no {type_name} messages on {topic_key(name)}'))
+
     if joint_topic is not None:
-        joint_topic = _absolute(joint_topic)
-        if joint_topic not in by_type.get(JOINT_STATE, []):
-            raise BagError(f'{path}: no {JOINT_STATE} messages on {joint_topic}')
-        joint_topics = [joint_topic]
+        joint_topics = [pick(joint_topic, JOINT_STATE)]
     else:
         joint_topics = by_type.get(JOINT_STATE, [])
     if not joint_topics:
         listed = ', '.join(f'{t.topic} [{t.type_name}]' for t in summary.topics.values())
         raise BagError(f'{path} has no {JOINT_STATE} messages to plot (topics: '
-                       f'{listed or "none"})')
+                       f'{listed or "none"})' + ''.join(f'; {r}' for r in refused.values()))
     pose_topics = by_type.get(POSE_STAMPED, [])
     if pose_topic is not None:
-        pose_topic = _absolute(pose_topic)
-        if pose_topic not in pose_topics:
-            raise BagError(f'{path}: no {POSE_STAMPED} messages on {pose_topic}')
+        pose_topic = pick(pose_topic, POSE_STAMPED)
     elif DEFAULT_POSE_TOPIC in pose_topics:
         pose_topic = DEFAULT_POSE_TOPIC
     elif pose_topics:
@@ -1103,7 +1138,7 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
 
 
 def _run_plot(args, ros_argv: list[str]) -> int:
-    output = args.output or os.path.splitext(args.file)[0] + '.png'
+    output = args.output or os.path.splitext(args.file.rstrip('/'))[0] + '.png'
     result = plot_bag(args.file, output, joint_topic=args.joint_topic,
                       pose_topic=args.pose_topic, l1=args.l1, l2=args.l2, dpi=args.dpi)
     print(f'bag plot: wrote {result.output}: {result.joint_messages} joint states '
