@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Generic, NamedTuple, TypeVar
 
+from arm2r import description
 from arm2r import kinematics as kin
 from arm2r.inputs import as_number, as_pair
 from arm2r.model import ArmParams
@@ -71,7 +72,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'an ik_request stamped more than this after now is rejected', 's', 0.0, 1e6),
     ParamSpec('force_arrow_scale', 0.02, 'length of the force target arrow per newton', 'm/N',
               0.0, 10.0),
-)
+) + description.PARAMETERS
 
 ALL_PARAMETERS = ARM_PARAMETERS + PARAMETERS
 
@@ -88,6 +89,8 @@ class KinematicsConfig:
     target_timeout: float
     max_target_lead: float
     force_arrow_scale: float
+    #: ``<frame_prefix>base_link``: the frame of every pose published and accepted
+    frame: str = 'base_link'
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> KinematicsConfig:
@@ -98,10 +101,12 @@ class KinematicsConfig:
                    branch=v['branch'], unreachable=v['unreachable'],
                    marker_rate=v['marker_rate'], target_timeout=v['target_timeout'],
                    max_target_lead=v['max_target_lead'],
-                   force_arrow_scale=v['force_arrow_scale'])
+                   force_arrow_scale=v['force_arrow_scale'],
+                   frame=description.prefixed_frame(v['frame_prefix']))
 
 
-#: The frame of every pose the node takes and gives; an input's frame_id must be it or empty.
+#: The frame of every pose the node takes and gives (after its ``frame_prefix``); an input's
+#: frame_id must be it or empty.
 FRAME = 'base_link'
 #: Longest ``frame_id`` compared with :data:`FRAME` or copied into an answer: a longer one is
 #: rejected by its length alone.
@@ -186,23 +191,27 @@ def parse_joint_state(names, position, velocity, effort, expected: tuple[str, st
     return JointSample(q, qd)
 
 
-def check_frame(frame_id: str) -> str | None:
-    """None when ``frame_id`` is :data:`FRAME` or empty, else the rejection reason (an id
-    longer than :data:`MAX_FRAME_ID_CHARS` is rejected by its length, quoted cut).
+def check_frame(frame_id: str, frame: str = FRAME) -> str | None:
+    """None when ``frame_id`` is ``frame`` (the node's prefixed :data:`FRAME`) or empty, else
+    the rejection reason (an id longer than :data:`MAX_FRAME_ID_CHARS` is rejected by its
+    length, quoted cut).
 
     Example:
         >>> check_frame('') is None, check_frame('world')
         (True, "frame_id 'world' is not 'base_link' (or empty)")
+        >>> check_frame('base_link', 'left_arm/base_link')
+        "frame_id 'base_link' is not 'left_arm/base_link' (or empty)"
     """
-    if len(frame_id) <= MAX_FRAME_ID_CHARS and frame_id in ('', FRAME):
+    if len(frame_id) <= MAX_FRAME_ID_CHARS and frame_id in ('', frame):
         return None
-    return f"frame_id '{_cut(frame_id)}' is not '{FRAME}' (or empty)"
+    return f"frame_id '{_cut(frame_id)}' is not '{frame}' (or empty)"
 
 
-def check_ik_request(frame_id: str, position, orientation) -> str | None:
-    """None for a valid IK request (``frame_id`` per :func:`check_frame`, the ``position``
-    (x, y, z) m and ``orientation`` (x, y, z, w) all finite), else the rejection reason."""
-    reason = check_frame(frame_id)
+def check_ik_request(frame_id: str, position, orientation, frame: str = FRAME) -> str | None:
+    """None for a valid IK request (``frame_id`` per :func:`check_frame` against ``frame``, the
+    ``position`` (x, y, z) m and ``orientation`` (x, y, z, w) all finite), else the rejection
+    reason."""
+    reason = check_frame(frame_id, frame)
     if reason is None and not (_all_finite(position) and _all_finite(orientation)):
         x, y, z = position
         reason = f'non-finite pose (position {x}, {y}, {z})'

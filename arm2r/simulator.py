@@ -37,6 +37,7 @@ from arm2r import dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
+from arm2r.urdf import robot_description
 
 #: Longest stretch of wall time the free-running pacer catches up in one timer tick.
 MAX_CATCH_UP_WALL_S = 0.1
@@ -378,6 +379,12 @@ class Simulator:
         if self.watchdog_timed_out:
             warnings.append('watchdog: no command, applying zero torque')
         return errors, warnings
+
+    @property
+    def robot_description(self) -> str:
+        """The URDF of the arm in use (:func:`arm2r.urdf.robot_description` of the config's
+        arm and joint names): the graph's one model source, published on robot_description."""
+        return robot_description(self.config.arm, self.config.joint_names)
 
     def counters(self) -> dict[str, int | str]:
         """The counts since the start (and the watchdog state), by diagnostics key."""

@@ -7,9 +7,10 @@ node converts messages and owns the parameters and the steady-clock timers (the 
 pace, :class:`arm2r.simulator.Pacer`, and the wall-time lockstep timeout); physics, watchdog,
 the lockstep answer rules and the one-commanding-source rule are the Simulator's. It watches the
 graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on the command topic, nobody else on
-``joint_states`` and ``/clock``, no other node of its name. Contract: ``docs/NODES.md`` sections
-``#dynamics``, ``#lockstep-answer-tag``, ``#time-and-stamps``, ``#rejections``,
-``#diagnostics``, ``#parameters``.
+``joint_states``, ``robot_description`` (the arm's URDF, latched, republished when the model
+changes) and ``/clock`` (if it publishes it), no other node of its name. Contract:
+``docs/NODES.md`` ``#dynamics``, ``#lockstep-answer-tag``, ``#time-and-stamps``,
+``#rejections``, ``#diagnostics``, ``#parameters``.
 
 Example (free fall, 10x real time; see ``--help`` for every parameter)::
 
@@ -27,10 +28,10 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.ros.common import (
@@ -75,12 +76,17 @@ class DynamicsNode(Node):
         self._js_pub = self.create_publisher(JointState, 'joint_states', reliable10)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable10)
                            if cfg.publish_clock else None)
+        # As robot_state_publisher offers it: the last description, kept for late joiners.
+        self._description_pub = self.create_publisher(String, 'robot_description', QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._description = ''
         sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
-        outputs = [p.topic_name for p in (self._js_pub, self._clock_pub) if p is not None]
+        outputs = [p.topic_name for p in (self._js_pub, self._clock_pub, self._description_pub)
+                   if p is not None]
         self.diagnostics.watch_graph(inputs=[sub.topic_name], outputs=outputs)
         self._rate = RateMeter(cfg.period_ns / NS_PER_S, None, _monotonic(), 0)
         self._published_wall = _monotonic()
@@ -91,6 +97,7 @@ class DynamicsNode(Node):
         self._lockstep_timer = self.create_timer(1.0, self._on_lockstep_timeout, clock=steady)
         self._load_timing(cfg)
         self._configure_timers()
+        self._publish_description()
         self._publish()
 
     # ----------------------------------------------------------------- configuration
@@ -121,6 +128,13 @@ class DynamicsNode(Node):
         self._load_timing(cfg)
         if self._timing != old:
             self._configure_timers()
+        self._publish_description()
+
+    def _publish_description(self) -> None:
+        text = self.simulator.robot_description
+        if text != self._description:  # only a model change is news to the subscribers
+            self._description = text
+            self._description_pub.publish(String(data=text))
 
     def _configure_timers(self) -> None:
         """Arm the timer of the current mode (pacer or lockstep timeout), cancel the other."""

@@ -7,8 +7,10 @@ diagnostics; the computing is ROS-free: forward kinematics in :mod:`arm2r.kinema
 requests (scheduling by stamp, the policy, the counts) in :class:`arm2r.ik.IKRequests`, the
 force arrow's expiry in :class:`arm2r.ik.ForceArrow`, the bounded input checks in
 :func:`arm2r.ik.parse_joint_state` and :func:`arm2r.ik.check_ik_request`. The node watches the
-graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on ``joint_states``, nobody else on
-its outputs.
+graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on ``joint_states`` and on
+``robot_description``, nobody else on its outputs. The arm model is the graph's
+``robot_description`` unless ``model_source: parameters`` (:class:`arm2r.description.
+ModelSource`); every frame published or accepted is ``<frame_prefix>base_link``.
 """
 
 from __future__ import annotations
@@ -23,15 +25,15 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Header
+from std_msgs.msg import ColorRGBA, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r import kinematics as kin
+from arm2r.description import ModelSource
 from arm2r.ik import (
     ALL_PARAMETERS,
-    FRAME,
     PARAMETERS,
     ForceArrow,
     IKAnswer,
@@ -62,7 +64,8 @@ class KinematicsNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('kinematics', **kwargs)
-        self._binding = ParameterBinding(self, ALL_PARAMETERS, KinematicsConfig.from_values,
+        self._model = ModelSource(KinematicsConfig.from_values)
+        self._binding = ParameterBinding(self, ALL_PARAMETERS, self._model.build,
                                          self._on_config)
         self._requests: IKRequests[PoseStamped] = IKRequests(self._binding.config)
         self._now_ns: int | None = None
@@ -87,7 +90,13 @@ class KinematicsNode(Node):
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(WrenchStamped, 'torque_controller/target_wrench',
                                  self._on_wrench, reliable)
-        self.diagnostics.watch_graph(inputs=[self._states_sub.topic_name], outputs=[
+        # As robot_state_publisher offers it: the last description, kept for late joiners.
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        description = self.create_subscription(String, 'robot_description',
+                                               self._on_description, latched)
+        self.diagnostics.watch_graph(inputs=[self._states_sub.topic_name,
+                                             description.topic_name], outputs=[
             pub.topic_name for pub in (self._pose_pub, self._twist_pub, self._ik_pub,
                                        self._marker_pub)])
 
@@ -99,6 +108,14 @@ class KinematicsNode(Node):
 
     def _on_config(self, config: KinematicsConfig) -> None:
         self._requests.configure(config)
+
+    def _on_description(self, msg: String) -> None:
+        config = self._model.offer(msg.data, self._binding.values)
+        if isinstance(config, str):
+            self.diagnostics.reject('robot_description', config)
+            return
+        self._binding.config = config
+        self._on_config(config)
 
     # ------------------------------------------------------------------ diagnostics
 
@@ -114,6 +131,7 @@ class KinematicsNode(Node):
             **self._requests.totals(),
             'clock_jumps_back': self._clock_jumps,
             'internal_errors': self._internal_errors,
+            **self._model.status(),
         }
         for reason, count in sorted(self._requests.unsolved.items()):
             status[f'ik_unsolved[{reason}]'] = count
@@ -122,6 +140,8 @@ class KinematicsNode(Node):
         if new_errors:  # ERROR for the period in which it happened
             status['__level__'] = (DiagnosticStatus.ERROR,
                                    f'{new_errors} non-finite output(s) suppressed')
+        elif self._model.error is not None:
+            status['__level__'] = (DiagnosticStatus.ERROR, self._model.error)
         elif self._now_ns is None:
             status['__level__'] = (DiagnosticStatus.WARN, 'no joint state received yet')
         return status
@@ -183,7 +203,7 @@ class KinematicsNode(Node):
         if not _all_finite((x, y, yaw)):
             self._internal_error(f'non-finite end-effector pose for q = {q}')
             return
-        out = Header(stamp=header.stamp, frame_id=FRAME)
+        out = Header(stamp=header.stamp, frame_id=self.config.frame)
         self._pose_pub.publish(PoseStamped(header=out, pose=Pose(
             position=Point(x=x, y=y, z=0.0),
             orientation=Quaternion(z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)))))
@@ -205,7 +225,8 @@ class KinematicsNode(Node):
 
     def _on_ik_request(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
-        reason = check_ik_request(msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        reason = check_ik_request(msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
+                                  self.config.frame)
         if reason is None:
             target = (msg.pose.position.x, msg.pose.position.y)
             reason = self._requests.offer(stamp_to_ns(msg.header.stamp), msg, target,
@@ -253,7 +274,7 @@ class KinematicsNode(Node):
     # ------------------------------------------------------------------ force target, markers
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        reason = check_frame(msg.header.frame_id)
+        reason = check_frame(msg.header.frame_id, self.config.frame)
         if reason is not None:
             self.diagnostics.reject('torque_controller/target_wrench', reason)
             return
@@ -284,7 +305,7 @@ class KinematicsNode(Node):
                                     config.force_arrow_scale)
         if not _all_finite(elbow + tip + (arrow_end or ())):
             return None
-        stamp = header.stamp
+        stamp = (header.stamp, config.frame)
         if arrow_end is None:
             arrow = _marker(stamp, 3, Marker.ARROW, (0.9, 0.1, 0.1), (0.0, 0.0, 0.0))
             arrow.action = Marker.DELETE
@@ -301,12 +322,12 @@ class KinematicsNode(Node):
             effector, arrow])
 
 
-def _marker(stamp: Any, marker_id: int, kind: int, rgb: tuple[float, float, float],
+def _marker(stamp: tuple[Any, str], marker_id: int, kind: int, rgb: tuple[float, float, float],
             scale: tuple[float, float, float], points: Sequence[tuple[float, float]] = ()
             ) -> Marker:
+    """One marker; ``stamp`` is (header stamp, frame_id)."""
     m = Marker(ns='arm2r', id=marker_id, type=kind, action=Marker.ADD)
-    m.header.stamp = stamp
-    m.header.frame_id = FRAME
+    m.header.stamp, m.header.frame_id = stamp
     m.pose.orientation.w = 1.0
     m.color = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0)
     m.scale.x, m.scale.y, m.scale.z = scale

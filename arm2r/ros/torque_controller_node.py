@@ -9,7 +9,9 @@ converts messages into its calls (sizes bounded, JointState names matched and re
 and unused wrench components checked; the checks are :mod:`arm2r.controller`'s), tells it
 whether ``joint_states`` has one publisher, watches the graph (:class:`arm2r.ros.graph.
 GraphWatch`), owns the parameters, the wall-clock stale-state check and the diagnostics, and
-publishes what the controller returns, signed with this instance's source name.
+publishes what the controller returns, signed with this instance's source name. The arm model
+is the graph's ``robot_description`` unless ``model_source: parameters``
+(:class:`arm2r.description.ModelSource`); a target's frame is ``<frame_prefix>base_link``.
 
 Example::
 
@@ -29,22 +31,24 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
+from arm2r import controller as core
 from arm2r.controller import (
-    ALL_PARAMETERS,
     MAX_PENDING,
     MODES,
-    PARAMETERS,
     ControllerConfig,
     TorqueController,
     frame_reason,
     match_joint_names,
     sizes_reason,
 )
+from arm2r.description import PARAMETERS as MODEL_PARAMETERS
+from arm2r.description import ModelSource, prefixed_frame
+from arm2r.ik import check_frame
 from arm2r.ros.common import (
     MAX_SOURCE_CHARS,
     NodeDiagnostics,
@@ -57,6 +61,9 @@ from arm2r.ros.common import (
 )
 from arm2r.stamps import NS_PER_S
 
+#: The controller's parameters and the model source's (model_source, frame_prefix).
+PARAMETERS = core.PARAMETERS + MODEL_PARAMETERS
+ALL_PARAMETERS = core.ALL_PARAMETERS + MODEL_PARAMETERS
 #: Re-exported: the node's parameters and config are the controller's.
 __all__ = ['ALL_PARAMETERS', 'MODES', 'PARAMETERS', 'ControllerConfig', 'TorqueControllerNode',
            'main']
@@ -86,13 +93,18 @@ class TorqueControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('torque_controller', **kwargs)
+        self._model = ModelSource(ControllerConfig.from_values)
         try:
             self._binding = ParameterBinding(
-                self, ALL_PARAMETERS, ControllerConfig.from_values, self._on_config)
+                self, ALL_PARAMETERS, self._model.build, self._on_config)
         except Exception:
             self.destroy_node()
             raise
         cfg = self._binding.config
+        prefix = self._binding.values['frame_prefix']
+        #: The accepted frame of targets ('' is too): ``<frame_prefix>base_link``.
+        self.frame = prefixed_frame(prefix)
+        self._frame_reason = (lambda f: check_frame(f, self.frame)) if prefix else frame_reason
         self._joint_names = list(cfg.joint_names)
         #: The ROS-free controller this node feeds (counters and state are read from it).
         self.controller = TorqueController(cfg, log=self.get_logger(), reject=self._reject_late)
@@ -127,8 +139,12 @@ class TorqueControllerNode(Node):
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
         self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory,
                                  reliable10)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        description = self.create_subscription(String, 'robot_description',
+                                               self._on_description, latched)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
-        self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name],
+        self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name, description.topic_name],
                                      outputs=[self._command_pub.topic_name])
 
         self._last_state_wall = time.monotonic()
@@ -143,6 +159,14 @@ class TorqueControllerNode(Node):
         reason = self.controller.configure(cfg)
         if reason is not None:  # joint_names is read-only, so ROS refuses this first
             self.get_logger().error(f'configuration not applied: {reason}')
+
+    def _on_description(self, msg: String) -> None:
+        config = self._model.offer(msg.data, self._binding.values)
+        if isinstance(config, str):
+            self.diagnostics.reject('robot_description', config)
+            return
+        self._binding.config = config
+        self._on_config(config)
 
     def _reject_late(self, mode: str, reason: str) -> None:
         self.diagnostics.reject(MODE_TOPICS[mode], reason)
@@ -208,7 +232,7 @@ class TorqueControllerNode(Node):
             self.diagnostics.reject(topic, reason)
 
     def _on_target_wrench(self, msg: WrenchStamped) -> None:
-        reason = frame_reason(msg.header.frame_id)
+        reason = self._frame_reason(msg.header.frame_id)
         force, torque = msg.wrench.force, msg.wrench.torque
         if reason is None:
             unused = {'force.z': force.z, 'torque.x': torque.x, 'torque.y': torque.y,
@@ -240,7 +264,7 @@ class TorqueControllerNode(Node):
         self._reject_or_pass(JOINTS_TOPIC, reason)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
-        reason = frame_reason(msg.header.frame_id)
+        reason = self._frame_reason(msg.header.frame_id)
         if reason is None:
             position = msg.pose.position
             reason = self.controller.offer_pose_target(stamp_to_ns(msg.header.stamp),
@@ -281,12 +305,15 @@ class TorqueControllerNode(Node):
             'empty_joint_targets': self.empty_joint_targets,
             'time_jumps_back': c.time_jumps_back,
             'internal_errors': c.internal_errors,
+            **self._model.status(),
         }
         errors = c.internal_errors - self._errors_reported
         self._errors_reported = c.internal_errors
         if errors:
             status['__level__'] = (DiagnosticStatus.ERROR,
                                    f'{errors} non-finite command(s) not published')
+        elif self._model.error is not None:
+            status['__level__'] = (DiagnosticStatus.ERROR, self._model.error)
         elif c.stale:
             status['__level__'] = (DiagnosticStatus.WARN,
                                    f'no joint states for more than {self.config.state_timeout} s')
