@@ -11,7 +11,11 @@ Wiring, as in arm2r.ros.bringup: every node reads config/arm2r.yaml; the dynamic
 (it publishes /clock unless ``publish_clock:=false``, and never uses sim time), the others run on
 sim time; the IK answer ``kinematics/ik_solution`` drives the controller's joint target
 ``~/target_joints`` (a relative name, so it stays inside the namespace); robot_state_publisher
-turns ``joint_states`` into TF from urdf/arm2r.urdf, its frames prefixed ``<namespace>/``.
+turns ``joint_states`` into TF from urdf/arm2r.urdf, its frames prefixed ``<namespace>/``, as
+are the frames kinematics and the controller publish and accept (``frame_prefix``). One model
+source: the dynamics node publishes ``robot_description`` (its URDF, republished when its model
+parameters change), which kinematics and the controller follow; robot_state_publisher's own
+copy is remapped to ``robot_state_publisher/robot_description`` so the topic has one publisher.
 Request a pose with::
 
     ros2 topic pub --once /kinematics/ik_request geometry_msgs/msg/PoseStamped \
@@ -45,6 +49,8 @@ RSP = 'robot_state_publisher'
 RSP_CHOICES = ('auto', 'true', 'false')
 #: the controller's joint target follows the IK answer (as `bringup` wires it)
 IK_REMAP = ('~/target_joints', 'kinematics/ik_solution')
+#: robot_description is the dynamics node's (the live model); rsp's start-up copy goes aside
+RSP_DESCRIPTION_REMAP = ('robot_description', 'robot_state_publisher/robot_description')
 #: a namespace: ROS name tokens separated by '/', no leading digit in a token
 _NAMESPACE = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
 
@@ -71,7 +77,8 @@ def parse_namespace(text: str) -> str:
 
 
 def frame_prefix(namespace: str) -> str:
-    """robot_state_publisher's frame_prefix for an arm: '<namespace>/', '' at the root."""
+    """The frame_prefix of an arm (robot_state_publisher, kinematics, the controller):
+    '<namespace>/', '' at the root."""
     return f'{namespace}/' if namespace else ''
 
 
@@ -142,8 +149,9 @@ def arm_nodes(namespace: str, *, params_file: str, robot_description: str, locks
     """The nodes of one arm in ``namespace`` ('' = the root), wired as `bringup` wires them.
 
     Only the dynamics node may publish /clock (``publish_clock``, read-only, so it is set
-    here at start); it keeps use_sim_time false, the others follow /clock. Every parameter
-    given to an arm2r node is one it declares (unknown names are a start-up error).
+    here at start); it keeps use_sim_time false, the others follow /clock. Kinematics and the
+    controller get the arm's ``frame_prefix``. Every parameter given to an arm2r node is one it
+    declares (unknown names are a start-up error).
     """
     def node(name: str, overrides: dict, **kwargs) -> Node:
         return Node(package=PACKAGE, executable=EXECUTABLES[name], name=name,
@@ -153,15 +161,17 @@ def arm_nodes(namespace: str, *, params_file: str, robot_description: str, locks
     nodes = [
         node('dynamics', {'use_sim_time': False, 'lockstep': lockstep,
                           'publish_clock': publish_clock}),
-        node('kinematics', {'use_sim_time': True}),
-        node('torque_controller', {'use_sim_time': True, 'mode': 'joint'},
+        node('kinematics', {'use_sim_time': True, 'frame_prefix': frame_prefix(namespace)}),
+        node('torque_controller', {'use_sim_time': True, 'mode': 'joint',
+                                   'frame_prefix': frame_prefix(namespace)},
              remappings=[IK_REMAP]),
     ]
     if state_publisher:
         nodes.append(Node(
             package=RSP, executable=RSP, name=RSP, namespace=namespace, output='screen',
             parameters=[{'robot_description': robot_description, 'use_sim_time': True,
-                         'frame_prefix': frame_prefix(namespace)}]))
+                         'frame_prefix': frame_prefix(namespace)}],
+            remappings=[RSP_DESCRIPTION_REMAP]))
     return nodes
 
 

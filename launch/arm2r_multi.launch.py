@@ -10,7 +10,9 @@ namespace named in ``arms``: ``/<arm>/joint_states``, ``/<arm>/kinematics/ik_req
 first arm named is the clock of the graph: only its dynamics node publishes /clock, the others
 are started with ``publish_clock: false`` (a read-only parameter, set at start); every
 kinematics and controller node runs on that /clock. Each arm's robot_state_publisher prefixes
-its TF frames with ``<arm>/`` (``left_arm/base_link``, ...), so the arms' trees do not collide.
+its TF frames with ``<arm>/`` (``left_arm/base_link``, ...), so the arms' trees do not collide,
+and so do that arm's kinematics and controller (``frame_prefix``: markers, poses, accepted
+target frames); each arm's model is its own dynamics node's ``/<arm>/robot_description``.
 The arms run free (real_time_factor from the parameters file): lockstep is one arm's closed
 loop and would let each simulator's time drift from the one /clock, so it is not offered here.
 

@@ -216,9 +216,12 @@ def check_arm(table: dict, namespace: str, share: Path, *, clock: bool, lockstep
     assert names == ARM2R_NODES | ({RSP} if rsp else set())
     dynamics = check_arm2r_node(table[namespace, 'dynamics'], namespace, share)
     assert dynamics['publish_clock'] is clock and dynamics['lockstep'] is lockstep
-    check_arm2r_node(table[namespace, 'kinematics'], namespace, share)
+    prefix = f'{namespace}/' if namespace else ''
+    kinematics = check_arm2r_node(table[namespace, 'kinematics'], namespace, share)
+    assert kinematics['frame_prefix'] == prefix
     controller = table[namespace, 'torque_controller']
-    assert check_arm2r_node(controller, namespace, share)['mode'] == 'joint'
+    overrides = check_arm2r_node(controller, namespace, share)
+    assert overrides['mode'] == 'joint' and overrides['frame_prefix'] == prefix
     remap_from, remap_to = bringup.IK_TO_CONTROLLER.split(':=')
     assert controller['remappings'] == [(remap_from, remap_to)]
     assert not remap_to.startswith('/')  # stays inside the arm's namespace
@@ -229,7 +232,11 @@ def check_arm(table: dict, namespace: str, share: Path, *, clock: bool, lockstep
         assert params == {
             'robot_description': (REPO / 'urdf' / 'arm2r.urdf').read_text(),
             'use_sim_time': True,
-            'frame_prefix': f'{namespace}/' if namespace else ''}
+            'frame_prefix': prefix}
+        # robot_description has one publisher, the dynamics node (the live model): rsp's
+        # start-up copy is remapped aside (a relative name: it stays in the arm's namespace)
+        assert state_publisher['remappings'] == [
+            ('robot_description', 'robot_state_publisher/robot_description')]
 
 
 def test_single_arm_auto_without_rsp(prefix, stand_ins):
@@ -425,10 +432,11 @@ def test_real_launch_two_arms(prefix, tmp_path, monkeypatch):
                     params.update(section['ros__parameters'] or {})
         if name == 'dynamics' and params['publish_clock']:
             clocks.append(namespace)
-        if name == RSP:
-            prefixes[namespace] = params['frame_prefix']
+        if name in (RSP, 'kinematics', 'torque_controller'):
+            prefixes[namespace, name] = params['frame_prefix']
     assert clocks == ['/left_arm']
-    assert prefixes == {'/left_arm': 'left_arm/', '/right_arm': 'right_arm/'}
+    assert prefixes == {(f'/{arm}', name): f'{arm}/' for arm in ('left_arm', 'right_arm')
+                        for name in (RSP, 'kinematics', 'torque_controller')}
 
 
 def test_real_launch_single_arm_auto_without_rsp(prefix, tmp_path, monkeypatch):
