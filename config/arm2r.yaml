@@ -69,5 +69,5 @@
     cartesian_damping: [20.0, 20.0]       # N s/m, impedance [Dx, Dy]
     max_effort: [50.0, 25.0]        # N m, command clamp (<= tau1_max, tau2_max)
     target_timeout: 0.5             # s (sim): stale target stamps; wrench stream timeout
-    max_target_lead: 3600.0         # s (sim): target stamps further ahead are rejected
+    max_target_lead: 10.0           # s (sim): target stamps further ahead are rejected
     state_timeout: 0.5              # s (wall): warn when joint states stop

@@ -22,12 +22,13 @@ Example:
 
 from __future__ import annotations
 
+# Only what catch_signals_from_start needs at import time: this module loads first in every
+# executable, and a signal before its handler is installed is still a KeyboardInterrupt.
 import os
 import signal
 import sys
 import threading
 from collections.abc import Sequence
-from pathlib import Path
 
 #: ROS argument flags that take a value (rcl's arguments.c, Jazzy).
 _WITH_VALUE = {
@@ -85,6 +86,8 @@ def check_ros_args(argv: Sequence[str]) -> None:
 def check_params_file(path: str) -> None:
     """Raise ValueError (one line) unless ``path`` is a readable ROS 2 parameters YAML file:
     a mapping of node names to ``{ros__parameters: {...}}``."""
+    from pathlib import Path
+
     import yaml
 
     file = Path(path)
@@ -174,7 +177,7 @@ def started_as_executable() -> bool:
     argv = getattr(sys, 'orig_argv', sys.argv)
     if '-m' in argv[1:-1]:
         return argv[argv.index('-m') + 1].removeprefix('arm2r.ros.') in EXECUTABLES
-    return Path(sys.argv[0]).name in EXECUTABLES
+    return os.path.basename(sys.argv[0]) in EXECUTABLES
 
 
 def catch_signals_from_start() -> None:
