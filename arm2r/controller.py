@@ -85,7 +85,13 @@ from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.schedule import TargetSchedule
 from arm2r.stamps import format_seconds, seconds_to_ns
-from arm2r.trajectory import MAX_POINTS, Tolerances, Trajectory, TrajectoryPoint
+from arm2r.trajectory import (
+    MAX_POINTS,
+    Tolerances,
+    Trajectory,
+    TrajectoryPoint,
+    validate_points,
+)
 
 __all__ = ['ALL_PARAMETERS', 'MAX_FRAME_CHARS', 'MAX_JOINTS', 'MAX_NAME_CHARS', 'MAX_PENDING',
            'MODES', 'PARAMETERS', 'ControllerConfig', 'Log', 'RecordingLog', 'TorqueController',
@@ -374,6 +380,7 @@ class TorqueController:
         # minimum-jerk path before; None when a joint target or the hold is in force.
         self._traj: Trajectory | None = None
         self._traj_checked = False            # tolerances checked (until reached or aborted)
+        self._traj_waiting: tuple[int, list[TrajectoryPoint]] | None = None  # no state yet
         self._traj_state = ''
         self.trajectory_aborts = 0
         self._aborts_told = 0
@@ -492,8 +499,11 @@ class TorqueController:
 
         A trajectory in force is replaced from the new one's start time (it is sampled until
         then); otherwise the new one starts from the joint-mode reference state at its start.
-        The reason if refused (nothing changes): also outside joint mode and before the first
-        joint state (the start state is unknown).
+        The reason if refused (nothing changes): also outside joint mode. Before the first
+        joint state (or after a mode switch or a restart, until the next one) the start state
+        is unknown: the latest such trajectory waits, its points checked now, and starts at that
+        joint state (refused late through ``reject('trajectory', reason)`` if it then ends in
+        the past), as targets stamped ahead do.
         """
         reason = trajectory_sizes_reason(joint_names, points)
         if reason is not None:
@@ -503,9 +513,6 @@ class TorqueController:
             return order
         if self._mode != 'joint':
             return f'a trajectory is followed in joint mode only (mode is {self._mode})'
-        now_ns = self._now_ns
-        if now_ns is None or self._switch_pending:
-            return 'no joint state since the start (or a restart) yet: the start state is unknown'
         i, j = order
         given = points if fields is None else [fields(p) for p in points]
         if any(len(p) > 4 and len(p[4]) for p in given):
@@ -518,6 +525,16 @@ class TorqueController:
 
         rows = [TrajectoryPoint(t, arm_order(pos) or (), arm_order(vel), arm_order(acc))
                 for t, pos, vel, acc, *_ in given]
+        if self._now_ns is None or self._switch_pending:
+            reason = validate_points(rows, 2, limits=self._q_limits,
+                                     joint_names=self._config.joint_names)
+            if reason is None:
+                self._traj_waiting = (start_ns, rows)
+            return reason
+        return self._start_trajectory(start_ns, rows, self._now_ns)
+
+    def _start_trajectory(self, start_ns: int, rows: list[TrajectoryPoint],
+                          now_ns: int) -> str | None:
         names = self._config.joint_names
         old = self._traj
         try:
@@ -587,6 +604,11 @@ class TorqueController:
             # The hold at start-up (or after a clock restart) is no target: targets stamped
             # before it still take effect. A hold after a mode switch supersedes older ones.
             self._start_hold(q, t, -1 if restarted else now_ns)
+            waiting, self._traj_waiting = self._traj_waiting, None
+            if waiting is not None and self._mode == 'joint':
+                reason = self._start_trajectory(waiting[0], waiting[1], now_ns)
+                if reason is not None:
+                    self._reject('trajectory', reason)
         self._take_due_targets(now_ns)
         tau1, tau2 = self._control_law(q, qd, now_ns, t)
         max1, max2 = self._max_effort
@@ -619,6 +641,8 @@ class TorqueController:
 
     def _time_went_back(self, before_ns: int, now_ns: int) -> None:
         dropped = sum(len(s.clear()) for s in self._schedules.values())
+        dropped += self._traj_waiting is not None
+        self._traj_waiting = None
         for schedule in self._schedules.values():
             schedule.restart_time()
         self.time_jumps_back += 1

@@ -610,9 +610,26 @@ def test_huge_trajectory_is_refused_before_any_per_point_work():
         f'100000 names, 0 positions, 0 velocities: at most {MAX_JOINTS} each'
 
 
-def test_trajectory_outside_joint_mode_or_before_a_state_is_refused():
+def test_trajectory_before_the_first_state_waits_for_it_and_is_checked_then():
     c = controller()
-    assert 'start state is unknown' in c.offer_trajectory(0, NAMES, TRAJ_POINTS)
+    assert c.offer_trajectory(0, NAMES, [(S, (0.3, 9.0), (), ())]).startswith(
+        'point 0 joint2 position 9 rad is outside its limits')
+    assert c.offer_trajectory(2 * S, NAMES, [(S, (0.5, 0.9), (), ())]) is None
+    assert c.trajectory is None
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    # Held from the first state's position until its start at 2 s, then linear over 1 s.
+    assert c.trajectory.sample(2500 * MS)[0] == pytest.approx((0.4, 0.9))
+    assert c.trajectory_state == 'running'
+    late = controller()
+    assert late.offer_trajectory(S, NAMES, [(S, (0.5, 0.9), (), ())]) is None
+    late.on_joint_state(5 * S, (0.3, 0.9), REST)  # it ended at 2 s: refused late
+    assert late.trajectory is None
+    assert late.rejections[-1] == ('trajectory', 'ends in the past: start 1 s + 1 s is before '
+                                   'now 5 s')
+
+
+def test_trajectory_outside_joint_mode_is_refused():
+    c = controller()
     c.set_mode('wrench')
     c.on_joint_state(0, (0.3, 0.9), REST)
     assert c.offer_trajectory(0, NAMES, TRAJ_POINTS) == \

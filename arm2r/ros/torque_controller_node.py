@@ -77,7 +77,9 @@ WRENCH_TOPIC = '~/target_wrench'
 JOINTS_TOPIC = '~/target_joints'
 POSE_TOPIC = '~/target_pose'
 TRAJECTORY_TOPIC = '~/joint_trajectory'
-MODE_TOPICS = {'wrench': WRENCH_TOPIC, 'joint': JOINTS_TOPIC, 'cartesian': POSE_TOPIC}
+#: Where the controller's late rejections (per mode, and of a waiting trajectory) came from.
+MODE_TOPICS = {'wrench': WRENCH_TOPIC, 'joint': JOINTS_TOPIC, 'cartesian': POSE_TOPIC,
+               'trajectory': TRAJECTORY_TOPIC}
 #: Wall period of the stale-joint-state check (detection latency <= state_timeout + this).
 STALE_CHECK_PERIOD_S = 0.05
 
