@@ -10,6 +10,11 @@ relative, so ``--ros-args -r __ns:=/left_arm`` moves the whole arm):
   so a pose requested on ``kinematics/ik_request`` moves the simulated arm there (an unsolvable
   request is answered with an empty position, which the controller ignores).
 * The controller is in ``joint`` mode and holds the initial pose until the first target.
+* ``dynamics`` publishes ``robot_description`` (its URDF, latched); kinematics and the
+  controller take their arm model from it (``model_source``, docs/NODES.md#kinematics), so a
+  model parameter set on ``dynamics`` holds for all three.
+* Frames stay unprefixed (``base_link``) unless the user's parameters give kinematics and the
+  controller a ``frame_prefix`` (the launch files give ``<namespace>/``).
 
 Parameters: the package's ``config/arm2r.yaml`` (found next to the ``arm2r/`` source directory
 in a checkout, else in the installed share directory through ament_index), then the user's own
@@ -148,7 +153,11 @@ kinematics/ik_solution wired to the controller's target. Request a pose on
 kinematics/ik_request (geometry_msgs/PoseStamped, frame base_link) and the arm moves there.
 
 Parameters come from the package's config/arm2r.yaml, then from your own --ros-args
-(--params-file FILE, -p node:name:=value), which win. Namespace: --ros-args -r __ns:=/left_arm.
+(--params-file FILE, -p node:name:=value), which win. Namespace: --ros-args -r __ns:=/left_arm
+(prefixed frames, left_arm/base_link: frame_prefix: left_arm/ for kinematics and
+torque_controller in your --params-file, as the launch files set it). The arm
+model is the dynamics node's: set it there at runtime (ros2 param set /dynamics l1 1.2); the
+other two follow its robot_description.
 Each node's parameters: dynamics_node --help, kinematics_node --help,
 torque_controller_node --help."""
 
