@@ -15,6 +15,9 @@ lockstep with the in-process :class:`arm2r.bag.tool.BagRecorder`, to ``<out>/<na
   targets along a Fourier series (:data:`EXCITATION`) on ``torque_controller/target_joints``;
   the simulated arm is :data:`TRUE_ARM` (non-uniform links, friction on) while the controller
   keeps the default model: the bag ``bag identify`` is tested on (issue 14).
+* ``trajectory``: joint mode, one trajectory_msgs/JointTrajectory (:data:`TRAJECTORY`, 5 points
+  with velocities over 4 s) on ``torque_controller/joint_trajectory``, tracked by computed
+  torque (issue 12).
 
 Why joint targets through the controller rather than torques straight to the simulator: the
 targets are known in advance, so they are preloaded stamped like every other scenario's inputs
@@ -52,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -68,7 +72,9 @@ from arm2r.ros.driver import (
     JOINT_STATES,
     TARGET_JOINTS,
     TARGET_POSE,
+    TARGET_TRAJECTORY,
     TARGET_WRENCH,
+    FollowTrajectory,
     FourierJoints,
     ImpedanceTarget,
     PushWrench,
@@ -115,7 +121,8 @@ class Scenario:
         topics = []
         for step in self.steps:
             topic = {ReachTarget: IK_REQUEST, PushWrench: TARGET_WRENCH,
-                     ImpedanceTarget: TARGET_POSE, FourierJoints: TARGET_JOINTS}[type(step)]
+                     ImpedanceTarget: TARGET_POSE, FourierJoints: TARGET_JOINTS,
+                     FollowTrajectory: TARGET_TRAJECTORY}[type(step)]
             if topic not in topics:
                 topics.append(topic)
         return tuple(topics)
@@ -152,6 +159,16 @@ EXCITATION = FourierJoints(
     'excitation', offsets=(0.3, 0.9), frequencies=(0.13, 0.31, 0.53, 0.87),
     amplitudes=((0.55, 0.35, 0.2, 0.08), (0.5, 0.4, 0.25, 0.1)),
     phases=((0.0, 1.1, 2.3, 0.7), (0.4, 2.0, 4.1, 1.3)), duration=30.0, at=0.1)
+
+
+#: 5 points over 4 s from the default initial position (0.3, 0.9) rad, with velocities (a
+#: cubic spline), at rest at the last; the bar of issue 12 is 2 mrad at the points, 0.1 mrad
+#: from the end on.
+TRAJECTORY = FollowTrajectory(
+    'trajectory', tuple((0.8 * (k + 1), (round(0.3 + 0.25 * math.sin(k + 1), 6),
+                                         round(0.9 - 0.2 * (k + 1), 6)),
+                         (0.0, 0.0) if k == 4 else (round(0.06 * math.cos(k + 1), 6), -0.2))
+                        for k in range(5)), at=0.5)
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -198,6 +215,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
                    # the whole stream is preloaded: its last target is 30 s ahead
                    'torque_controller': {'max_joint_velocity': 4.0,
                                          'max_target_lead': 60.0}}),
+    Scenario(
+        'trajectory',
+        'joint mode: one JointTrajectory of 5 points with velocities over 4 s on '
+        'torque_controller/joint_trajectory, tracked by computed torque, then held',
+        mode='joint', end=5.5, steps=(TRAJECTORY,)),
 )}
 
 

@@ -22,7 +22,8 @@ from ros_helpers import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG_DIR = ROOT / 'bags'
-SCENARIO_BAGS = ('free_fall.mcap', 'reach.mcap', 'wrench_push.mcap', 'impedance.mcap')
+SCENARIO_BAGS = ('free_fall.mcap', 'reach.mcap', 'wrench_push.mcap', 'impedance.mcap',
+                 'trajectory.mcap')
 TOLERANCE = 1e-9
 JOINT_STATES = '/joint_states'
 

@@ -29,6 +29,9 @@ EXPECTED = {
     'excitation': ('joint', {'/joint_states', '/clock', '/effort_controller/commands',
                              '/torque_controller/target_joints'},
                    ('/torque_controller/target_joints', 601)),
+    # one JointTrajectory (5 points over 4 s), with the kinematics node
+    'trajectory': ('joint', LOOP | {'/torque_controller/joint_trajectory'},
+                   ('/torque_controller/joint_trajectory', 1)),
 }
 
 

@@ -2,8 +2,9 @@
 
 Used by ``make demo`` (:mod:`arm2r.demo`) and ``make bags`` (:mod:`arm2r.scenarios`). A scenario
 is data: a list of step dataclasses (:class:`ReachTarget`, :class:`HoldPose`, :class:`SetMode`,
-:class:`PushWrench`, :class:`ImpedanceTarget`, :class:`FourierJoints`) that
-:class:`ScenarioDriver` runs, through the nodes' topics and services only (docs/NODES.md):
+:class:`PushWrench`, :class:`ImpedanceTarget`, :class:`FourierJoints`,
+:class:`FollowTrajectory`) that :class:`ScenarioDriver` runs, through the nodes' topics and
+services only (docs/NODES.md):
 
 * ``kinematics/ik_request`` (geometry_msgs/PoseStamped): Cartesian targets reached through IK
   in the controller's ``joint`` mode (bringup wires the IK answer to the controller's joint
@@ -15,6 +16,8 @@ is data: a list of step dataclasses (:class:`ReachTarget`, :class:`HoldPose`, :c
 * ``torque_controller/target_joints`` (sensor_msgs/JointState): a stream of joint targets in
   ``joint`` mode (an excitation for identification; needs a controller whose target_joints is
   not remapped to the IK answer);
+* ``torque_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory): one trajectory in
+  ``joint`` mode, tracked by computed torque (the ROS input MoveIt and ros2_control users send);
 * the controller's ``mode`` through the standard ``torque_controller/set_parameters`` service;
   ``dynamics/pause``, ``dynamics/step`` and ``dynamics/get_parameters``;
 * it reads ``joint_states``, ``kinematics/end_effector_pose`` and ``kinematics/ik_solution``
@@ -63,6 +66,7 @@ EE_TWIST = 'kinematics/end_effector_twist'
 TARGET_WRENCH = 'torque_controller/target_wrench'
 TARGET_POSE = 'torque_controller/target_pose'
 TARGET_JOINTS = 'torque_controller/target_joints'
+TARGET_TRAJECTORY = 'torque_controller/joint_trajectory'
 COMMANDS = 'effort_controller/commands'
 CONTROLLER_SET_PARAMETERS = 'torque_controller/set_parameters'
 DYNAMICS_GET_PARAMETERS = 'dynamics/get_parameters'
@@ -184,7 +188,28 @@ class FourierJoints:
         return np.arange(round(self.duration * self.rate) + 1) / self.rate
 
 
-Step = ReachTarget | HoldPose | SetMode | PushWrench | ImpedanceTarget | FourierJoints
+@dataclass(frozen=True)
+class FollowTrajectory:
+    """One JointTrajectory (``joint`` mode) stamped with the step's start: ``points`` of
+    (time_from_start s, positions rad, velocities rad/s) in ``joint_names`` order; the step
+    checks the arm at each point's due time (``point_tolerance`` rad) and at the end
+    (``end_tolerance`` rad), ``settle`` sim seconds after the last point."""
+
+    name: str
+    points: tuple[tuple[float, tuple[float, float], tuple[float, float]], ...]
+    joint_names: tuple[str, str] = ('joint1', 'joint2')
+    point_tolerance: float = 2e-3
+    end_tolerance: float = 1e-4
+    settle: float = 1.0
+    at: float | None = None
+
+    @property
+    def duration(self) -> float:
+        return self.points[-1][0] + self.settle
+
+
+Step = (ReachTarget | HoldPose | SetMode | PushWrench | ImpedanceTarget | FourierJoints
+        | FollowTrajectory)
 
 
 def step_inputs(step: Step, start_ns: int) -> list[tuple[int, str, Any]]:
@@ -215,6 +240,18 @@ def step_inputs(step: Step, start_ns: int) -> list[tuple[int, str, Any]]:
             msg.position = [float(q[0]), float(q[1])]
             out.append((t_ns, TARGET_JOINTS, msg))
         return out
+    if isinstance(step, FollowTrajectory):
+        from builtin_interfaces.msg import Duration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        msg = JointTrajectory(joint_names=list(step.joint_names))
+        msg.header.stamp = ns_to_stamp(start_ns)
+        for t, q, v in step.points:
+            sec, nanosec = divmod(seconds_to_ns(t), NS_PER_S)
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(x) for x in q], velocities=[float(x) for x in v],
+                time_from_start=Duration(sec=sec, nanosec=nanosec)))
+        return [(start_ns, TARGET_TRAJECTORY, msg)]
     if isinstance(step, PushWrench):
         out = []
         t_ns = start_ns
@@ -246,7 +283,7 @@ class StepResult:
     """Outcome of one step, as printed in the summary table."""
 
     name: str
-    kind: str  # reach | refuse | hold | push | mode
+    kind: str  # reach | refuse | hold | push | mode | excite | trajectory
     ok: bool
     result: str
     error_mm: float | None = None
@@ -334,6 +371,7 @@ class ScenarioDriver:
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
 
         kwargs: dict[str, Any] = {'context': context}
         if namespace is not None:
@@ -348,6 +386,8 @@ class ScenarioDriver:
             TARGET_WRENCH: self.node.create_publisher(WrenchStamped, TARGET_WRENCH, reliable),
             TARGET_POSE: self.node.create_publisher(PoseStamped, TARGET_POSE, reliable),
             TARGET_JOINTS: self.node.create_publisher(JointState, TARGET_JOINTS, reliable),
+            TARGET_TRAJECTORY: self.node.create_publisher(JointTrajectory, TARGET_TRAJECTORY,
+                                                          reliable),
         }
         self.node.create_subscription(JointState, JOINT_STATES, self._on_joint_state, reliable)
         self.node.create_subscription(PoseStamped, EE_POSE, self._on_pose, reliable)
@@ -603,6 +643,8 @@ class ScenarioDriver:
             return self._push(step, start_ns, until_ns)
         if isinstance(step, FourierJoints):
             return self._excite(step, start_ns, until_ns)
+        if isinstance(step, FollowTrajectory):
+            return self._follow(step, start_ns, until_ns)
         raise TypeError(f'not a scenario step: {step!r}')
 
     def _reach(self, step: ReachTarget, start_ns: int, until_ns: int | None) -> StepResult:
@@ -725,6 +767,27 @@ class ScenarioDriver:
                 f'{wanted[0]:.2f}, {wanted[1]:.2f}), peak effort {peak[0]:.1f}, {peak[1]:.1f} '
                 f'N m')
         return StepResult(step.name, 'excite', ok, text if ok else 'NOT MOVED: ' + text, None,
+                          None, start_ns, end_ns)
+
+    def _follow(self, step: FollowTrajectory, start_ns: int, until_ns: int | None
+                ) -> StepResult:
+        """Run the trajectory to its end (+ settle); the joint error at each point's due time
+        and the largest one from the last point on (rad, max over the joints)."""
+        last_ns = start_ns + seconds_to_ns(step.points[-1][0])
+        end_ns = start_ns + seconds_to_ns(step.duration) if until_ns is None else until_ns
+        self.wait_for_sim_time(end_ns, f'the end of {step.name}')
+        t, q, _, _ = self.joint_arrays()
+        at_points = []
+        for time_s, positions, _ in step.points:
+            due = t == start_ns + seconds_to_ns(time_s)
+            at_points.append(float(np.max(np.abs(q[due] - positions))) if due.any()
+                             else math.inf)
+        after = t >= last_ns
+        end = float(np.max(np.abs(q[after] - step.points[-1][1]))) if after.any() else math.inf
+        ok = max(at_points) <= step.point_tolerance and end <= step.end_tolerance
+        text = (f'followed {len(step.points)} points: largest joint error at a point '
+                f'{1e3 * max(at_points):.4f} mrad, from the end on {1e3 * end:.5f} mrad')
+        return StepResult(step.name, 'trajectory', ok, text if ok else 'MISSED: ' + text, None,
                           None, start_ns, end_ns)
 
     def _pose_at(self, t_ns: int) -> tuple[float, float]:
