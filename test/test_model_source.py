@@ -13,11 +13,15 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
+import subprocess
+import sys
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from helpers import fk_by_hand
+from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -38,6 +42,7 @@ RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _namespaces = itertools.count()
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _namespace() -> str:
@@ -306,3 +311,56 @@ def test_a_simulator_without_clock_does_not_claim_clock(executor, ros_context):
     assert '/clock' not in [name for name, _ in silent.get_publisher_names_and_types_by_node(
         'dynamics', f'{root}/b')]
     assert not [p for p in silent.diagnostics.graph.problems if 'clock' in p]
+
+
+def test_across_processes_param_set_on_dynamics_moves_the_kinematics_pose(executor,
+                                                                          ros_context):
+    """The bar as a user meets it: dynamics_node and kinematics_node as two processes with the
+    package YAML; ``set_parameters l1 1.2`` on /<ns>/dynamics; within 1 s every pose is FK with
+    l1 = 1.2 (to 1e-9 m) of the joint state of its stamp."""
+    namespace = _namespace()
+    config = os.path.join(REPO, 'config', 'arm2r.yaml')
+    procs = [subprocess.Popen(
+        [sys.executable, '-m', f'arm2r.ros.{module}', '--ros-args', '-r', f'__ns:={namespace}',
+         '--params-file', config, '-p',
+         'publish_clock:=false' if module == 'dynamics_node' else 'use_sim_time:=false'],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for module in ('dynamics_node', 'kinematics_node')]
+    try:
+        watcher = Watcher(ros_context, namespace, publish=False)
+        states: dict = {}
+        watcher.create_subscription(
+            JointState, 'joint_states',
+            lambda m: states.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec),
+                                         tuple(m.position)), RELIABLE)
+        executor.add_node(watcher)
+
+        def fk_ok(l1: float, pose: PoseStamped) -> bool:
+            q = states.get((pose.header.stamp.sec, pose.header.stamp.nanosec))
+            return q is not None and _pose_matches(pose, l1, 0.8, q)
+
+        assert spin_until(executor, lambda: len(watcher.poses) > 5 and watcher.descriptions,
+                          30.0)
+        assert fk_ok(1.0, watcher.poses[-1])
+        set_ = watcher.create_client(SetParameters, f'{namespace}/dynamics/set_parameters')
+        response = call_service(executor, set_, SetParameters.Request(parameters=[
+            Parameter('l1', value=1.2).to_parameter_msg()]))
+        assert response is not None and response.results[0].successful
+        seen = len(watcher.poses)
+        assert spin_until(executor, lambda: any(
+            fk_ok(1.2, p) for p in watcher.poses[seen:]), 1.0), 'not within 1 s'
+        first = next(i for i in range(seen, len(watcher.poses)) if fk_ok(1.2, watcher.poses[i]))
+        assert spin_until(executor, lambda: len(watcher.poses) > first + 10)
+        later = watcher.poses[first:first + 10]
+        assert all(fk_ok(1.2, p) for p in later)  # and it stays on the new model
+    finally:
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
+        for proc in procs:
+            try:
+                _, stderr = proc.communicate(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                raise
+            assert proc.returncode == 0, stderr
