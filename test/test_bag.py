@@ -395,3 +395,114 @@ def test_every_sampled_bit_flip_is_detected(tmp_path, typestore):
         assert len(got) <= len(written)
         # Chunk contents are CRC-checked: every message read is one that was written.
         assert all(item in written for item in got), position
+
+
+# ---------------------------------------------------------------------------------------------
+# rosbag2 bag directories: ros2/rosbag2's own test bags (test/data/rosbag2, see its README)
+
+ROSBAG2_DATA = Path(__file__).resolve().parent / 'data' / 'rosbag2'
+
+
+def _rosbag2_metadata(directory: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load((directory / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+def _mcap_package_messages(files) -> list[tuple[str, int, bytes]]:
+    """``(topic, log_time, data)`` of each file in turn, in file order, by the mcap package."""
+    from mcap.reader import make_reader
+
+    out = []
+    for path in files:
+        with open(path, 'rb') as stream:
+            out += [(channel.topic, message.log_time, message.data) for _, channel, message
+                    in make_reader(stream).iter_messages(log_time_order=False)]
+    return out
+
+
+@pytest.mark.parametrize('name', ['wbag', 'cdr_test', 'talker'])
+def test_rosbag2_directory_counts_are_its_metadata_counts(name):
+    directory = ROSBAG2_DATA / name
+    metadata = _rosbag2_metadata(directory)
+    summary = bag_summary(directory)
+    assert summary.complete, summary.error
+    assert summary.message_count == metadata['message_count']
+    expected = {t['topic_metadata']['name']: t['message_count']
+                for t in metadata['topics_with_message_count'] if t['message_count']}
+    assert {t: s.count for t, s in summary.topics.items() if s.count} == expected
+    assert summary.files == [str(directory / f) for f in metadata['relative_file_paths']]
+
+
+def test_split_rosbag2_bag_reads_as_one_bag_in_the_order_of_its_metadata(tmp_path):
+    """wbag: 5 files whose channel ids differ (AAA is channel 1 in wbag_0, 8 in wbag_1)."""
+    source = ROSBAG2_DATA / 'wbag'
+    files = _rosbag2_metadata(source)['relative_file_paths']
+    assert len(files) == 5
+    expected = _mcap_package_messages(source / f for f in files)
+    got = [(topic, log_time, data) for topic, _, log_time, data in read_messages(source)]
+    assert got == expected and len(got) == 6074
+    reader = BagReader(source)
+    for _ in reader.messages():
+        pass
+    assert reader.complete
+    assert sorted(c.topic for c in reader.channels.values()) == [c * 3 for c in 'ABCDEFGH']
+    assert len({c.channel_id for c in reader.channels.values()}) == 8
+    # The order is the metadata's, not the file names': list the files backwards.
+    backwards = tmp_path / 'backwards'
+    shutil.copytree(source, backwards)
+    listed = ''.join(f'  - wbag_{i}.mcap\n' for i in range(5))
+    text = (backwards / 'metadata.yaml').read_text()
+    assert listed in text
+    (backwards / 'metadata.yaml').write_text(text.replace(listed, ''.join(
+        f'  - wbag_{i}.mcap\n' for i in range(4, -1, -1))))
+    reversed_files = [f'wbag_{i}.mcap' for i in range(4, -1, -1)]
+    assert _rosbag2_metadata(backwards)['relative_file_paths'] == reversed_files
+    assert [(t, lt, d) for t, _, lt, d in read_messages(backwards)] == _mcap_package_messages(
+        source / f for f in reversed_files)
+
+
+def test_topics_select_with_or_without_the_leading_slash(tmp_path):
+    wbag = ROSBAG2_DATA / 'wbag'  # recorded as AAA, not /AAA
+    for name in ('AAA', '/AAA'):
+        assert len(list(read_messages(wbag, [name]))) == 804
+        assert list(bag_summary(wbag, [name]).topics) == ['AAA']
+    path = tmp_path / 'slash.mcap'
+    with BagWriter(path) as bag:
+        bag.add_channel('/a', 'std_msgs/msg/Empty')
+        bag.write('/a', b'\x00\x01\x00\x00\x00', 5)
+    assert [t for t, _, _, _ in read_messages(path, ['a'])] == ['/a']
+    assert list(read_messages(path, ['b'])) == []
+
+
+def test_bag_directory_without_metadata_is_read_by_split_index(tmp_path):
+    directory = tmp_path / 'run'
+    directory.mkdir()
+    for index in (10, 2, 1):  # name order would be 1, 10, 2
+        with BagWriter(directory / f'run_{index}.mcap') as bag:
+            bag.add_channel('/a', 'std_msgs/msg/Empty')
+            bag.write('/a', b'\x00\x01\x00\x00\x00', index)
+    assert [t for _, _, t, _ in read_messages(directory)] == [1, 2, 10]
+
+
+def test_bad_bag_directories_are_one_line_errors(tmp_path):
+    bag = tmp_path / 'bag'
+    shutil.copytree(ROSBAG2_DATA / 'talker', bag)
+    metadata = bag / 'metadata.yaml'
+    text = metadata.read_text()
+    metadata.write_text(text.replace('- talker.mcap', '- gone.mcap'))
+    with pytest.raises(BagError, match=r'lists gone.mcap, which is not in'):
+        bag_summary(bag)
+    metadata.write_text(text.replace('storage_identifier: mcap', 'storage_identifier: sqlite3'))
+    with pytest.raises(BagError, match="'sqlite3' bag; only mcap"):
+        bag_summary(bag)
+    metadata.write_text(text.replace("compression_mode: ''", 'compression_mode: FILE'))
+    with pytest.raises(BagError, match='file-compressed'):
+        bag_summary(bag)
+    metadata.write_text('just: text\n')
+    with pytest.raises(BagError, match='not rosbag2 metadata'):
+        bag_summary(bag)
+    metadata.write_text('rosbag2_bagfile_information: [unclosed\n')
+    with pytest.raises(BagError, match='cannot read .*metadata.yaml') as error:
+        bag_summary(bag)
+    assert '\n' not in str(error.value)

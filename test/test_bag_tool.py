@@ -686,3 +686,207 @@ def test_ros_arguments_are_split_from_the_tool_arguments():
         ['record'], ['--ros-args', '-p', 'use_sim_time:=true'])
     assert split_ros_args(['record', '--ros-args', '-r', '__ns:=/x', '--', '/a']) == (
         ['record', '/a'], ['--ros-args', '-r', '__ns:=/x', '--'])
+
+
+# ---------------------------------------------------------------------------------------------
+# rosbag2 bag directories, topic names, /clock, message encodings
+
+ROSBAG2_DATA = ROOT / 'test' / 'data' / 'rosbag2'  # ros2/rosbag2's own test bags (its README)
+WBAG_TOPICS = [c * 3 for c in 'ABCDEFGH']  # recorded without a leading slash
+
+
+def _wbag_by_topic() -> dict[str, list[str]]:
+    """wbag's String texts per topic in the order of its metadata's files, by the mcap package
+    and rosbags' CDR decoder."""
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+
+    files = yaml.safe_load((ROSBAG2_DATA / 'wbag' / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']['relative_file_paths']
+    out: dict[str, list[str]] = {t: [] for t in WBAG_TOPICS}
+    for name in files:
+        with open(ROSBAG2_DATA / 'wbag' / name, 'rb') as stream:
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+                out[channel.topic].append(
+                    store.deserialize_cdr(message.data, 'std_msgs/msg/String').data)
+    return out
+
+
+def test_info_on_a_split_rosbag2_bag_lists_its_files_and_counts_every_message():
+    result = _run('info', str(ROSBAG2_DATA / 'wbag'))
+    assert result.returncode == 0, result.stderr
+    files = re.findall(r'(\S+wbag_\d\.mcap)$', result.stdout, re.MULTILINE)
+    assert [Path(f).name for f in files] == [f'wbag_{i}.mcap' for i in range(5)]
+    assert re.search(r'^Messages:\s+6074$', result.stdout, re.MULTILINE)
+    counts = dict(re.findall(r'Topic: (\S+)\s+\|.*?\| Count: (\d+) \|', result.stdout))
+    assert {t: int(c) for t, c in counts.items()} == {
+        t: len(m) for t, m in _wbag_by_topic().items()}
+
+
+def test_play_process_plays_every_message_of_a_split_rosbag2_bag_in_order(ros_context,
+                                                                        executor):
+    """The 5 files of wbag, played as one bag: each topic's messages all arrive, in order."""
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    expected = _wbag_by_topic()
+    node = Node('bag_test_split_listener', context=ros_context)
+    executor.add_node(node)
+    received: dict[str, list[str]] = {t: [] for t in WBAG_TOPICS}
+    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    for topic in WBAG_TOPICS:  # (the wire adds CDR padding: compare the texts, not the bytes)
+        node.create_subscription(String, '/' + topic,
+                                 lambda m, t=topic: received[t].append(m.data), deep)
+    # The bag spans 2 us of log time: at rate 4e-7 it plays over 5 s.
+    process = subprocess.Popen(
+        [*TOOL, 'play', str(ROSBAG2_DATA / 'wbag'), '--rate', '4e-7', '--delay', '15'],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: received == expected, 60.0)
+        deadline = time.monotonic() + 10.0
+        while process.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        _stop(process)
+    _, stderr = process.communicate()
+    assert process.returncode == 0, stderr
+    assert 'published 6074 messages' in stderr
+    assert {t: len(m) for t, m in received.items()} == {t: len(m) for t, m in expected.items()}
+    assert received == expected
+
+
+def test_player_selects_topics_with_or_without_the_leading_slash(tmp_path, ros_context):
+    from arm2r.bag.tool import BagPlayer, _parse_remaps
+
+    messages = io.StringIO()
+    player = BagPlayer(ROSBAG2_DATA / 'wbag', context=ros_context, topics=['AAA', '/BBB'],
+                       remap=_parse_remaps(['AAA:=/replay/AAA']), discovery_wait=0.0,
+                       message_stream=messages)
+    try:
+        assert player.played_topics == ['AAA', 'BBB']
+        assert player.resolve_topic_name(player._target('AAA')) == '/replay/AAA'
+        assert 'playing AAA as /replay/AAA' in messages.getvalue()
+        assert 'not played' not in messages.getvalue()
+    finally:
+        player.destroy_node()
+    bag = tmp_path / 'slash.mcap'
+    _joint_bag(bag, 3, 10_000_000)
+    player = BagPlayer(bag, context=ros_context, topics=['joint_states'], discovery_wait=0.0,
+                       message_stream=io.StringIO())
+    try:
+        assert player.played_topics == ['/joint_states']
+    finally:
+        player.destroy_node()
+
+
+def test_player_with_clock_does_not_play_a_recorded_clock(ros_context):
+    from arm2r.bag.tool import BagPlayer
+
+    reach = ROOT / 'bags' / 'reach.mcap'  # records /clock
+    messages = io.StringIO()
+    player = BagPlayer(reach, context=ros_context, clock_hz=50.0, discovery_wait=0.0,
+                       message_stream=messages)
+    try:
+        assert '/clock' not in player.played_topics and '/joint_states' in player.played_topics
+        assert re.search(r'--clock: not playing the recorded /clock', messages.getvalue())
+    finally:
+        player.destroy_node()
+    player = BagPlayer(reach, context=ros_context, discovery_wait=0.0,
+                       message_stream=io.StringIO())
+    try:
+        assert '/clock' in player.played_topics  # without --clock the recorded one plays
+    finally:
+        player.destroy_node()
+
+
+def test_play_clock_on_a_shipped_bag_publishes_one_monotonic_sim_clock(ros_context, executor):
+    """`bag play bags/free_fall.mcap --clock 100`: one /clock publisher, its time the bag's sim
+    time (the joint states' stamps), never going back."""
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    bag = ROOT / 'bags' / 'free_fall.mcap'
+    stamps = [deserialize_message(d, JointState).header.stamp for _, _, _, d in
+              read_messages(bag, ['/joint_states'])]
+    first, last = (s.sec * 10**9 + s.nanosec for s in (stamps[0], stamps[-1]))
+    node = Node('bag_test_clock_listener', context=ros_context)
+    executor.add_node(node)
+    clocks: list[int] = []
+    publishers: set[int] = set()
+
+    def on_clock(message):
+        clocks.append(message.clock.sec * 10**9 + message.clock.nanosec)
+        publishers.add(len(node.get_publishers_info_by_topic('/clock')))
+
+    node.create_subscription(Clock, '/clock', on_clock, QoSProfile(depth=100))
+    node.create_subscription(JointState, '/joint_states', lambda _m: None, 10)
+    process = subprocess.Popen(
+        [*TOOL, 'play', str(bag), '--clock', '100', '--rate', '3', '--delay', '15'],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: process.poll() is not None, 60.0)
+        spin_until(executor, lambda: False, 0.2)
+    finally:
+        _stop(process)
+    _, stderr = process.communicate()
+    assert process.returncode == 0, stderr
+    assert 'not playing the recorded /clock' in stderr
+    assert len(clocks) > 20
+    assert publishers == {1}
+    assert clocks == sorted(clocks)
+    assert first - 10_000_000 <= clocks[0] and clocks[-1] <= last
+    assert clocks[-1] - clocks[0] > (last - first) / 2  # it advanced with the bag
+
+
+def _non_cdr_bag(path: Path, encodings: dict[str, str]) -> None:
+    """A rosbag2-profile bag with a JointState channel per topic in the given encodings."""
+    from mcap.writer import Writer
+
+    from arm2r.bag import message_definition
+
+    with open(path, 'wb') as stream:
+        writer = Writer(stream)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
+                                        message_definition(JOINT_STATE).encode())
+        for i, (topic, encoding) in enumerate(encodings.items()):
+            channel = writer.register_channel(topic, encoding, schema)
+            data = _cdr(_joint_state(i)) if encoding == 'cdr' else b'{"position": [0, 0]}'
+            writer.add_message(channel, log_time=i + 1, data=data, publish_time=i + 1)
+        writer.finish()
+
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+
+
+def test_player_skips_and_plot_refuses_channels_that_are_not_cdr(tmp_path, ros_context):
+    from arm2r.bag.tool import BagPlayer, plot_bag
+
+    mixed = tmp_path / 'mixed.mcap'
+    _non_cdr_bag(mixed, {'/js_json': 'json', '/js': 'cdr'})
+    messages = io.StringIO()
+    player = BagPlayer(mixed, context=ros_context, discovery_wait=0.0, message_stream=messages)
+    try:
+        assert player.played_topics == ['/js']
+        assert ("skipping /js_json: message encoding 'json', not 'cdr' (only CDR is played)"
+                in messages.getvalue())
+    finally:
+        player.destroy_node()
+    only_json = tmp_path / 'json.mcap'
+    _non_cdr_bag(only_json, {'/js_json': 'json'})
+    with pytest.raises(BagError, match='nothing to play.*CDR'):
+        BagPlayer(only_json, context=ros_context, discovery_wait=0.0,
+                  message_stream=io.StringIO())
+    with pytest.raises(BagError, match="cannot plot /js_json: message encoding 'json'"):
+        plot_bag(mixed, tmp_path / 'x.png', joint_topic='js_json')
+    with pytest.raises(BagError, match="no sensor_msgs/msg/JointState messages to plot.*"
+                                       "/js_json: message encoding 'json'"):
+        plot_bag(only_json, tmp_path / 'y.png')
+    assert plot_bag(mixed, tmp_path / 'z.png', joint_topic='js').joint_topics == ['/js']

@@ -52,3 +52,34 @@ def test_readers_agree_with_bag_info(path):
     info = _info_counts(path)
     assert dict(by_rosbags) == dict(by_mcap) == info
     assert sum(info.values()) > 0
+
+
+PERIOD_NS = 10_000_000  # the simulator's default publish period (100 Hz)
+
+
+@pytest.mark.parametrize('path', BAGS, ids=lambda p: p.name)
+def test_log_times_are_the_sim_time_of_the_recorded_clock(path):
+    """Recorded with use_sim_time: each joint state is logged at the /clock time it arrived at,
+    its own stamp or one period before (/clock and the state reach the recorder in either
+    order), so a timeline over log times shows the simulated seconds."""
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from arm2r.bag import read_messages
+
+    def ns(stamp) -> int:
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    lags = {'/joint_states': [], '/clock': []}
+    log_times = []
+    for topic, _, log_time, data in read_messages(path):
+        log_times.append(log_time)
+        if topic == '/joint_states':
+            lags[topic].append(ns(deserialize_message(data, JointState).header.stamp) - log_time)
+        elif topic == '/clock':
+            lags[topic].append(ns(deserialize_message(data, Clock).clock) - log_time)
+    assert len(lags['/joint_states']) > 100 and lags['/clock']
+    for topic, values in lags.items():
+        assert 0 <= min(values) and max(values) <= PERIOD_NS, (topic, min(values), max(values))
+    assert log_times == sorted(log_times)

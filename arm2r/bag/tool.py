@@ -206,8 +206,7 @@ def _not_cdr(summary) -> str:
     """Why a topic of the bag cannot be decoded here ('' if it can): not CDR-encoded."""
     if summary.message_encoding == MESSAGE_ENCODING:
         return ''
-    return (f'{summary.topic} has message encoding {summary.message_encoding!r}, not '
-            f'{MESSAGE_ENCODING!r}')
+    return f'message encoding {summary.message_encoding!r}, not {MESSAGE_ENCODING!r}'
 
 
 def _is_hidden(topic: str) -> bool:
@@ -645,7 +644,7 @@ class BagPlayer(Node):
         for topic in selected:
             refused = _not_cdr(available[topic])
             if refused:  # the bytes are published as CDR: anything else would be misread
-                self._warn(f'skipping {refused} (only CDR is played)')
+                self._warn(f'skipping {topic}: {refused} (only CDR is played)')
                 continue
             try:
                 classes[topic] = message_class(available[topic].type_name)
@@ -994,7 +993,7 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
     for topic in summary.topics.values():
         if topic.count:
             if _not_cdr(topic):
-                refused[topic.topic] = _not_cdr(topic)
+                refused[topic.topic] = f'{topic.topic}: {_not_cdr(topic)}'
                 continue
             by_type.setdefault(topic.type_name, []).append(topic.topic)
 
@@ -1004,7 +1003,7 @@ def plot_bag(path: str | os.PathLike, output: str | os.PathLike, *,
         if match:
             return match[0]
         why = next((r for t, r in refused.items() if topic_key(t) == topic_key(name)), '')
-        raise BagError(f'{path}: ' + (f'cannot plot: {why}' if why else
+        raise BagError(f'{path}: ' + (f'cannot plot {why}' if why else
                                       f'no {type_name} messages on {topic_key(name)}'))
 
     if joint_topic is not None:
