@@ -6,7 +6,8 @@ in-process bag recorder (:class:`arm2r.bag.tool.BagRecorder`) writing the whole 
 ``<output>/demo.mcap``, and the :class:`arm2r.ros.driver.ScenarioDriver` playing the steps of
 :func:`demo_steps` through the nodes' ROS interfaces only: IK targets (one outside the
 workspace, refused with its reason), a pose held against gravity, a push with a force target in
-``wrench`` mode, Cartesian impedance moves, and back home.
+``wrench`` mode, Cartesian impedance moves, back home, and a JointTrajectory from there
+(:data:`arm2r.scenarios.TRAJECTORY`, 5 points over 4 s, computed-torque tracking).
 
 By default the simulator runs in lockstep (as fast as the closed loop goes, with a long
 ``lockstep_timeout`` and a deterministic start, see
@@ -36,6 +37,7 @@ target was refused and the identified model held the true arm within 0.1 mm.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -58,6 +60,7 @@ from arm2r.ros.driver import (
     Step,
     StepResult,
 )
+from arm2r.scenarios import TRAJECTORY
 from arm2r.stamps import NS_PER_S
 
 #: Wall seconds the lockstep simulator waits for the controller's answer before integrating
@@ -92,6 +95,8 @@ def demo_steps(home: tuple[float, float]) -> list[Step]:
         ImpedanceTarget('impedance F', -0.2, 1.1),
         SetMode('joint'),
         ReachTarget('home', home[0], home[1]),
+        # From home (the start pose (0.3, 0.9) rad of the default arm) through 5 points.
+        dataclasses.replace(TRAJECTORY, name='joint trajectory', at=None),
     ]
 
 
