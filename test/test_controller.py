@@ -12,6 +12,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from helpers import assert_close, fk_by_hand
 
 from arm2r.controller import (
@@ -733,6 +735,47 @@ def test_a_joint_target_replaces_the_trajectory_and_a_mode_switch_drops_it():
     c.set_mode('wrench')
     c.on_joint_state(2 * S, (0.3, 0.9), REST)
     assert c.trajectory is None
+
+
+@st.composite
+def trajectories(draw):
+    """Mostly valid points (increasing times, positions in limits, velocities at every point or
+    none, the last at rest), each with a chance of one corruption."""
+    n = draw(st.integers(0, 6))
+    steps = draw(st.lists(st.integers(1, 2 * S), min_size=n, max_size=n))
+    times = [sum(steps[:k + 1]) for k in range(n)]
+    with_velocity = draw(st.booleans())
+    points = []
+    for k, t in enumerate(times):
+        q = draw(st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2))
+        v = [0.0, 0.0] if k == n - 1 else draw(st.lists(st.floats(-2.0, 2.0), min_size=2,
+                                                           max_size=2))
+        points.append([t, q, v if with_velocity else [], []])
+    if points and draw(st.booleans()):
+        k = draw(st.integers(0, n - 1))
+        field = draw(st.integers(0, 2))
+        bad = draw(st.one_of(st.just(math.nan), st.just(math.inf), st.floats(-1e6, 1e6),
+                             st.integers(-2**62, 2**62).map(float)))
+        if field == 0:
+            points[k][0] = int(bad) if math.isfinite(bad) else -1
+        else:
+            points[k][field] = draw(st.lists(st.just(bad), max_size=3))
+    return [tuple(p) for p in points]
+
+
+@settings(max_examples=300)
+@given(trajectories(),
+       st.sampled_from([['joint1', 'joint2'], ['joint2', 'joint1'], ['joint1'], ['a', 'b']]),
+       st.integers(0, 3 * S))
+def test_any_trajectory_is_accepted_or_refused_with_a_reason_and_commands_stay_finite(
+        points, names, start_ns):
+    c = controller()
+    c.on_joint_state(S, (0.3, 0.9), REST)
+    reason = c.offer_trajectory(start_ns, names, points)
+    assert reason is None or (isinstance(reason, str) and 0 < len(reason) < 500)
+    for t in (S + 10 * MS, 2 * S, 5 * S, 20 * S):
+        tau = c.on_joint_state(t, (0.3, 0.9), REST)
+        assert tau is not None and all(math.isfinite(v) and abs(v) <= 50.0 for v in tau)
 
 
 def test_doctests():
