@@ -411,17 +411,21 @@ ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('attacks', nargs='*', default=list(ATTACKS), choices=list(ATTACKS))
+    parser.add_argument('attacks', nargs='*', metavar='ATTACK',
+                        help=f'some of {", ".join(ATTACKS)} (default: all)')
     parser.add_argument('--executor', choices=('single', 'events', 'both'), default='both')
     parser.add_argument('--seconds', type=float, default=20.0, help='flood duration')
     parser.add_argument('--rounds', type=int, default=50, help='sigint rounds')
     args = parser.parse_args(argv)
+    unknown = sorted(set(args.attacks) - set(ATTACKS))
+    if unknown:
+        parser.error(f'unknown attack(s) {", ".join(unknown)}: choose from {", ".join(ATTACKS)}')
     os.environ['ROS_DOMAIN_ID'] = str(claim_domain())
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     executors = ('single', 'events') if args.executor == 'both' else (args.executor,)
     print('| attack | executor | result | figures |\n|---|---|---|---|', flush=True)
     rows = []
-    for name in args.attacks:
+    for name in args.attacks or list(ATTACKS):
         for executor in executors:
             extra = {'flood': args.seconds, 'huge': 5, 'sigint': args.rounds,
                      'sources': 5.0}[name]
