@@ -34,6 +34,7 @@ r1 0.5 vs 0.6, I1 0.08333333333333333 vs 0.12')
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Callable, Mapping
 from typing import Any, Generic, Protocol, TypeVar
@@ -138,9 +139,9 @@ class ModelSource(Generic[ConfigT]):
                     config = self._build({**values, **self.fields})
                 except ValueError as err:
                     raise ValueError(f'{err} (with the robot_description model)') from None
-            described = config.arm if config is not own else self._build(
-                {**values, **self.fields}).arm
-            self.mismatch = model_mismatch(own.arm, described)
+            # the description's fields over the parameters' arm: no cross-field check of the
+            # node's, so a description never blocks a parameter change in parameters mode
+            self.mismatch = model_mismatch(own.arm, dataclasses.replace(own.arm, **self.fields))
         self.source = source
         return config
 

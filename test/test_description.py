@@ -96,3 +96,14 @@ def test_bad_model_source_and_frame_prefix_values():
     assert prefixed_frame('cell_1/left_arm/') == 'cell_1/left_arm/base_link'
     config = KinematicsConfig.from_values({'frame_prefix': 'right_arm/'})
     assert config.frame == 'right_arm/base_link'
+
+
+def test_parameters_mode_is_never_blocked_by_the_description():
+    """In parameters mode a description the node's cross-checks would refuse is still compared
+    (the mismatch names it), and it blocks no parameter change."""
+    source = ModelSource(ControllerConfig.from_values)
+    values = {'model_source': 'parameters'}
+    config = source.offer(robot_description(ArmParams(tau1_max=40.0)), values)
+    assert config.arm.tau1_max == 50.0
+    assert source.mismatch == 'models differ: tau1_max 50.0 vs 40.0'
+    assert source.build({**values, 'max_effort': [50.0, 25.0]}).max_effort == (50.0, 25.0)
