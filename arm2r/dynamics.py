@@ -16,12 +16,12 @@ about that centre (:class:`arm2r.model.ArmParams`). Angles rad, rates rad/s, tor
 energies J. ``c2 = cos q2``, ``s2 = sin q2``, ``c12 = cos(q1 + q2)``, ``s12 = sin(q1 + q2)``.
 
 Each term is written once, as a function of the sines and cosines over an array namespace
-(``_FLOATS``: ``math`` on plain floats; ``_ARRAYS``: numpy on arrays), modern_robotics style:
+(``FLOATS``: ``math`` on plain floats; ``ARRAYS``: numpy on arrays), modern_robotics style:
 forward and inverse dynamics, the energies and the integrators are composed of them. One RK4
 (:func:`_rk4`) and one symplectic Euler serve one configuration and a batch; one stop model
 (impacts and resting contact, :func:`_physics_step`) serves :func:`physics_step_scalar` (the
 simulator's step) and :func:`simulate`. The constants are derived once per ArmParams
-(``p.derived(_Terms)``). The fast paths that pay are in :mod:`arm2r.dynamics_fast`.
+(``p.derived(Terms)``). The fast paths that pay are in :mod:`arm2r.dynamics_fast`.
 
 Every public function takes one configuration (pairs of shape ``(2,)``) or a batch
 (``(..., 2)``, broadcast against each other) and returns the matching leading shape; the
@@ -49,11 +49,12 @@ from arm2r.inputs import as_batch, as_batches, as_count, as_number, as_pair
 from arm2r.model import ArmParams
 
 __all__ = [
-    'METHODS', 'Friction', 'apply_joint_limits', 'coriolis_matrix', 'forward_dynamics',
-    'forward_dynamics_scalar', 'friction_torque', 'gravity_vector', 'gravity_vector_scalar',
-    'inverse_dynamics', 'kinetic_energy', 'mass_matrix', 'mass_matrix_scalar',
-    'physics_step_scalar', 'potential_energy', 'saturate_effort', 'saturate_effort_scalar',
-    'simulate', 'step', 'step_scalar', 'step_symplectic_euler_scalar', 'total_energy',
+    'ARRAYS', 'FLOATS', 'METHODS', 'Friction', 'Terms', 'apply_joint_limits', 'coriolis_matrix',
+    'forward_dynamics', 'forward_dynamics_scalar', 'friction_torque', 'gravity_vector',
+    'gravity_vector_scalar', 'inverse_dynamics', 'kinetic_energy', 'mass_matrix',
+    'mass_matrix_scalar', 'physics_step_scalar', 'potential_energy', 'qdd_reference',
+    'saturate_effort', 'saturate_effort_scalar', 'simulate', 'step', 'step_scalar',
+    'step_symplectic_euler_scalar', 'total_energy',
 ]
 
 #: Integration methods of :func:`step`.
@@ -77,10 +78,10 @@ def _where_array_tuples(condition, a, b):
 
 
 #: The array namespaces the terms are written over: plain floats and numpy arrays.
-_FLOATS = SimpleNamespace(sin=math.sin, cos=math.cos, tanh=math.tanh, abs=abs, any=bool,
+FLOATS = SimpleNamespace(sin=math.sin, cos=math.cos, tanh=math.tanh, abs=abs, any=bool,
                           all=bool, not_=lambda x: not x, where=_where_floats, clip=_clip_floats,
                           where_all=_where_floats)
-_ARRAYS = SimpleNamespace(sin=np.sin, cos=np.cos, tanh=np.tanh, abs=np.abs, any=np.any,
+ARRAYS = SimpleNamespace(sin=np.sin, cos=np.cos, tanh=np.tanh, abs=np.abs, any=np.any,
                           all=np.all, not_=np.logical_not, where=np.where, clip=np.clip,
                           where_all=_where_array_tuples)
 
@@ -95,7 +96,7 @@ class Friction:
     fixed steps (a true sign() would not).
 
     Example:
-        >>> Friction(0.1, 0.2, 0.5, 0.0, 1e-3).torque(_FLOATS, 2.0, -1.0)
+        >>> Friction(0.1, 0.2, 0.5, 0.0, 1e-3).torque(FLOATS, 2.0, -1.0)
         (0.7, -0.2)
     """
 
@@ -122,8 +123,8 @@ class Friction:
         return f1, f2
 
 
-class _Terms:
-    """The constants of the terms, derived once per ArmParams (``p.derived(_Terms)``)."""
+class Terms:
+    """The constants of the terms, derived once per ArmParams (``p.derived(Terms)``)."""
 
     __slots__ = ('a1', 'a2', 'a3', 'd_min', 'a2sq', 'kg1', 'kg2', 'gx', 'gy', 'gx1', 'gy1', 'gx2',
                  'gy2', 'friction',
@@ -151,50 +152,50 @@ class _Terms:
         self.qdd = fast.qdd_kernel(self)
 
 
-def _terms(p: ArmParams) -> _Terms:
+def _terms(p: ArmParams) -> Terms:
     if type(p) is not ArmParams and not isinstance(p, ArmParams):
         raise TypeError(f'p must be an arm2r.model.ArmParams (got {type(p).__name__})')
-    return p.derived(_Terms)
+    return p.derived(Terms)
 
 
-def _mass_terms(k: _Terms, c2):
+def _mass_terms(k: Terms, c2):
     """``(M11, M12, M22)`` of :func:`mass_matrix` from ``c2 = cos q2`` (M21 = M12)."""
     a2c = k.a2 * c2
     return k.a1 + 2.0 * a2c, k.a3 + a2c, k.a3
 
 
-def _coriolis_terms(k: _Terms, s2, v1, v2):
+def _coriolis_terms(k: Terms, s2, v1, v2):
     """``(C11, C12, C21)`` of :func:`coriolis_matrix` (C22 = 0) from ``s2 = sin q2``."""
     h = k.a2 * s2
     return -h * v2, -h * (v1 + v2), h * v1
 
 
-def _coriolis_forces(k: _Terms, s2, v1, v2):
+def _coriolis_forces(k: Terms, s2, v1, v2):
     """``C(q, qd) qd`` (N m) from the terms of :func:`_coriolis_terms`."""
     c11, c12, c21 = _coriolis_terms(k, s2, v1, v2)
     return c11 * v1 + c12 * v2, c21 * v1
 
 
-def _gravity_terms(k: _Terms, s1, c1, s2, c2):
+def _gravity_terms(k: Terms, s1, c1, s2, c2):
     """``(g1, g2)`` of :func:`gravity_vector`; s12, c12 by the addition theorem; ``gx1 = (m1 r1
     + m2 l1) gx``, ``gx2 = m2 r2 gx`` (and the same for gy) are the static moments' weights."""
     g2 = k.gx2 * (s1 * c2 + c1 * s2) - k.gy2 * (c1 * c2 - s1 * s2)
     return k.gx1 * s1 - k.gy1 * c1 + g2, g2
 
 
-def _det_mass(k: _Terms, s2):
+def _det_mass(k: Terms, s2):
     """``det M(q) = d_min + a2^2 s2^2 > 0`` (kg^2 m^4)."""
     return k.d_min + k.a2sq * s2 * s2
 
 
-def _solve_mass(k: _Terms, s2, c2, r1, r2):
+def _solve_mass(k: Terms, s2, c2, r1, r2):
     """``M(q)^-1 (r1, r2)`` in closed form."""
     m11, m12, m22 = _mass_terms(k, c2)
     det = _det_mass(k, s2)
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
-def _qdd_from_trig(k: _Terms, xp, s1, c1, s2, c2, v1, v2, t1, t2):
+def _qdd_from_trig(k: Terms, xp, s1, c1, s2, c2, v1, v2, t1, t2):
     """Forward dynamics ``qdd = M^-1 (tau - C qd - g - f)`` from the sines and cosines of q."""
     n1, n2 = _coriolis_forces(k, s2, v1, v2)
     g1, g2 = _gravity_terms(k, s1, c1, s2, c2)
@@ -202,13 +203,16 @@ def _qdd_from_trig(k: _Terms, xp, s1, c1, s2, c2, v1, v2, t1, t2):
     return _solve_mass(k, s2, c2, t1 - n1 - g1 - f1, t2 - n2 - g2 - f2)
 
 
-def _qdd(k: _Terms, xp, q1, q2, v1, v2, t1, t2):
-    """:func:`_qdd_from_trig` at the position ``q`` (the form :func:`_rk4` calls)."""
+def qdd_reference(k: Terms, xp, q1, q2, v1, v2, t1, t2):
+    """Forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - g(q) - f(qd)) in the array
+    namespace ``xp`` (:data:`FLOATS` or :data:`ARRAYS`): the reference form every fast path
+    (``arm2r.dynamics_fast``) is pinned to and the one :func:`_rk4` calls. Relative angles
+    (rad), rad/s, N m in; rad/s^2 out."""
     return _qdd_from_trig(k, xp, xp.sin(q1), xp.cos(q1), xp.sin(q2), xp.cos(q2), v1, v2, t1,
                           t2)
 
 
-def _reduced_qdd(k: _Terms, xp, joint: int, q1, q2, v, tau):
+def _reduced_qdd(k: Terms, xp, joint: int, q1, q2, v, tau):
     """qdd of the free ``joint`` while the other one is locked at rest on its stop (rad/s^2).
 
     With qd_other = 0 the Coriolis terms of the free joint's row vanish (``(C qd)_2 = h qd1^2``,
@@ -374,7 +378,7 @@ def gravity_vector(p: ArmParams, q):
     return _stack2(g1, g2, shape)
 
 
-def _gravity_floats(k: _Terms, q1: float, q2: float) -> tuple[float, float]:
+def _gravity_floats(k: Terms, q1: float, q2: float) -> tuple[float, float]:
     sin, cos = math.sin, math.cos
     return _gravity_terms(k, sin(q1), cos(q1), sin(q2), cos(q2))
 
@@ -403,10 +407,10 @@ def friction_torque(p: ArmParams, qd):
     k = _terms(p)
     flat = _pairs(('qd',), (qd,))
     if flat is not None:
-        return np.array(k.friction.torque(_FLOATS, flat[0], flat[1]))
+        return np.array(k.friction.torque(FLOATS, flat[0], flat[1]))
     shape, (v1, v2) = _components(('qd',), (qd,))
     with np.errstate(over='ignore', invalid='ignore'):
-        f1, f2 = k.friction.torque(_ARRAYS, v1, v2)
+        f1, f2 = k.friction.torque(ARRAYS, v1, v2)
         return _stack2(f1, f2, shape)
 
 
@@ -422,7 +426,7 @@ def forward_dynamics_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2:
         >>> forward_dynamics_scalar(p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         (0.0, 0.0)
     """
-    k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
+    k = p.derived(Terms) if type(p) is ArmParams else _terms(p)
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 if _FLOAT is type(q1) is type(q2) is type(qd1) is type(
         qd2) is type(tau1) is type(tau2) else _NOT_FLOATS
     if x - x != 0.0:
@@ -452,7 +456,7 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
     shape, comps = _components(('q', 'qd', 'tau'), (q, qd, tau))
     q1, q2, v1, v2, t1, t2 = comps
     with np.errstate(over='ignore', invalid='ignore'):
-        a1, a2 = _qdd(k, _ARRAYS, q1, q2, v1, v2, t1, t2)
+        a1, a2 = qdd_reference(k, ARRAYS, q1, q2, v1, v2, t1, t2)
         return _stack2(a1, a2, shape)
 
 
@@ -471,14 +475,14 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
     names = ('q', 'qd', 'qdd')
     flat = _pairs(names, (q, qd, qdd))
     if flat is not None:
-        return np.array(_inverse(k, _FLOATS, *flat))
+        return np.array(_inverse(k, FLOATS, *flat))
     shape, comps = _components(names, (q, qd, qdd))
     with np.errstate(over='ignore', invalid='ignore'):
-        t1, t2 = _inverse(k, _ARRAYS, *comps)
+        t1, t2 = _inverse(k, ARRAYS, *comps)
         return _stack2(t1, t2, shape)
 
 
-def _inverse(k: _Terms, xp, q1, q2, v1, v2, u1, u2):
+def _inverse(k: Terms, xp, q1, q2, v1, v2, u1, u2):
     s1, c1, s2, c2 = xp.sin(q1), xp.cos(q1), xp.sin(q2), xp.cos(q2)
     m11, m12, m22 = _mass_terms(k, c2)
     n1, n2 = _coriolis_forces(k, s2, v1, v2)
@@ -489,12 +493,12 @@ def _inverse(k: _Terms, xp, q1, q2, v1, v2, u1, u2):
 
 # --------------------------------------------------------------------------- energies
 
-def _kinetic(k: _Terms, c2, v1, v2):
+def _kinetic(k: Terms, c2, v1, v2):
     m11, m12, m22 = _mass_terms(k, c2)
     return 0.5 * (m11 * v1 * v1 + m22 * v2 * v2) + m12 * v1 * v2
 
 
-def _potential(k: _Terms, s1, c1, s2, c2):
+def _potential(k: Terms, s1, c1, s2, c2):
     return -(k.gx1 * c1 + k.gy1 * s1 + k.gx2 * (c1 * c2 - s1 * s2) + k.gy2 * (s1 * c2 + c1 * s2))
 
 
@@ -533,7 +537,7 @@ def potential_energy(p: ArmParams, q):
     """
     k = _terms(p)
     flat = _pairs(('q',), (q,))
-    xp, (q1, q2) = (_FLOATS, flat) if flat is not None else (_ARRAYS,
+    xp, (q1, q2) = (FLOATS, flat) if flat is not None else (ARRAYS,
                                                               _components(('q',), (q,))[1])
     return _potential(k, xp.sin(q1), xp.cos(q1), xp.sin(q2), xp.cos(q2))
 
@@ -551,7 +555,7 @@ def total_energy(p: ArmParams, q, qd):
 
 # --------------------------------------------------------------------------- actuator & stops
 
-def _saturate(k: _Terms, xp, t1, t2):
+def _saturate(k: Terms, xp, t1, t2):
     m1, m2 = k.tau1_max, k.tau2_max
     return xp.clip(t1, -m1, m1), xp.clip(t2, -m2, m2)
 
@@ -569,9 +573,9 @@ def saturate_effort(p: ArmParams, tau):
     k = _terms(p)
     flat = _pairs(('tau',), (tau,))
     if flat is not None:
-        return np.array(_saturate(k, _FLOATS, flat[0], flat[1]))
+        return np.array(_saturate(k, FLOATS, flat[0], flat[1]))
     shape, (t1, t2) = _components(('tau',), (tau,))
-    t1, t2 = _saturate(k, _ARRAYS, t1, t2)
+    t1, t2 = _saturate(k, ARRAYS, t1, t2)
     return _stack2(t1, t2, shape)
 
 
@@ -584,10 +588,10 @@ def saturate_effort_scalar(p: ArmParams, tau1: float, tau2: float) -> tuple[floa
     """
     if not _all_floats(tau1, tau2):
         tau1, tau2 = as_number('tau1', tau1), as_number('tau2', tau2)
-    return _saturate(_terms(p), _FLOATS, tau1, tau2)
+    return _saturate(_terms(p), FLOATS, tau1, tau2)
 
 
-def _impact(k: _Terms, xp, q1, q2, v1, v2):
+def _impact(k: Terms, xp, q1, q2, v1, v2):
     """Hard stops of :func:`apply_joint_limits`: ``(q1, q2, v1, v2, at_limit1, at_limit2)``."""
     lo1, hi1, lo2, hi2 = k.limits
     below1, above1, below2, above2 = q1 <= lo1, q1 >= hi1, q2 <= lo2, q2 >= hi2
@@ -650,10 +654,10 @@ def apply_joint_limits(p: ArmParams, q, qd):
     k = _terms(p)
     flat = _pairs(('q', 'qd'), (q, qd))
     if flat is not None:
-        q1, q2, v1, v2, at1, at2 = _impact(k, _FLOATS, *flat)
+        q1, q2, v1, v2, at1, at2 = _impact(k, FLOATS, *flat)
         return np.array((q1, q2)), np.array((v1, v2)), np.array((at1, at2))
     shape, comps = _components(('q', 'qd'), (q, qd))
-    q1, q2, v1, v2, at1, at2 = _impact(k, _ARRAYS, *comps)
+    q1, q2, v1, v2, at1, at2 = _impact(k, ARRAYS, *comps)
     at = np.empty(shape, dtype=bool)
     at[..., 0] = at1
     at[..., 1] = at2
@@ -691,7 +695,7 @@ def _rk4(qdd: Callable, q1, q2, v1, v2, t1, t2, dt):
             v2 + s * (b1 + 2.0 * (b2 + b3) + b4))
 
 
-def _symplectic_euler(k: _Terms, xp, q1, q2, qd1, qd2, tau1, tau2, dt):
+def _symplectic_euler(k: Terms, xp, q1, q2, qd1, qd2, tau1, tau2, dt):
     """One symplectic Euler step in canonical momenta (see :func:`step_symplectic_euler_scalar`)
     on floats or arrays (iterates until every entry converged)."""
     s1, c1, s2, c2 = xp.sin(q1), xp.cos(q1), xp.sin(q2), xp.cos(q2)
@@ -732,18 +736,18 @@ def _symplectic_euler(k: _Terms, xp, q1, q2, qd1, qd2, tau1, tau2, dt):
     return n1, n2, v1, v2
 
 
-def _free_step(k: _Terms, xp, method, q1, q2, v1, v2, t1, t2, dt):
+def _free_step(k: Terms, xp, method, q1, q2, v1, v2, t1, t2, dt):
     """One step of ``method`` without stops (the reference forms; the measured fast paths)."""
     if method == 'symplectic_euler':
         return _symplectic_euler(k, xp, q1, q2, v1, v2, t1, t2, dt)
-    if xp is _FLOATS:
+    if xp is FLOATS:
         return _rk4(k.qdd, q1, q2, v1, v2, t1, t2, dt)
     if np.ndim(q1) <= 1 and max(np.size(x) for x in (q1, q2, v1, v2, t1, t2)) >= fast.BLOCK_MIN:
         return fast.rk4_blocked(k, q1, q2, v1, v2, t1, t2, dt)
-    return _rk4(lambda *a: _qdd(k, _ARRAYS, *a), q1, q2, v1, v2, t1, t2, dt)
+    return _rk4(lambda *a: qdd_reference(k, ARRAYS, *a), q1, q2, v1, v2, t1, t2, dt)
 
 
-def _locked_step(k: _Terms, xp, method, free: int, q1, q2, v1, v2, t1, t2, dt):
+def _locked_step(k: Terms, xp, method, free: int, q1, q2, v1, v2, t1, t2, dt):
     """One step of joint ``free`` with the other locked at rest on its stop (its qd = 0)."""
     if free == 2:
         def qdd(a1, a2, w1, w2, u1, u2):
@@ -763,7 +767,7 @@ def _locked_step(k: _Terms, xp, method, free: int, q1, q2, v1, v2, t1, t2, dt):
     return q1 + dt * w1, q2 + dt * w2, w1, w2
 
 
-def _resting(k: _Terms, xp, q1, q2, v1, v2, t1, t2, dt):
+def _resting(k: Terms, xp, q1, q2, v1, v2, t1, t2, dt):
     """Which joints rest on a stop (at the limit, pushed outward): they stay locked this step.
 
     Without this a joint pressed on its stop would get an outward velocity from every free step
@@ -776,7 +780,7 @@ def _resting(k: _Terms, xp, q1, q2, v1, v2, t1, t2, dt):
     where = xp.where
     d1 = where(q1 == lo1, -1.0, where(q1 == hi1, 1.0, 0.0))
     d2 = where(q2 == lo2, -1.0, where(q2 == hi2, 1.0, 0.0))
-    a1, a2 = _qdd(k, xp, q1, q2, v1, v2, t1, t2)
+    a1, a2 = qdd_reference(k, xp, q1, q2, v1, v2, t1, t2)
     lock1 = (d1 * a1 > 0.0) & (xp.abs(v1) <= dt * xp.abs(a1))
     lock2 = (d2 * a2 > 0.0) & (xp.abs(v2) <= dt * xp.abs(a2))
     # one locked joint changes the other's acceleration: re-check the other on its own stop
@@ -788,7 +792,7 @@ def _resting(k: _Terms, xp, q1, q2, v1, v2, t1, t2, dt):
     return lock1 | relock1, lock2 | relock2
 
 
-def _physics_step(k: _Terms, xp, method, q1, q2, v1, v2, t1, t2, dt, saturate, limits):
+def _physics_step(k: Terms, xp, method, q1, q2, v1, v2, t1, t2, dt, saturate, limits):
     """saturate, integrate, hard stops: ``(q1, q2, v1, v2, tau1, tau2)`` (tau as applied).
 
     The one stop model of :func:`physics_step_scalar` and :func:`simulate`: a joint resting on
@@ -870,7 +874,7 @@ def step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: float,
         >>> step_scalar(p, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.5)  # free spin of the stretched arm
         (0.5, 0.0, 1.0, 0.0)
     """
-    k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
+    k = p.derived(Terms) if type(p) is ArmParams else _terms(p)
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt if _FLOAT is type(q1) is type(q2) is type(
         qd1) is type(qd2) is type(tau1) is type(tau2) is type(dt) else _NOT_FLOATS
     if x - x != 0.0 or not dt > 0.0:
@@ -912,7 +916,7 @@ def step_symplectic_euler_scalar(p: ArmParams, q1: float, q2: float, qd1: float,
     if not (_all_floats(q1, q2, qd1, qd2, tau1, tau2, dt) and dt > 0.0):
         q1, q2, qd1, qd2, tau1, tau2, dt = _step_floats(q1, q2, qd1, qd2, tau1, tau2, dt)
     state = (q1, q2, qd1, qd2, tau1, tau2, dt)
-    return _guarded(_symplectic_euler, (k, _FLOATS, *state), state)
+    return _guarded(_symplectic_euler, (k, FLOATS, *state), state)
 
 
 def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
@@ -938,10 +942,10 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
     flat = _pairs(names, (q, qd, tau))
     if flat is not None:
         state = (*flat, dt)
-        out = _guarded(_free_step, (k, _FLOATS, method, *state), state)
+        out = _guarded(_free_step, (k, FLOATS, method, *state), state)
         return np.array(out[:2]), np.array(out[2:])
     shape, comps = _components(names, (q, qd, tau))
-    n1, n2, w1, w2 = _guarded_arrays(_free_step, (k, _ARRAYS, method, *comps, dt), dt)
+    n1, n2, w1, w2 = _guarded_arrays(_free_step, (k, ARRAYS, method, *comps, dt), dt)
     return _stack2(n1, n2, shape), _stack2(w1, w2, shape)
 
 
@@ -968,7 +972,7 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
         >>> physics_step_scalar(p, 0.0, 0.0, 0.0, 0.0, 8.0, -1.0, 1e-3)[4:]  # tau applied
         (5.0, -1.0)
     """
-    k = p.derived(_Terms) if type(p) is ArmParams else _terms(p)
+    k = p.derived(Terms) if type(p) is ArmParams else _terms(p)
     if method != 'rk4':
         _check_method(method)
     x = q1 + q2 + qd1 + qd2 + tau1 + tau2 + dt if _FLOAT is type(q1) is type(q2) is type(
@@ -976,7 +980,7 @@ def physics_step_scalar(p: ArmParams, q1: float, q2: float, qd1: float, qd2: flo
     if x - x != 0.0 or not dt > 0.0:
         q1, q2, qd1, qd2, tau1, tau2, dt = _step_floats(q1, q2, qd1, qd2, tau1, tau2, dt)
     try:
-        out = _physics_step(k, _FLOATS, method, q1, q2, qd1, qd2, tau1, tau2, dt, saturate,
+        out = _physics_step(k, FLOATS, method, q1, q2, qd1, qd2, tau1, tau2, dt, saturate,
                             limits)
     except _StepError:
         raise
@@ -1034,7 +1038,7 @@ def simulate(p: ArmParams, q0, qd0, tau, dt: float, n_steps: int, method: str = 
                                                          qd_traj[i].copy()))
             torque = np.broadcast_to(torque, shape)
             t1, t2 = torque[..., 0], torque[..., 1]
-        state = _guarded_arrays(_physics_step, (k, _ARRAYS, method, *state, t1, t2, dt,
+        state = _guarded_arrays(_physics_step, (k, ARRAYS, method, *state, t1, t2, dt,
                                                 saturate, limits), dt)[:4]
         q_traj[i + 1, ..., 0], q_traj[i + 1, ..., 1] = state[0], state[1]
         qd_traj[i + 1, ..., 0], qd_traj[i + 1, ..., 1] = state[2], state[3]
@@ -1065,7 +1069,7 @@ def _simulate_floats(k, state, torque_fn, dt, n_steps, method, saturate, limits)
                                  f'a single configuration (got {np.shape(torque)})')
             t1, t2 = pair
         state = (q1, q2, v1, v2, t1, t2, dt)
-        q1, q2, v1, v2, _, _ = _guarded(_physics_step, (k, _FLOATS, method, *state, saturate,
+        q1, q2, v1, v2, _, _ = _guarded(_physics_step, (k, FLOATS, method, *state, saturate,
                                                         limits), state)
         traj[i + 1] = (q1, q2, v1, v2)
     return traj[:, :2].copy(), traj[:, 2:].copy()

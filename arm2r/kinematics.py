@@ -40,7 +40,7 @@ from arm2r.inputs import as_batch, as_batches, as_number, as_pair
 from arm2r.model import ArmParams
 
 __all__ = [
-    'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
+    'BLOCK', 'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
     'LIMIT_TOLERANCE', 'absolute_from_relative', 'absolute_torque_from_relative',
     'clamp_to_workspace', 'elbow_position', 'end_effector_velocity', 'end_effector_yaw',
     'equivalent_within_limits', 'forward_kinematics',
@@ -436,10 +436,10 @@ def forward_kinematics(p: ArmParams, q):
     arr = as_batch('q', q)
     flat = arr.reshape(-1, 2)
     out = np.empty(flat.shape)
-    # In blocks (_BLOCK): the formula's temporaries stay in the cache (~20 % for 1e5).
-    for start in range(0, len(flat), _BLOCK):
-        block = flat[start:start + _BLOCK]
-        out[start:start + _BLOCK, 0], out[start:start + _BLOCK, 1] = _tip(
+    # In blocks (BLOCK): the formula's temporaries stay in the cache (~20 % for 1e5).
+    for start in range(0, len(flat), BLOCK):
+        block = flat[start:start + BLOCK]
+        out[start:start + BLOCK, 0], out[start:start + BLOCK, 1] = _tip(
             k, block[:, 0], block[:, 1], np)
     return out.reshape(arr.shape)
 
@@ -832,7 +832,7 @@ def inverse_kinematics(p: ArmParams, x, y) -> IKSolution:
 #: reused across blocks): ~20 elementwise passes over L2-resident buffers instead of main memory
 #: is ~2x faster for large batches (measured: 1e6 IK targets in ~25 ms instead of ~50 ms). Each
 #: block is vectorised; the loop runs once per 8192 entries.
-_BLOCK = 8192
+BLOCK = 8192
 
 
 def _ik_batch(k: _Constants, x, y) -> IKSolution:
@@ -850,11 +850,11 @@ def _ik_batch(k: _Constants, x, y) -> IKSolution:
     up = np.empty((n, 2))
     down = np.empty((n, 2))
     reason = np.zeros(n, dtype=np.int8)
-    work = np.empty((8, min(n, _BLOCK)))
+    work = np.empty((8, min(n, BLOCK)))
     # NaN/inf targets and squares overflowing to inf are expected and classified: no warnings.
     with np.errstate(over='ignore', invalid='ignore'):
-        for start in range(0, n, _BLOCK):
-            stop = min(start + _BLOCK, n)
+        for start in range(0, n, BLOCK):
+            stop = min(start + BLOCK, n)
             _ik_block(k, xf[start:stop], yf[start:stop], up[start:stop], down[start:stop],
                       reason[start:stop], work[:, :stop - start])
     up = up.reshape(shape + (2,))

@@ -673,10 +673,10 @@ def test_shifted_sine_and_cosine_are_as_exact_as_numpy_of_the_sum(q, d):
 def test_the_float_kernel_is_bit_identical_to_the_composed_terms(p, q, qd, tau):
     # arm2r.dynamics_fast.qdd_kernel (terms inlined, constants bound) against the reference
     # composition of mass, Coriolis, gravity and friction terms, on the same plain floats
-    k = p.derived(dyn._Terms)
+    k = p.derived(dyn.Terms)
     args = (*q, *qd, *tau)
-    assert fast.qdd_kernel(k)(*args) == dyn._qdd(k, dyn._FLOATS, *args)
-    assert dyn.forward_dynamics_scalar(p, *args) == dyn._qdd(k, dyn._FLOATS, *args)
+    assert fast.qdd_kernel(k)(*args) == dyn.qdd_reference(k, dyn.FLOATS, *args)
+    assert dyn.forward_dynamics_scalar(p, *args) == dyn.qdd_reference(k, dyn.FLOATS, *args)
 
 
 @pytest.mark.parametrize('bad', ['0.3', True, 10**400, math.nan])

@@ -81,7 +81,7 @@ def test_forward_kinematics_fast_path_is_the_shared_formula(p, qs):
 
 def test_batch_fk_spanning_several_blocks_keeps_its_shape():
     p = ArmParams(l1=1.0, l2=0.8)
-    q = np.random.default_rng(3).uniform(-4.0, 4.0, (2 * kin._BLOCK + 5, 2))
+    q = np.random.default_rng(3).uniform(-4.0, 4.0, (2 * kin.BLOCK + 5, 2))
     by_hand = np.stack([np.cos(q[:, 0]) + 0.8 * np.cos(q[:, 0] + q[:, 1]),
                         np.sin(q[:, 0]) + 0.8 * np.sin(q[:, 0] + q[:, 1])], axis=-1)
     assert_close(kin.forward_kinematics(p, q), by_hand, atol=1e-14)
@@ -290,7 +290,7 @@ def test_batch_ik_equals_scalar_ik_entry_by_entry(p, seed):
 
 def test_batch_ik_spanning_several_blocks_and_broadcasting():
     p = ArmParams(l1=1.0, l2=0.8)
-    n = 3 * kin._BLOCK + 17
+    n = 3 * kin.BLOCK + 17
     a = np.linspace(-math.pi, math.pi, n)
     r = np.linspace(0.0, 2.0, n)
     x, y = r * np.cos(a), r * np.sin(a)
