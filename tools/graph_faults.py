@@ -280,7 +280,10 @@ def attack_sigint(executor: str, rounds: int) -> str:
                        group),
                  start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'],
                        executor, group)]
-        time.sleep(1.0 + (k % 7) * 0.37)
+        # Running nodes (2.5-4.7 s after the start, whatever the load); a signal in the first
+        # tens of ms of the interpreter, before any arm2r code runs, is Python's own
+        # KeyboardInterrupt and not what this measures.
+        time.sleep(2.5 + (k % 7) * 0.37)
         t0 = time.monotonic()
         os.killpg(group, signal.SIGINT)
         for process in procs:

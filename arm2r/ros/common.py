@@ -405,7 +405,7 @@ def answered_stamp(dims: Sequence[Any]) -> int | str | None:
 
 #: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS
 #: teardown) gets this long, then the process exits anyway (process.hard_exit_after).
-SHUTDOWN_BOUND_S = 1.5
+SHUTDOWN_BOUND_S = 1.0
 
 
 def _one_line(err: BaseException) -> str:
