@@ -335,12 +335,17 @@ def test_across_processes_param_set_on_dynamics_moves_the_kinematics_pose(execut
                                          tuple(m.position)), RELIABLE)
         executor.add_node(watcher)
 
+        def key(pose: PoseStamped) -> tuple[int, int]:
+            return pose.header.stamp.sec, pose.header.stamp.nanosec
+
         def fk_ok(l1: float, pose: PoseStamped) -> bool:
-            q = states.get((pose.header.stamp.sec, pose.header.stamp.nanosec))
+            # a pose may arrive before its joint state (two topics): unknown is not a match
+            q = states.get(key(pose))
             return q is not None and _pose_matches(pose, l1, 0.8, q)
 
         assert spin_until(executor, lambda: len(watcher.poses) > 5 and watcher.descriptions,
                           30.0)
+        assert spin_until(executor, lambda: key(watcher.poses[-1]) in states)
         assert fk_ok(1.0, watcher.poses[-1])
         set_ = watcher.create_client(SetParameters, f'{namespace}/dynamics/set_parameters')
         response = call_service(executor, set_, SetParameters.Request(parameters=[
@@ -352,6 +357,7 @@ def test_across_processes_param_set_on_dynamics_moves_the_kinematics_pose(execut
         first = next(i for i in range(seen, len(watcher.poses)) if fk_ok(1.2, watcher.poses[i]))
         assert spin_until(executor, lambda: len(watcher.poses) > first + 10)
         later = watcher.poses[first:first + 10]
+        assert spin_until(executor, lambda: all(key(p) in states for p in later))
         assert all(fk_ok(1.2, p) for p in later)  # and it stays on the new model
     finally:
         for proc in procs:
