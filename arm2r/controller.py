@@ -45,7 +45,8 @@ base and holds.
 
 One simulator: while joint_states has more than one publisher (the caller says so with
 ``single_source``), a state stamped at or before the last accepted one comes from another source
-(a bag replay, a second simulator) and is rejected without changing anything, unless the
+(a bag replay, a second simulator) and is rejected without changing anything, and so is one
+more than MAX_FOLLOWED_STEP_NS after it (a stray publisher with wall-clock stamps), unless the
 followed source went quiet (stale: then it is a restart).
 
 Message checks (:func:`sizes_reason`, :func:`match_joint_names`, :func:`frame_reason`): sizes
@@ -84,7 +85,7 @@ from arm2r.dynamics import inverse_dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.schedule import TargetSchedule
-from arm2r.stamps import format_seconds, seconds_to_ns
+from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
 from arm2r.trajectory import (
     MAX_POINTS,
     Tolerances,
@@ -93,9 +94,10 @@ from arm2r.trajectory import (
     validate_points,
 )
 
-__all__ = ['ALL_PARAMETERS', 'MAX_FRAME_CHARS', 'MAX_JOINTS', 'MAX_NAME_CHARS', 'MAX_PENDING',
-           'MODES', 'PARAMETERS', 'ControllerConfig', 'Log', 'RecordingLog', 'TorqueController',
-           'frame_reason', 'match_joint_names', 'quote', 'sizes_reason', 'trajectory_sizes_reason']
+__all__ = ['ALL_PARAMETERS', 'MAX_FOLLOWED_STEP_NS', 'MAX_FRAME_CHARS', 'MAX_JOINTS',
+           'MAX_NAME_CHARS', 'MAX_PENDING', 'MODES', 'PARAMETERS', 'ControllerConfig', 'Log',
+           'RecordingLog', 'TorqueController', 'frame_reason', 'match_joint_names', 'quote',
+           'sizes_reason', 'trajectory_sizes_reason']
 
 MODES = ('wrench', 'joint', 'cartesian')
 #: Bound of each mode's pending target queue (docs/NODES.md#time-and-stamps).
@@ -339,6 +341,12 @@ class RecordingLog:
         self.records.append(('error', message))
 
 
+#: While joint_states has more than one publisher, the followed simulator's next state is at
+#: most this far (sim time) after the last accepted one: one publish period (10 ms by default,
+#: 10 s at the slowest publish_rate of 0.1 Hz) or a ~/reset's jump of one period.
+MAX_FOLLOWED_STEP_NS = 10 * NS_PER_S
+
+
 class TorqueController:
     """Modes, targets and their stamp schedule, the hold, the wrench timeout (module docstring).
 
@@ -574,20 +582,23 @@ class TorqueController:
 
         ``single_source``: whether joint_states has one publisher. With more than one (a bag
         replay or a second simulator next to the live one) the controller follows the states
-        whose stamps keep increasing: a state stamped at or before the last accepted one is
-        from another source and returns the rejection reason (a str), answered by nothing and
-        changing nothing (counted in ``foreign_states``). With one publisher, or once the
-        followed source has gone quiet (:attr:`stale`: a killed simulator stays a matched
-        publisher until its DDS lease ends), time going back is a restarted simulator (the time
-        base restarts, the arm holds).
+        whose stamps keep increasing by at most MAX_FOLLOWED_STEP_NS: a state stamped at or
+        before the last accepted one, or further ahead (a node publishing wall-clock stamps
+        next to a simulation), is from another source and returns the rejection reason (a
+        str), answered by nothing and changing nothing (counted in ``foreign_states``). With
+        one publisher, or once the followed source has gone quiet (:attr:`stale`: a killed
+        simulator stays a matched publisher until its DDS lease ends), time going back is a
+        restarted simulator (the time base restarts, the arm holds).
         """
         now_before = self._now_ns
-        if not single_source and now_before is not None and now_ns <= now_before \
-                and not self._stale:
+        if not single_source and now_before is not None and not self._stale and not (
+                0 < now_ns - now_before <= MAX_FOLLOWED_STEP_NS):
             self.foreign_states += 1
-            return (f'joint state from another source: stamp {format_seconds(now_ns)} is not '
-                    f'after {format_seconds(now_before)}, the last accepted (joint_states has '
-                    'more than one publisher)')
+            how = 'not after' if now_ns <= now_before else \
+                f'more than {format_seconds(MAX_FOLLOWED_STEP_NS)} after'
+            return (f'joint state from another source: stamp {format_seconds(now_ns)} is {how} '
+                    f'{format_seconds(now_before)}, the last accepted (joint_states has more '
+                    'than one publisher)')
         if self._stale:
             self._stale = False
             self.log.info(f'joint states resumed at t = {format_seconds(now_ns)}')

@@ -319,6 +319,30 @@ def test_far_future_targets_are_evicted_by_present_ones():
 
 # --------------------------------------------------------------------------- one simulator
 
+def test_a_state_far_ahead_is_another_sources_when_there_are_two():
+    """A stray publisher with wall-clock stamps (a node not on sim time) next to a simulation:
+    its stamps are ~1.8e9 s, far ahead of sim time. Followed, it took the controller over (the
+    live arm fell 0.5-1 m: every live state then looked old). Not more than MAX_FOLLOWED_STEP_NS
+    ahead is the followed simulator's next state."""
+    from arm2r.controller import MAX_FOLLOWED_STEP_NS
+
+    assert MAX_FOLLOWED_STEP_NS == 10 * S
+    c = controller(mode='wrench')
+    q_live = (0.3, 0.9)
+    c.on_joint_state(5 * S, q_live, REST)
+    wall = 1_797_536_000 * S
+    reason = c.on_joint_state(wall, (2.0, -1.0), REST, single_source=False)
+    assert reason == ('joint state from another source: stamp 1797536000 s is more than 10 s '
+                      'after 5 s, the last accepted (joint_states has more than one publisher)')
+    assert c.now_ns == 5 * S and c.hold_position == q_live and c.foreign_states == 1
+    q = (0.31, 0.88)  # the live simulator's next state is followed
+    assert_close(c.on_joint_state(5 * S + 10 * MS, q, REST, single_source=False),
+                 hold_torque(q, REST, q_live), atol=1e-12)
+    assert c.on_joint_state(15 * S + 10 * MS, q, REST, single_source=False) is not None
+    # With one publisher a jump ahead is just time passing (a paused simulator's next state).
+    assert not isinstance(c.on_joint_state(wall, q, REST), str)
+
+
 def test_state_not_after_the_last_one_is_another_sources_when_there_are_two():
     c = controller(mode='wrench')
     q_live = (0.3, 0.9)

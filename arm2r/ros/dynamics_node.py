@@ -102,9 +102,7 @@ class DynamicsNode(Node):
 
     # ----------------------------------------------------------------- configuration
 
-    @property
-    def config(self) -> DynamicsConfig:
-        return self._binding.config
+    config = property(lambda self: self._binding.config, doc='The validated configuration.')
 
     def _build(self, values: dict[str, Any]) -> DynamicsConfig:
         """A config from parameter values (ValueError if invalid), refused at runtime when its
@@ -332,26 +330,18 @@ class DynamicsNode(Node):
 
     # ----------------------------------------------------------------- inspection (tests)
 
-    @property
-    def sim_time_ns(self) -> int:
-        """Current sim time (integer ns): the stamp of the last published joint state."""
-        return self.simulator.t_ns
-
-    @property
-    def paused(self) -> bool:
-        return self.simulator.paused
-
-    @property
-    def watchdog_timed_out(self) -> bool:
-        return self.simulator.watchdog_timed_out
+    # The simulator's state (documented there), read through the node; sim_time_ns is the
+    # stamp of the last published joint state (integer ns).
+    sim_time_ns = property(lambda self: self.simulator.t_ns)
+    paused = property(lambda self: self.simulator.paused)
+    watchdog_timed_out = property(lambda self: self.simulator.watchdog_timed_out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Executable ``dynamics_node``: run the simulator until SIGINT."""
-    _, ros_argv = parse_cli(
-        'dynamics_node',
-        'Simulate the planar 2R arm: torques in on effort_controller/commands, joint_states and '
-        '/clock out. Services ~/reset, ~/pause, ~/step.', argv, ALL_PARAMETERS)
+    _, ros_argv = parse_cli('dynamics_node', 'Simulate the planar 2R arm: torques in on '
+                            'effort_controller/commands, joint_states and /clock out. Services '
+                            '~/reset, ~/pause, ~/step.', argv, ALL_PARAMETERS)
     return run_node(DynamicsNode, ros_argv)
 
 

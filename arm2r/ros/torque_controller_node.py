@@ -153,9 +153,7 @@ class TorqueControllerNode(Node):
         self.create_timer(STALE_CHECK_PERIOD_S, self._check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    @property
-    def config(self) -> ControllerConfig:
-        return self._binding.config
+    config = property(lambda self: self._binding.config, doc='The validated configuration.')
 
     def _on_config(self, cfg: ControllerConfig) -> None:
         reason = self.controller.configure(cfg)
@@ -325,29 +323,12 @@ class TorqueControllerNode(Node):
 
     # ----------------------------------------------------------------- inspection
 
-    @property
-    def mode(self) -> str:
-        return self.controller.mode
-
-    @property
-    def stale(self) -> bool:
-        """True while no joint state arrived for ``state_timeout`` wall seconds."""
-        return self.controller.stale
-
-    @property
-    def states_processed(self) -> int:
-        """Valid joint states handed to the controller."""
-        return self.controller.states_processed
-
-    @property
-    def internal_errors(self) -> int:
-        """Non-finite commands not published (and moves that could not be planned)."""
-        return self.controller.internal_errors
-
-    @property
-    def pending_targets(self) -> int:
-        """Targets received and not yet effective (all modes)."""
-        return self.controller.pending_targets
+    # The controller's own state and counters (documented there), read through the node.
+    mode = property(lambda self: self.controller.mode)
+    stale = property(lambda self: self.controller.stale)
+    states_processed = property(lambda self: self.controller.states_processed)
+    internal_errors = property(lambda self: self.controller.internal_errors)
+    pending_targets = property(lambda self: self.controller.pending_targets)
 
     @property
     def mean_callback_cost_us(self) -> float:
@@ -358,12 +339,9 @@ class TorqueControllerNode(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     """Executable ``torque_controller_node``: run the controller until SIGINT."""
     _, ros_argv = parse_cli(
-        'torque_controller_node',
-        'Torque controller of the planar 2R arm: joint_states in, one effort command per joint '
-        'state out on effort_controller/commands; modes wrench | joint | cartesian (parameter '
-        'mode), targets on ~/target_wrench, ~/target_joints, ~/target_pose, trajectories '
-        '(joint mode) on ~/joint_trajectory.', argv,
-        ALL_PARAMETERS)
+        'torque_controller_node', 'Torque controller of the planar 2R arm: one effort command '
+        'per joint state; modes wrench | joint | cartesian, targets on ~/target_wrench, '
+        '~/target_joints, ~/target_pose, ~/joint_trajectory.', argv, ALL_PARAMETERS)
     return run_node(TorqueControllerNode, ros_argv)
 
 
