@@ -781,3 +781,21 @@ def test_an_exception_in_a_callback_is_still_a_crash(tmp_path):
     result = _run_script(tmp_path, _RAISING_NODE)
     assert 'Unable to convert call argument' in result.stderr, result.stderr[-2000:]
     assert result.returncode != 0
+
+
+def test_a_shutdown_hung_while_holding_the_gil_is_bounded(tmp_path):
+    """A teardown stuck in C code that holds the GIL (a pybind11 call into a hung middleware)
+    stops every Python thread, the hard-exit timer too: faulthandler's C watchdog still ends
+    the process, 0.5 s after SHUTDOWN_BOUND_S (exit code 1: it is not a clean exit, but it is
+    one; a catastrophic regex stands in for the hung C call)."""
+    from arm2r.ros.common import SHUTDOWN_BOUND_S
+
+    hang = ('    def destroy_node(self):\n'
+            '        import re\n'
+            "        print('destroying', flush=True)\n"
+            "        re.match(r'(a*)*b', 'a' * 64)  # C, holding the GIL, for ages\n")
+    code, seconds, out = _signal_script(tmp_path, _BUSY_NODE.format(destroy=hang),
+                                        signal.SIGINT, 'single', 0.2)
+    assert 'destroying' in out and 'Traceback' not in out, out[-2000:]
+    assert code == 1
+    assert SHUTDOWN_BOUND_S + 0.5 <= seconds < SHUTDOWN_BOUND_S + 3.0

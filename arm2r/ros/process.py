@@ -205,13 +205,40 @@ def flush_and_exit(code: int) -> None:
     os._exit(code)
 
 
-def hard_exit_after(seconds: float, code: int) -> threading.Timer:
-    """Start a daemon timer that ends the process with ``code`` after ``seconds`` (cancel it
-    when the shutdown finished)."""
+class _ExitBound:
+    """The two clocks of :func:`hard_exit_after`; ``cancel()`` stops both."""
+
+    def __init__(self, timer: threading.Timer) -> None:
+        self._timer = timer
+
+    def cancel(self) -> None:
+        import faulthandler
+
+        self._timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
+
+
+def hard_exit_after(seconds: float, code: int) -> _ExitBound:
+    """End the process with ``code`` after ``seconds`` unless cancelled (call ``cancel()`` on
+    the result when the shutdown finished).
+
+    A daemon timer thread does it, which needs the GIL; a teardown hung in C while holding the
+    GIL would stop it too, so faulthandler's C watchdog thread ends the process 0.5 s later
+    whatever Python does (exit code 1 then, its traceback dump sent to /dev/null).
+    """
+    import faulthandler
+
     timer = threading.Timer(seconds, flush_and_exit, args=(code,))
     timer.daemon = True
     timer.start()
-    return timer
+    global _DEVNULL
+    if _DEVNULL is None:
+        _DEVNULL = open(os.devnull, 'w')  # noqa: SIM115 - kept for the process's life
+    faulthandler.dump_traceback_later(seconds + 0.5, exit=True, file=_DEVNULL)
+    return _ExitBound(timer)
+
+
+_DEVNULL = None
 
 
 __all__ = ['EARLY_STOP', 'EXECUTABLES', 'StopSignals', 'catch_signals_from_start',
