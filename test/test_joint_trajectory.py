@@ -16,6 +16,8 @@ import pytest
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import call_service, spin_until
+from std_srvs.srv import SetBool
 from test_faults import S, Observer, Process, level, resting, start_sim, wait
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -71,6 +73,7 @@ class Arm:
 
     def __init__(self, executor, ros_context, processes, ns: str, *controller: str) -> None:
         self.executor = executor
+        self.ns = ns
         start_sim(processes, ns, 'lockstep:=true', 'lockstep_timeout:=5.0',
                   f'initial_positions:=[{Q0[0]}, {Q0[1]}]')
         processes('arm2r.ros.torque_controller_node', ns, 'use_sim_time:=true', *controller)
@@ -120,11 +123,18 @@ def test_a_5_point_trajectory_is_tracked_to_2_mrad_and_bad_ones_are_rejected(
     wait(arm.executor, all_rejected, 20.0, 'the five rejections in /diagnostics')
     assert arm.diagnostic()['trajectory'] == 'none'
 
-    # Starts 0.3 s after the latest state (the arm at rest at Q0 until then).
+    # Starts 0.3 s after the latest state (the arm at rest at Q0 until then). The lockstep
+    # loop covers 0.3 s of sim time in a few ms of wall time, so the simulator is paused while
+    # the trajectory travels: it must arrive before its start, as a client's would.
+    pause = arm.observer.create_client(SetBool, f'{arm.ns}/dynamics/pause')
+    assert call_service(arm.executor, pause, SetBool.Request(data=True)).success
+    spin_until(arm.executor, lambda: False, 0.3)  # the states already in flight arrive
     start_ns = observer.states[-1][0] + 3 * S // 10
     # Joint names in the other order (matched by name).
     arm.pub.publish(trajectory([(t, q[::-1], v[::-1]) for t, q, v in POINTS],
                                names=('joint2', 'joint1'), start_ns=start_ns))
+    spin_until(arm.executor, lambda: False, 1.0)  # delivered to the matched controller
+    assert call_service(arm.executor, pause, SetBool.Request(data=False)).success
     wait(arm.executor, lambda: observer.states[-1][0] >= start_ns + 5 * S, 60.0,
          'five seconds of motion')
     at_start = [s for s in observer.states if s[0] == start_ns]
