@@ -20,36 +20,11 @@ from hypothesis import strategies as st
 import arm2r.dynamics as dyn
 import arm2r.dynamics_fast as fast
 from arm2r.model import ArmParams
+from helpers import arms, assert_close, pairs
 
 
-def assert_close(actual, desired, rtol=0.0, atol=0.0):
-    """np.testing.assert_allclose without its silent default rtol=1e-7: tolerances explicit."""
-    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol)
-
-angles = st.floats(-math.pi, math.pi)
-pairs = st.tuples(angles, angles)
 rates = st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0))
 torques = st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0))
-
-
-@st.composite
-def arms(draw, friction: bool = False) -> ArmParams:
-    """Valid parameters with non-uniform centres of mass, inertias and a tilted gravity."""
-    l1 = draw(st.floats(0.1, 2.0))
-    l2 = draw(st.floats(0.1, 2.0))
-    m1 = draw(st.floats(0.1, 5.0))
-    m2 = draw(st.floats(0.1, 5.0))
-    extra = {}
-    if friction:
-        extra = {'b1': draw(st.floats(0.0, 2.0)), 'b2': draw(st.floats(0.0, 2.0)),
-                 'fc1': draw(st.floats(0.0, 1.0)), 'fc2': draw(st.floats(0.0, 1.0)),
-                 'coulomb_eps': draw(st.floats(1e-3, 1e-1))}
-    return ArmParams(l1=l1, l2=l2, m1=m1, m2=m2,
-                     r1=draw(st.floats(0.0, 1.0)) * l1, r2=draw(st.floats(0.0, 1.0)) * l2,
-                     I1=draw(st.floats(1e-3, 1.0)) * m1 * l1 ** 2,
-                     I2=draw(st.floats(1e-3, 1.0)) * m2 * l2 ** 2,
-                     gravity=(draw(st.floats(-15.0, 15.0)), draw(st.floats(-15.0, 15.0))),
-                     **extra)
 
 
 FREE = ArmParams(l1=1.0, l2=0.8, m1=1.0, m2=0.8)  # uniform rods, no friction, gravity -y

@@ -23,11 +23,9 @@ import sympy as sp
 
 import arm2r.dynamics as dyn
 from arm2r.model import ArmParams
+from helpers import assert_close
 
 
-def assert_close(actual, desired, rtol=0.0, atol=0.0):
-    """np.testing.assert_allclose without its silent default rtol=1e-7: tolerances explicit."""
-    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol)
 
 t = sp.Symbol('t')
 PARAMS = sp.symbols('l1 l2 m1 m2 r1 r2 I1 I2 gx gy', real=True)

@@ -35,6 +35,8 @@ from rcl_interfaces.msg import (
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
 from arm2r.params import ParamSpec, check_value
 
@@ -139,6 +141,13 @@ class ParameterBinding(Generic[ConfigT]):
         self._pending = (merged, config)
         return SetParametersResult(successful=True)
 
+    def adopt(self, config: ConfigT) -> None:
+        """Make ``config`` (validated by the caller's own ``build``, e.g. from a
+        robot_description) the one in force, as an accepted parameter change would."""
+        self.config = config
+        if self._on_change is not None:
+            self._on_change(config)
+
     def _commit(self, params: list[rclpy.parameter.Parameter]) -> None:
         if self._pending is None:
             return
@@ -146,6 +155,28 @@ class ParameterBinding(Generic[ConfigT]):
         self._pending = None
         if self._on_change is not None:
             self._on_change(self.config)
+
+
+#: ``robot_description`` as robot_state_publisher offers it: reliable, transient local, depth 1,
+#: so a node started later still gets the description in force.
+DESCRIPTION_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def follow_robot_description(node: Node, model: Any, binding: ParameterBinding,
+                             reject: Callable[[str, str], None]):
+    """Subscribe ``node`` to ``robot_description`` (relative, DESCRIPTION_QOS): each one goes
+    through ``model.offer(text, binding.values)`` (:class:`arm2r.description.ModelSource`);
+    a config it returns is adopted by ``binding``, a reason goes to ``reject(topic, reason)``
+    and the model in force is kept. Returns the subscription."""
+    def on_description(msg: String) -> None:
+        config = model.offer(msg.data, binding.values)
+        if isinstance(config, str):
+            reject('robot_description', config)
+        else:
+            binding.adopt(config)
+    return node.create_subscription(String, 'robot_description', on_description,
+                                    DESCRIPTION_QOS)
 
 
 # --------------------------------------------------------------------------- diagnostics

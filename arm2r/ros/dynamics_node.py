@@ -28,13 +28,14 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.ros.common import (
+    DESCRIPTION_QOS,
     NodeDiagnostics,
     ParameterBinding,
     answer_tag,
@@ -77,8 +78,8 @@ class DynamicsNode(Node):
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable10)
                            if cfg.publish_clock else None)
         # As robot_state_publisher offers it: the last description, kept for late joiners.
-        self._description_pub = self.create_publisher(String, 'robot_description', QoSProfile(
-            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._description_pub = self.create_publisher(String, 'robot_description',
+                                                      DESCRIPTION_QOS)
         self._description = ''
         sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)

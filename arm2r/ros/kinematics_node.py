@@ -25,9 +25,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Header, String
+from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r import kinematics as kin
@@ -45,7 +45,14 @@ from arm2r.ik import (
     check_ik_request,
     parse_joint_state,
 )
-from arm2r.ros.common import NodeDiagnostics, ParameterBinding, parse_cli, run_node, stamp_to_ns
+from arm2r.ros.common import (
+    NodeDiagnostics,
+    ParameterBinding,
+    follow_robot_description,
+    parse_cli,
+    run_node,
+    stamp_to_ns,
+)
 from arm2r.stamps import NS_PER_S, seconds_to_ns
 
 #: Wall seconds without a joint state after which a stamp going back is a restarted simulator
@@ -90,11 +97,8 @@ class KinematicsNode(Node):
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(WrenchStamped, 'torque_controller/target_wrench',
                                  self._on_wrench, reliable)
-        # As robot_state_publisher offers it: the last description, kept for late joiners.
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        description = self.create_subscription(String, 'robot_description',
-                                               self._on_description, latched)
+        description = follow_robot_description(self, self._model, self._binding,
+                                               self.diagnostics.reject)
         self.diagnostics.watch_graph(inputs=[self._states_sub.topic_name,
                                              description.topic_name], outputs=[
             pub.topic_name for pub in (self._pose_pub, self._twist_pub, self._ik_pub,
@@ -108,14 +112,6 @@ class KinematicsNode(Node):
 
     def _on_config(self, config: KinematicsConfig) -> None:
         self._requests.configure(config)
-
-    def _on_description(self, msg: String) -> None:
-        config = self._model.offer(msg.data, self._binding.values)
-        if isinstance(config, str):
-            self.diagnostics.reject('robot_description', config)
-            return
-        self._binding.config = config
-        self._on_config(config)
 
     # ------------------------------------------------------------------ diagnostics
 

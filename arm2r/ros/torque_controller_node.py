@@ -31,10 +31,10 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from arm2r import controller as core
 from arm2r.controller import (
@@ -50,6 +50,7 @@ from arm2r.description import PARAMETERS as MODEL_PARAMETERS
 from arm2r.description import ModelSource, prefixed_frame
 from arm2r.ik import check_frame
 from arm2r.ros.common import (
+    follow_robot_description,
     MAX_SOURCE_CHARS,
     NodeDiagnostics,
     ParameterBinding,
@@ -141,11 +142,9 @@ class TorqueControllerNode(Node):
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
         self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory,
                                  reliable10)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        description = self.create_subscription(String, 'robot_description',
-                                               self._on_description, latched)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
+        description = follow_robot_description(self, self._model, self._binding,
+                                               self.diagnostics.reject)
         self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name, description.topic_name],
                                      outputs=[self._command_pub.topic_name])
 
@@ -159,14 +158,6 @@ class TorqueControllerNode(Node):
         reason = self.controller.configure(cfg)
         if reason is not None:  # joint_names is read-only, so ROS refuses this first
             self.get_logger().error(f'configuration not applied: {reason}')
-
-    def _on_description(self, msg: String) -> None:
-        config = self._model.offer(msg.data, self._binding.values)
-        if isinstance(config, str):
-            self.diagnostics.reject('robot_description', config)
-            return
-        self._binding.config = config
-        self._on_config(config)
 
     def _reject_late(self, mode: str, reason: str) -> None:
         self.diagnostics.reject(MODE_TOPICS[mode], reason)
