@@ -29,12 +29,16 @@ another) and reads the JSON line the case prints last. Cases:
 * ``realtime-1khz``: DynamicsNode free-running (publish_rate 1000, real_time_factor 1) and
   TorqueControllerNode in one child process; this process records the wall receive time of each
   joint_states: achieved rate, p50/p99/max period.
-* ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped, stamp 0 = solve
-  at the next joint state) and then a JointState, and waits for the answer on
-  ``kinematics/ik_solution``; the next request goes out from the answer callback. ``ik-roundtrip``
-  talks to KinematicsNode in a child process, ``ik-bare`` to a bare echo node in a child that
-  answers the first JointState after a request with a JointState (the same message pattern,
-  no work). p50/p99 round trip.
+* ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped stamped with the
+  stamp of the JointState it publishes next, so it is due at that state) and then that JointState,
+  and waits for the answer on ``kinematics/ik_solution`` (the answer copies the request's
+  stamp); the next request goes out from the callback of the answer to the latest one, so one
+  request is in flight (a 0.5 s retry restarts the chain after a lost message; an answer to an
+  older request only ends its own round trip). Round trip: from publishing a request to
+  receiving its answer. ``ik-roundtrip`` talks to KinematicsNode in a child process (nothing
+  subscribes to its pose, twist and marker outputs), ``ik-bare`` to a bare echo node in a child
+  that answers the first JointState after a request with a JointState (the same message
+  pattern, no work). p50/p99 round trip.
 * ``bag-play`` / ``bag-record`` (``--duration`` = number of messages): BagPlayer publishing a
   bag as fast as it can vs a bare publish loop of the same bytes (first to last publish, best
   of 3); BagRecorder vs a bare raw subscriber under the same flood (best of 2). run.py uses
@@ -584,7 +588,8 @@ class IKClient(Node):
         super().__init__('bench_ik_client', context=context)
         self.round_trips: list[float] = []
         self.running = False
-        self._sent_at = 0.0
+        #: perf_counter at publication, by request stamp (ns)
+        self._sent_at: dict[int, float] = {}
         self._t_ns = 0
         self._n = 0
         self._request = PoseStamped()
@@ -618,9 +623,10 @@ class IKClient(Node):
         self._request.pose.position.x = x
         self._request.pose.position.y = y
         self._t_ns += 1_000_000
-        stamp = self._state.header.stamp
-        stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
-        self._sent_at = time.perf_counter()
+        sec, nanosec = divmod(self._t_ns, 1_000_000_000)
+        for stamp in (self._request.header.stamp, self._state.header.stamp):
+            stamp.sec, stamp.nanosec = sec, nanosec
+        self._sent_at[self._t_ns] = time.perf_counter()
         self._req_pub.publish(self._request)
         self._js_pub.publish(self._state)
         self._retry.reset()
@@ -629,9 +635,13 @@ class IKClient(Node):
         now = time.perf_counter()
         if not self.running:
             return
-        if len(msg.position) == 2:
-            self.round_trips.append(now - self._sent_at)
-        self.send()
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        sent_at = self._sent_at.pop(stamp_ns, None)
+        if sent_at is not None and len(msg.position) == 2:
+            self.round_trips.append(now - sent_at)
+        if stamp_ns == self._t_ns:  # the latest request's: the chain goes on
+            self._sent_at.clear()
+            self.send()
 
 
 def case_ik(kind: str, duration: float, bare: bool) -> dict[str, Any]:
