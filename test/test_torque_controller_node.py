@@ -14,6 +14,7 @@ import math
 import re
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -198,6 +199,36 @@ def test_one_command_per_joint_state(rig_factory):
                         source)
     assert rig.labels == [[(f'answers_joint_state_ns:{k * 10_000_000}@{source}', 2, 2)]
                           for k in range(40)]
+
+
+def test_sim_time_comes_from_the_joint_states_without_a_clock_subscription(rig_factory):
+    rig = rig_factory()
+    controller = rig.controller
+    clock = controller.get_clock()
+
+    def clock_subscriptions() -> list[str]:
+        return [s.topic_name for s in controller.subscriptions if s.topic_name == '/clock']
+
+    assert clock.ros_time_is_active
+    assert clock_subscriptions() == []
+    assert clock.now().nanoseconds == 0  # no state yet: ROS time unset, as before a /clock
+    rig.state((0.3, 0.9), t_ns=1_234_567_891)
+    assert clock.now().nanoseconds == 1_234_567_891
+    rig.state((0.3, 0.9), t_ns=1_244_567_891)
+    assert clock.now().nanoseconds == 1_244_567_891
+    # A rejected state (not finite) does not move the clock.
+    rig.rejected(lambda: rig.state_pub.publish(joint_state((math.nan, 0.9), t_ns=9 * S)),
+                 'joint_states', 'non-finite')
+    assert clock.now().nanoseconds == 1_244_567_891
+    # use_sim_time still switches the clock, and switching it on makes no /clock subscription.
+    assert rig.param(use_sim_time=False).successful
+    assert not clock.ros_time_is_active
+    assert abs(clock.now().nanoseconds - time.time_ns()) < 5 * S
+    rig.state((0.3, 0.9), t_ns=1_254_567_891)
+    assert rig.param(use_sim_time=True).successful
+    assert clock.ros_time_is_active and clock_subscriptions() == []
+    rig.state((0.3, 0.9), t_ns=1_264_567_891)
+    assert clock.now().nanoseconds == 1_264_567_891
 
 
 def test_two_controllers_of_one_name_sign_their_commands_differently(executor, ros_context):

@@ -36,6 +36,7 @@ from rcl_interfaces.msg import (
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time as RosTime
 from std_msgs.msg import String
 
 from arm2r.params import ParamSpec, check_value
@@ -291,6 +292,51 @@ class NodeDiagnostics:
 
 
 # --------------------------------------------------------------------------- time
+
+class StampClock:
+    """A node's ROS clock set from the stamps of the messages it computes from, instead of
+    rclpy's ``/clock`` subscription.
+
+    With ``use_sim_time: true`` rclpy's TimeSource subscribes the node to /clock. A node that
+    answers joint states computes from each state's stamp anyway (docs/NODES.md#time-and-stamps),
+    and the /clock beside every state is one more delivery per cycle (the simulator's send, the
+    take, conversion and TimeSource callback here: ~100 us of CPU a cycle on the closed loop,
+    docs/benchmarks.md). So this detaches the TimeSource from the node (``detach_node``: its
+    /clock subscription is destroyed, and it makes none when ``use_sim_time`` is set later) and
+    :meth:`advance` sets the ROS time to each accepted stamp (integer ns). The clock still follows
+    ``use_sim_time`` at start and when it is set (the TimeSource keeps switching it); while it
+    is true, ``node.get_clock().now()`` is the stamp of the last state accepted, what /clock
+    made it (the simulator publishes /clock with a state's stamp just before that state).
+    Before the first state ROS time is zero, as before the first /clock.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._clock = node.get_clock()
+        self._override = self._clock.set_ros_time_override
+        #: whether the node runs on ROS time (use_sim_time), read when it changes
+        self.active = False
+        self._detach()
+        node.add_post_set_parameters_callback(self._on_parameters)
+
+    def _detach(self) -> None:
+        from rclpy.time_source import TimeSource
+
+        for sub in list(self._node.subscriptions):
+            source = getattr(sub.callback, '__self__', None)
+            if isinstance(source, TimeSource):  # its clock_callback: the /clock subscription
+                source.detach_node()
+        self.active = self._clock.ros_time_is_active
+
+    def _on_parameters(self, params: list[rclpy.parameter.Parameter]) -> None:
+        if any(p.name == 'use_sim_time' for p in params):
+            self._detach()
+
+    def advance(self, t_ns: int) -> None:
+        """The ROS time is ``t_ns`` (ns) from now on, when the node runs on ROS time."""
+        if self.active:
+            self._override(RosTime(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME))
+
 
 def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""

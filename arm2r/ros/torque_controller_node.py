@@ -54,6 +54,7 @@ from arm2r.ros.common import (
     MAX_SOURCE_CHARS,
     NodeDiagnostics,
     ParameterBinding,
+    StampClock,
     answer_label,
     parse_cli,
     run_node,
@@ -148,6 +149,9 @@ class TorqueControllerNode(Node):
         self.diagnostics.watch_graph(inputs=[self._state_sub.topic_name, description.topic_name],
                                      outputs=[self._command_pub.topic_name])
 
+        #: The node's ROS clock, set from each accepted joint state's stamp (no /clock).
+        self.stamp_clock = StampClock(self)
+        self._advance_clock = self.stamp_clock.advance
         self._last_state_wall = time.monotonic()
         self.create_timer(STALE_CHECK_PERIOD_S, self._check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -206,6 +210,7 @@ class TorqueControllerNode(Node):
             self.diagnostics.reject(STATE_TOPIC, tau)
             return
         self._last_state_wall = _monotonic()
+        self._advance_clock(now_ns)
         if tau is None:  # non-finite: counted and logged by the controller
             return
         data = self._command.data
