@@ -274,39 +274,60 @@ def solve_ik_request(p: ArmParams, x: float, y: float, branch: str, q_current,
     q_now = as_pair('q_current', q_current)
     if q_now is None:
         raise ValueError('q_current must be one pair of joint angles (q1, q2)')
-    solution = kin.inverse_kinematics(p, x, y)
+    # Plain floats through the kernels (an answer per joint state is on the IK round trip):
+    # (q1_up, q2_up, q1_down, q2_down, IKReason value) of the target solved.
+    tx, ty = x, y
+    solution = kin.inverse_kinematics_scalar(p, tx, ty)
     clamped = None
-    if not solution.reachable and unreachable == 'clamp' and \
-            solution.reason is not kin.IKReason.NON_FINITE:
+    if solution[4] != _OK and unreachable == 'clamp' and solution[4] != _NON_FINITE:
         clamped = kin.clamp_to_workspace(p, x, y)
         # The clamped point is on the boundary circle only to rounding (|E| may come out an ulp
         # inside it, where q2 is off 0 or pi by ~sqrt(ulp) = 1e-8 rad): solve it as a point on
         # the boundary, i.e. moved outwards (beyond reach) or inwards (in the hole) by half the
         # boundary tolerance, where the cosine is clipped and q2 is exactly 0 or pi.
         nudge = 0.5 * kin.BOUNDARY_TOLERANCE
-        scale = 1.0 + nudge if solution.reason is kin.IKReason.BEYOND_REACH else 1.0 - nudge
-        solution = kin.inverse_kinematics(p, clamped[0] * scale, clamped[1] * scale)
-    if not solution.reachable:
-        return IKAnswer(None, solution.reason.name.lower(), solution.message, clamped)
-    up = tuple(solution.elbow_up.tolist())
-    down = tuple(solution.elbow_down.tolist())
+        scale = 1.0 + nudge if solution[4] == kin.IKReason.BEYOND_REACH else 1.0 - nudge
+        tx, ty = clamped[0] * scale, clamped[1] * scale
+        solution = kin.inverse_kinematics_scalar(p, tx, ty)
+    if solution[4] != _OK:  # the reason's text is built by the full function (rare path)
+        full = kin.inverse_kinematics(p, tx, ty)
+        return IKAnswer(None, full.reason.name.lower(), full.message, clamped)
+    q1u, q2u, q1d, q2d, _ = solution
+    c1, c2 = q_now
+
+    def within(a1: float, a2: float) -> tuple[float, float]:
+        return (kin.equivalent_within_limits_scalar(a1, c1, p.q1_min, p.q1_max),
+                kin.equivalent_within_limits_scalar(a2, c2, p.q2_min, p.q2_max))
+
     if branch == 'nearest':
-        up_first = kin.select_branch(solution, 'nearest', q_now, p=p).tolist() == list(up)
-        tx, ty = clamped if clamped is not None else (x, y)
-        if tx == 0.0 and ty == 0.0:  # folded at the base: q1 is free, so it stays
-            up = (q_now[0], up[1])
-            down = (q_now[0], down[1])
-        candidates = [up, down] if up_first else [down, up]
+        # kinematics.select_branch's rule: the smaller largest joint move to the branch's
+        # equivalents within the limits (none: infinite), ties to elbow up.
+        up, down = within(q1u, q2u), within(q1d, q2d)
+        up_first = not _largest_move(down, q_now) < _largest_move(up, q_now)
+        base = (clamped if clamped is not None else (x, y)) == (0.0, 0.0)
+        if base:  # folded at the base: q1 is free, so it stays
+            q1u = q1d = c1
+            up, down = within(c1, q2u), within(c1, q2d)
+        raw = [(q1u, q2u), (q1d, q2d)] if up_first else [(q1d, q2d), (q1u, q2u)]
+        candidates = (up, down) if up_first else (down, up)
     else:
-        candidates = [up if branch == 'up' else down]
-    limits = ((p.q1_min, p.q1_max), (p.q2_min, p.q2_max))
-    for angles in candidates:
-        q = tuple(kin.equivalent_within_limits(angles[i], q_now[i], *limits[i]) for i in (0, 1))
+        raw = [(q1u, q2u) if branch == 'up' else (q1d, q2d)]
+        candidates = (within(*raw[0]),)
+    for q in candidates:
         if not (math.isnan(q[0]) or math.isnan(q[1])):
-            return IKAnswer((q[0], q[1]), 'ok', '', clamped)
+            return IKAnswer(q, 'ok', '', clamped)
     return IKAnswer(None, 'joint_limits', (
         f'no {branch} solution inside the joint limits q1 in [{p.q1_min:.4f}, {p.q1_max:.4f}], '
-        f'q2 in [{p.q2_min:.4f}, {p.q2_max:.4f}] (branches {candidates})'), clamped)
+        f'q2 in [{p.q2_min:.4f}, {p.q2_max:.4f}] (branches {raw})'), clamped)
+
+
+_OK, _NON_FINITE = int(kin.IKReason.OK), int(kin.IKReason.NON_FINITE)
+
+
+def _largest_move(q: tuple[float, float], q_now: tuple[float, float]) -> float:
+    """max_i |q_i - q_now_i| (rad); infinite when a joint angle is NaN (no equivalent)."""
+    m1, m2 = abs(q[0] - q_now[0]), abs(q[1] - q_now[1])
+    return max(m1 if m1 == m1 else math.inf, m2 if m2 == m2 else math.inf)
 
 
 class IKRequests(Generic[RequestT]):

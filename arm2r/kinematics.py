@@ -43,7 +43,7 @@ __all__ = [
     'BLOCK', 'BOUNDARY_TOLERANCE', 'DEFAULT_DLS_DAMPING', 'IKReason', 'IKSolution',
     'LIMIT_TOLERANCE', 'absolute_from_relative', 'absolute_torque_from_relative',
     'clamp_to_workspace', 'elbow_position', 'end_effector_velocity', 'end_effector_yaw',
-    'equivalent_within_limits', 'forward_kinematics',
+    'equivalent_within_limits', 'equivalent_within_limits_scalar', 'forward_kinematics',
     'forward_kinematics_scalar', 'inverse_kinematics', 'inverse_kinematics_scalar', 'jacobian',
     'jacobian_absolute', 'jacobian_dot', 'joint_torque_from_force', 'joint_velocity',
     'relative_from_absolute', 'relative_torque_from_absolute', 'select_branch', 'wrap_angle',
@@ -987,6 +987,20 @@ def equivalent_within_limits(angle, reference, lower, upper):
                            as_number('upper', upper, finite=False), _MathNs)
     return _equivalent(*(_coordinates(name, v) for name, v in (
         ('angle', angle), ('reference', reference), ('lower', lower), ('upper', upper))), np)
+
+
+def equivalent_within_limits_scalar(angle: float, reference: float, lower: float,
+                                    upper: float) -> float:
+    """Plain-float kernel of :func:`equivalent_within_limits` (rad), for hot loops that hold
+    floats already: no parsing (the public function's ``np.ndim`` and number checks are ~2/3 of
+    its cost), the same written form (``_equivalent`` on ``math``). ``angle`` and ``reference``
+    finite, ``lower`` and ``upper`` may be infinite; NaN where no representative is inside.
+
+    Example:
+        >>> round(equivalent_within_limits_scalar(-3.0, 3.0, -6.3, 6.3), 6)
+        3.283185
+    """
+    return _equivalent(angle, reference, lower, upper, _MathNs)
 
 
 def _equivalent(a, ref, lo, hi, xp):

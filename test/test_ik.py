@@ -26,6 +26,7 @@ from arm2r.ik import (
     parse_joint_state,
     solve_ik_request,
 )
+from arm2r import kinematics as kin
 from arm2r.kinematics import equivalent_within_limits
 from arm2r.model import ArmParams
 from helpers import angles, assert_close, fk_by_hand
@@ -177,6 +178,66 @@ def test_equivalent_within_limits():
                                            (-7.0, -math.pi)[j], (7.0, math.pi)[j])
             assert got[i, j] == one
     assert_close(got, [[-3.0 + 2 * math.pi, 0.5], [2.9 - 2 * math.pi, -2.9]], atol=1e-15)
+
+
+def reference_solve(p: ArmParams, x: float, y: float, branch: str, q_now, unreachable: str):
+    """solve_ik_request's policy composed from the public array-API functions (inverse_kinematics,
+    clamp_to_workspace, select_branch, equivalent_within_limits): the fast float path must give
+    the same answer, bit for bit, and the same text."""
+    solution = kin.inverse_kinematics(p, x, y)
+    clamped = None
+    if not solution.reachable and unreachable == 'clamp' and \
+            solution.reason is not kin.IKReason.NON_FINITE:
+        clamped = kin.clamp_to_workspace(p, x, y)
+        nudge = 0.5 * kin.BOUNDARY_TOLERANCE
+        scale = 1.0 + nudge if solution.reason is kin.IKReason.BEYOND_REACH else 1.0 - nudge
+        solution = kin.inverse_kinematics(p, clamped[0] * scale, clamped[1] * scale)
+    if not solution.reachable:
+        return None, solution.reason.name.lower(), solution.message, clamped
+    up = tuple(solution.elbow_up.tolist())
+    down = tuple(solution.elbow_down.tolist())
+    if branch == 'nearest':
+        up_first = kin.select_branch(solution, 'nearest', q_now, p=p).tolist() == list(up)
+        if (clamped if clamped is not None else (x, y)) == (0.0, 0.0):
+            up, down = (q_now[0], up[1]), (q_now[0], down[1])
+        candidates = [up, down] if up_first else [down, up]
+    else:
+        candidates = [up if branch == 'up' else down]
+    bounds = ((p.q1_min, p.q1_max), (p.q2_min, p.q2_max))
+    for branch_q in candidates:
+        q = tuple(equivalent_within_limits(branch_q[i], q_now[i], *bounds[i]) for i in (0, 1))
+        if not (math.isnan(q[0]) or math.isnan(q[1])):
+            return q, 'ok', '', clamped
+    return None, 'joint_limits', f'(branches {candidates})', clamped
+
+
+targets = st.one_of(st.floats(-5.0, 5.0), st.sampled_from([0.0, -0.0, math.nan, math.inf]))
+limits = st.sampled_from([(-2 * math.pi, 2 * math.pi, -math.pi, math.pi),
+                          (-1.0, 4.0, 0.0, math.pi), (-math.inf, math.inf, -3.0, -0.5),
+                          (0.5, 0.6, -math.pi, math.pi)])
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(0.1, 2.0), st.floats(0.1, 2.0), st.booleans(), targets, targets,
+       st.tuples(st.floats(-10.0, 10.0), st.floats(-4.0, 4.0)), st.sampled_from(
+           ['up', 'down', 'nearest']), st.sampled_from(['reject', 'clamp']), limits)
+def test_the_float_path_is_the_array_api_composition(l1, l2, equal, x, y, q_now, branch,
+                                                     unreachable, lim):
+    p = ArmParams(l1=l1, l2=l1 if equal else l2, q1_min=lim[0], q1_max=lim[1], q2_min=lim[2],
+                  q2_max=lim[3])
+    q, reason, text, clamped = reference_solve(p, x, y, branch, q_now, unreachable)
+    answer = solve_ik_request(p, x, y, branch, q_now, unreachable)
+    assert (answer.q, answer.reason, answer.clamped_to) == (q, reason, clamped)
+    assert text in answer.text
+
+
+def test_the_scalar_equivalent_kernel_is_the_public_function():
+    rng = np.random.default_rng(7)
+    for a, ref, lo, width in rng.uniform((-20, -20, -10, 0), (20, 20, 10, 15), (2000, 4)):
+        for hi in (lo + width, math.inf):
+            one = kin.equivalent_within_limits_scalar(float(a), float(ref), float(lo), hi)
+            expected = equivalent_within_limits(float(a), float(ref), float(lo), hi)
+            assert one == expected or (math.isnan(one) and math.isnan(expected))
 
 
 def test_docstring_examples():
