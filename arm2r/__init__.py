@@ -5,7 +5,7 @@ Core (numpy only, never rclpy): :mod:`arm2r.model`, :mod:`arm2r.kinematics`,
 :mod:`arm2r.controller`, :mod:`arm2r.ik`, :mod:`arm2r.trajectory`, :mod:`arm2r.params`,
 :mod:`arm2r.inputs`, :mod:`arm2r.stamps`, and the bag file layer :mod:`arm2r.bag`.
 ROS (rclpy): the nodes, bringup and the scenario driver in :mod:`arm2r.ros`, the ``bag`` command
-:mod:`arm2r.bag.tool`, and the executables built on them, :mod:`arm2r.demo` and
+:mod:`arm2r.bag.cli`, and the executables built on them, :mod:`arm2r.demo` and
 :mod:`arm2r.scenarios` (they import rclpy only when run). The interface of the nodes:
 docs/NODES.md.
 """

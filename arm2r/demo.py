@@ -2,7 +2,7 @@
 
 ``python -m arm2r.demo`` (``ros2 run arm2r demo``) runs, in one process with one executor, the
 three nodes of :func:`arm2r.ros.bringup.build_nodes` on the default configuration, an
-in-process bag recorder (:class:`arm2r.bag.tool.BagRecorder`) writing the whole run to
+in-process bag recorder (:class:`arm2r.bag.record.BagRecorder`) writing the whole run to
 ``<output>/demo.mcap``, and the :class:`arm2r.ros.driver.ScenarioDriver` playing the steps of
 :func:`demo_steps` through the nodes' ROS interfaces only: IK targets (one outside the
 workspace, refused with its reason), a pose held against gravity, a push with a force target in
@@ -26,7 +26,7 @@ with the default and with the identified model in the controller: tracking error
 controller's own minimum-jerk reference and the gravity-hold error at the end, in mm at the
 end effector.
 
-At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag.tool.plot_bag`)
+At the end the demo plots the bag to ``<output>/demo.png`` (:func:`arm2r.bag.plot.plot_bag`)
 and prints a table: per step reached / refused (with the reason) / held / pushed, the final
 end-effector error in mm and the settling time (from the moment the target takes effect until
 the error stays below 1 mm), the energy balance of the run (:func:`energy_balance`), the wall
@@ -47,15 +47,15 @@ from pathlib import Path
 
 import numpy as np
 
-from arm2r.ros.driver import (
+from arm2r.ros.arm_client import DriverError
+from arm2r.ros.driver import ScenarioDriver
+from arm2r.scenario_steps import (
     JOINT_STATES,
     SCENARIO_TOPICS,
-    DriverError,
     HoldPose,
     ImpedanceTarget,
     PushWrench,
     ReachTarget,
-    ScenarioDriver,
     SetMode,
     Step,
     StepResult,
@@ -368,7 +368,8 @@ def format_report(report: DemoReport, real_time: bool) -> str:
 def run_demo(output: Path, real_time: bool = False, context=None,
              ros_args: Sequence[str] = (), steps: Sequence[Step] | None = None) -> DemoReport:
     """Run the demo scenario (an rclpy context must be initialised); return the report."""
-    from arm2r.bag.tool import BagRecorder, plot_bag
+    from arm2r.bag.plot import plot_bag
+    from arm2r.bag.record import BagRecorder
     from arm2r.ros.bringup import build_nodes
     from arm2r.kinematics import forward_kinematics
     from arm2r.ros.common import make_executor

@@ -44,9 +44,9 @@ def run_with(modules: Sequence[str], prog: str, load_main: Callable[[], Callable
 
 
 def bag_main(argv: Sequence[str] | None = None) -> int:
-    """Console script ``bag`` (:func:`arm2r.bag.tool.main`)."""
+    """Console script ``bag`` (:func:`arm2r.bag.cli.main`)."""
     def load():
-        from arm2r.bag.tool import main
+        from arm2r.bag.cli import main
         return main
     return run_with(BAG_MODULES, 'bag', load, argv)
 

@@ -2,7 +2,7 @@
 
 ``python -m arm2r.scenarios --out bags [NAME ...]`` records, for each scenario of
 :data:`SCENARIOS`, the nodes of :func:`arm2r.ros.bringup.build_nodes` (or the simulator alone) in
-lockstep with the in-process :class:`arm2r.bag.tool.BagRecorder`, to ``<out>/<name>.mcap``:
+lockstep with the in-process :class:`arm2r.bag.record.BagRecorder`, to ``<out>/<name>.mcap``:
 
 * ``free_fall``: the simulator alone, no controller: the arm starts horizontal at rest and falls
   (lockstep with a 1 ms lockstep timeout, so the loop runs without commands: zero torque).
@@ -63,7 +63,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from arm2r.ros.driver import (
+from arm2r.ros.driver import ScenarioDriver
+from arm2r.scenario_steps import (
     COMMANDS,
     EE_POSE,
     EE_TWIST,
@@ -79,7 +80,6 @@ from arm2r.ros.driver import (
     ImpedanceTarget,
     PushWrench,
     ReachTarget,
-    ScenarioDriver,
     Step,
     StepResult,
 )
@@ -309,7 +309,7 @@ def scenario_metadata(scenario: Scenario, nodes: Sequence) -> dict[str, str]:
 def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recording:
     """Record ``scenario`` to ``path`` (overwritten); an rclpy context must be initialised."""
     from arm2r.bag import bag_summary
-    from arm2r.bag.tool import BagRecorder
+    from arm2r.bag.record import BagRecorder
     from arm2r.ros.common import make_executor
 
     wall_start = time.monotonic()

@@ -12,7 +12,7 @@
 * ``record_flood_events_msgs_per_s``: the same flood, recorder with ``--executor events``.
 * ``record_1khz_msgs_per_s``: the same at a paced 1 kHz (min(n, 2000) messages); the
   ``record_1khz_received`` count says whether anything was lost at that rate.
-* ``play_flood_msgs_per_s``: :class:`arm2r.bag.tool.BagPlayer` in this process publishing a bag
+* ``play_flood_msgs_per_s``: :class:`arm2r.bag.play.BagPlayer` in this process publishing a bag
   of ``n`` messages as fast as it can (``rate`` 1e6) into a ``bag record`` process;
   ``play_flood_received`` of them arrived.
 * ``play_1khz_msgs_per_s``: playing a 1 kHz bag at rate 1 (achieved publish rate; nominal
@@ -42,7 +42,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 TOPIC = '/bench/joint_states'
-TOOL = [sys.executable, '-m', 'arm2r.bag.tool']
+TOOL = [sys.executable, '-m', 'arm2r.bag.cli']
 
 
 def _joint_state_bytes(n: int) -> list[bytes]:
@@ -176,7 +176,7 @@ def _measure_record(n: int, rate_hz: float | None, folder: Path, context,
 
 def _measure_play(n: int, rate_hz: float | None, folder: Path, context) -> dict:
     from arm2r.bag import BagWriter, read_messages
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     label = 'flood' if rate_hz is None else f'{rate_hz / 1000:g}khz'
     source = folder / f'play_{label}_source.mcap'

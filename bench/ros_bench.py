@@ -748,7 +748,7 @@ def _receive_rate(spinner: Spinner, counter, n: int) -> dict[str, float]:
 def case_bag_record(kind: str, n: int) -> dict[str, Any]:
     import tempfile
 
-    from arm2r.bag.tool import BagRecorder
+    from arm2r.bag.record import BagRecorder
 
     context = Context()
     rclpy.init(context=context)
@@ -793,7 +793,7 @@ def case_bag_play(kind: str, n: int) -> dict[str, Any]:
     from sensor_msgs.msg import JointState
 
     from arm2r.bag import BagWriter
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     context = Context()
     rclpy.init(context=context)

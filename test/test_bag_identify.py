@@ -162,7 +162,7 @@ def test_nodes_load_the_written_yaml(ros_context, tmp_path, bag_data):
 
 def test_cli_prints_the_estimate_and_writes_yaml_and_plot(tmp_path):
     out, png = tmp_path / 'id.yaml', tmp_path / 'id.png'
-    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.tool', 'identify', str(BAG),
+    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.cli', 'identify', str(BAG),
                              '-o', str(out), '--plot', str(png)],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
@@ -236,7 +236,7 @@ def test_too_short_no_topic_and_zero_effort_are_refused(tmp_path):
 
 def test_cli_refusal_is_one_line_exit_1(tmp_path):
     path = _write_bag(tmp_path / 'j1.mcap', *_joint1_only())
-    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.tool', 'identify', str(path)],
+    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.cli', 'identify', str(path)],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()

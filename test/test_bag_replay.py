@@ -93,7 +93,7 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
     from sensor_msgs.msg import JointState
     from std_srvs.srv import SetBool, Trigger
 
-    from arm2r.bag.tool import message_class
+    from arm2r.bag.plan import message_class
 
     path = shipped_bags[bag_name]
     metadata = _metadata(path)
@@ -154,7 +154,7 @@ def test_replay_reproduces_the_recorded_joint_states(bag_name, shipped_bags, ros
 
 
 def test_bag_play_publishes_the_bag_into_this_process(shipped_bags, ros_context, executor):
-    """``python -m arm2r.bag.tool play`` (a subprocess) delivers the recorded bytes here."""
+    """``python -m arm2r.bag.cli play`` (a subprocess) delivers the recorded bytes here."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -171,7 +171,7 @@ def test_bag_play_publishes_the_bag_into_this_process(shipped_bags, ros_context,
     for topic, cls in ((topics[0], PoseStamped), (topics[1], JointState)):
         listener.create_subscription(cls, topic, received[topic].append, deep, raw=True)
     process = subprocess.Popen(
-        [sys.executable, '-m', 'arm2r.bag.tool', 'play', str(path), '--topics', *topics,
+        [sys.executable, '-m', 'arm2r.bag.cli', 'play', str(path), '--topics', *topics,
          '--rate', '2', '--delay', '5', '--quiet'],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

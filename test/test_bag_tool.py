@@ -23,7 +23,7 @@ from ros_helpers import spin_until
 from arm2r.bag import BagError, BagWriter, bag_summary, read_messages, type_hash
 
 ROOT = Path(__file__).resolve().parents[1]
-TOOL = [sys.executable, '-m', 'arm2r.bag.tool']
+TOOL = [sys.executable, '-m', 'arm2r.bag.cli']
 
 
 def _joint_state(i: int):
@@ -118,7 +118,7 @@ def test_in_process_recording_reads_back_in_rosbags_with_the_published_values(
     from rosbags.highlevel import AnyReader
     from sensor_msgs.msg import JointState
 
-    from arm2r.bag.tool import BagRecorder
+    from arm2r.bag.record import BagRecorder
 
     topic = '/bag_test/in_process'
     node = Node('bag_test_publisher', context=ros_context)
@@ -164,7 +164,7 @@ def test_recorder_records_every_new_topic_but_the_excluded_ones(tmp_path, ros_co
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from arm2r.bag.tool import BagRecorder
+    from arm2r.bag.record import BagRecorder
 
     node = Node('bag_test_graph', context=ros_context)
     executor.add_node(node)
@@ -201,7 +201,7 @@ def test_recorder_with_sim_time_logs_the_clock_time(tmp_path, ros_context, execu
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
-    from arm2r.bag.tool import BagRecorder
+    from arm2r.bag.record import BagRecorder
 
     node = Node('bag_test_sim_clock', context=ros_context)
     executor.add_node(node)
@@ -358,7 +358,7 @@ def test_play_process_delivers_the_bag_bytes_in_order_with_the_recorded_spacing(
 
 def test_player_skips_topics_of_unknown_types_and_refuses_when_nothing_is_left(
         tmp_path, ros_context):
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     mixed = tmp_path / 'mixed.mcap'
     with BagWriter(mixed) as bag:
@@ -389,7 +389,7 @@ def test_player_skips_topics_of_unknown_types_and_refuses_when_nothing_is_left(
 
 
 def test_player_loops_and_starts_at_the_offset(tmp_path, ros_context):
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     bag = tmp_path / 'loop.mcap'
     _joint_bag(bag, 10, 10_000_000)  # 10 joint states over 0.09 s, 1 chatter at t0
@@ -416,7 +416,7 @@ def test_player_refuses_topics_with_live_publishers_unless_forced(tmp_path, ros_
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     bag = tmp_path / 'live.mcap'
     _joint_bag(bag, 5, 10_000_000, topic='/bag_test/live_js')
@@ -464,7 +464,7 @@ def test_player_stops_when_a_live_publisher_appears_while_it_plays(tmp_path, ros
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     bag = tmp_path / 'late.mcap'
     _joint_bag(bag, 100, 30_000_000, topic='/bag_test/late_js')  # 3 s of joint states
@@ -532,7 +532,7 @@ def test_play_process_refuses_a_live_topic_in_one_line_and_plays_with_force(
 
 
 def test_info_prints_the_summary(tmp_path, capsys):
-    from arm2r.bag.tool import main
+    from arm2r.bag.cli import main
 
     bag = tmp_path / 'info.mcap'
     _joint_bag(bag, 21, 50_000_000)
@@ -567,7 +567,7 @@ def test_info_on_truncated_and_missing_files_warns_in_one_line_and_exits_1(tmp_p
 
 
 def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
-    from arm2r.bag.tool import main
+    from arm2r.bag.cli import main
 
     bag = tmp_path / 'ok.mcap'
     _joint_bag(bag, 30, 10_000_000)
@@ -606,7 +606,7 @@ def test_bad_input_gives_one_clear_line_and_exit_1(tmp_path, capsys):
 
 
 def test_plot_writes_a_png_with_the_forward_kinematics_or_the_pose_path(tmp_path):
-    from arm2r.bag.tool import plot_bag
+    from arm2r.bag.plot import plot_bag
 
     bag = tmp_path / 'fk.mcap'
     _joint_bag(bag, 50, 20_000_000)
@@ -645,7 +645,7 @@ def test_playback_qos_follows_the_recorded_publishers():
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
     from arm2r.bag import QosRecord, qos_profiles_yaml
-    from arm2r.bag.tool import playback_qos
+    from arm2r.bag.play import playback_qos
 
     latched = playback_qos(qos_profiles_yaml([
         QosRecord(reliability='best_effort', durability='transient_local')] * 2))
@@ -665,7 +665,7 @@ def test_playback_qos_follows_the_recorded_publishers():
 def test_subscription_qos_is_compatible_with_every_offer():
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from arm2r.bag.tool import subscription_qos
+    from arm2r.bag.record import subscription_qos
 
     reliable = QoSProfile(depth=1)
     best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -678,7 +678,7 @@ def test_subscription_qos_is_compatible_with_every_offer():
 
 
 def test_ros_arguments_are_split_from_the_tool_arguments():
-    from arm2r.bag.tool import split_ros_args
+    from arm2r.bag.cli import split_ros_args
 
     assert split_ros_args(['play', 'x.mcap', '--remap', 'a:=b']) == (
         ['play', 'x.mcap', '--remap', 'a:=b'], [])
@@ -760,15 +760,16 @@ def test_play_process_plays_every_message_of_a_split_rosbag2_bag_in_order(ros_co
 
 
 def test_player_selects_topics_with_or_without_the_leading_slash(tmp_path, ros_context):
-    from arm2r.bag.tool import BagPlayer, _parse_remaps
+    from arm2r.bag.play import BagPlayer
+    from arm2r.bag.plan import parse_remaps
 
     messages = io.StringIO()
     player = BagPlayer(ROSBAG2_DATA / 'wbag', context=ros_context, topics=['AAA', '/BBB'],
-                       remap=_parse_remaps(['AAA:=/replay/AAA']), discovery_wait=0.0,
+                       remap=parse_remaps(['AAA:=/replay/AAA']), discovery_wait=0.0,
                        message_stream=messages)
     try:
         assert player.played_topics == ['AAA', 'BBB']
-        assert player.resolve_topic_name(player._target('AAA')) == '/replay/AAA'
+        assert player.resolve_topic_name(player.target('AAA')) == '/replay/AAA'
         assert 'playing AAA as /replay/AAA' in messages.getvalue()
         assert 'not played' not in messages.getvalue()
     finally:
@@ -784,7 +785,7 @@ def test_player_selects_topics_with_or_without_the_leading_slash(tmp_path, ros_c
 
 
 def test_player_with_clock_does_not_play_a_recorded_clock(ros_context):
-    from arm2r.bag.tool import BagPlayer
+    from arm2r.bag.play import BagPlayer
 
     reach = ROOT / 'bags' / 'reach.mcap'  # records /clock
     messages = io.StringIO()
@@ -867,7 +868,8 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 
 
 def test_player_skips_and_plot_refuses_channels_that_are_not_cdr(tmp_path, ros_context):
-    from arm2r.bag.tool import BagPlayer, plot_bag
+    from arm2r.bag.play import BagPlayer
+    from arm2r.bag.plot import plot_bag
 
     mixed = tmp_path / 'mixed.mcap'
     _non_cdr_bag(mixed, {'/js_json': 'json', '/js': 'cdr'})

@@ -95,7 +95,7 @@ def test_help_describes_the_options(capsys):
 def test_real_time_mode_runs_a_short_scenario(ros_context, tmp_path):
     """--real-time: free-running simulator at real_time_factor 1 (not lockstep)."""
     from arm2r.demo import run_demo
-    from arm2r.ros.driver import ReachTarget
+    from arm2r.scenario_steps import ReachTarget
 
     report = run_demo(tmp_path, real_time=True, context=ros_context,
                       steps=[ReachTarget('near', 1.1, 1.0, timeout=3.0)])
@@ -109,7 +109,7 @@ def test_real_time_mode_runs_a_short_scenario(ros_context, tmp_path):
 
 
 def test_settle_tracker_measures_when_the_error_stays_below_tolerance():
-    from arm2r.ros.driver import SettleTracker
+    from arm2r.scenario_steps import SettleTracker
 
     tracker = SettleTracker((1.0, 0.0), start_ns=100)
     # errors (m): before the start (ignored), 5 mm, 0.5 mm, 2 mm (leaves), 0.2 mm, 0.1 mm

@@ -585,7 +585,7 @@ def test_play_of_a_damaged_bag_publishes_the_readable_messages_and_says_so(
                              RELIABLE, raw=True)
     executor.add_node(node)
     process = subprocess.Popen(
-        [sys.executable, '-m', 'arm2r.bag.tool', 'play', str(damaged), '--delay', '10'],
+        [sys.executable, '-m', 'arm2r.bag.cli', 'play', str(damaged), '--delay', '10'],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait(executor, lambda: process.poll() is not None, 60.0, 'bag play to finish')

@@ -23,7 +23,7 @@ def test_bags_are_shipped():
 
 
 def _info_counts(path: Path) -> dict[str, int]:
-    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.tool', 'info', str(path)],
+    result = subprocess.run([sys.executable, '-m', 'arm2r.bag.cli', 'info', str(path)],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     counts = dict(re.findall(r'Topic: (\S+)\s+\|.*?\| Count: (\d+) \|', result.stdout))

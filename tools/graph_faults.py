@@ -359,7 +359,7 @@ def attack_sources(executor: str, seconds: float) -> str:
         rest = _live_states(observer, 0.0)[-1]
         target = forward_kinematics(arm, tuple(rest.position))
         phases = [
-            ('replay', [PY, '-m', 'arm2r.bag.tool', 'play', str(REPO / 'bags' / 'free_fall.mcap'),
+            ('replay', [PY, '-m', 'arm2r.bag.cli', 'play', str(REPO / 'bags' / 'free_fall.mcap'),
                         '--force', '--loop', '--topics', '/joint_states'],
              '/torque_controller', ('publishers on /joint_states',)),
             ('second controller', [PY, '-m', 'arm2r.ros.torque_controller_node', '--ros-args',

@@ -1,5 +1,10 @@
-"""MCAP bags as rosbag2 (Jazzy) writes them: the ROS-free file layer (:mod:`arm2r.bag.mcap_io`)
-and the rclpy recorder / player / command line (:mod:`arm2r.bag.tool`, imported on demand).
+"""MCAP bags as rosbag2 (Jazzy) writes them.
+
+ROS-free: the file layer (:mod:`arm2r.bag.mcap_io`, re-exported here), what the tools record
+and play and when (:mod:`arm2r.bag.plan`), their text output (:mod:`arm2r.bag.console`), the
+plot (:mod:`arm2r.bag.plot`) and identification (:mod:`arm2r.bag.identify`). With rclpy,
+imported on demand: the recorder node (:mod:`arm2r.bag.record`), the player node
+(:mod:`arm2r.bag.play`) and the ``bag`` command line (:mod:`arm2r.bag.cli`).
 """
 
 from arm2r.bag.mcap_io import (
