@@ -94,30 +94,6 @@ def _run_record(args, ros_argv: list[str]) -> int:
         return 0
 
 
-def _run_record(args, ros_argv: list[str]) -> int:
-    with _ros_session(ros_argv) as (context, stop, nodes):
-        recorder = BagRecorder(
-            args.output or time.strftime('arm2r_%Y_%m_%d-%H_%M_%S.mcap'), args.topics or None,
-            context=context, include_all=args.all, max_messages=args.max_messages,
-            duration=args.duration, discovery_period=args.discovery_period,
-            status_stream=None if args.quiet else sys.stderr, overwrite=args.overwrite,
-            chunk_size=args.chunk_size, flush_interval=args.flush_interval,
-            compression=args.compression, use_sim_time=args.use_sim_time)
-        nodes.append(recorder)
-        executor = make_executor(context, args.executor)
-        executor.add_node(recorder)
-        try:
-            while not stop.is_set and not recorder.done and context.ok():
-                executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            executor.shutdown(timeout_sec=0.0)
-        if recorder.error:
-            raise BagError(recorder.error)
-        return 0
-
-
 def _run_play(args, ros_argv: list[str]) -> int:
     remap = parse_remaps(args.remap or [])
     with _ros_session(ros_argv) as (context, stop, nodes):
