@@ -46,7 +46,8 @@ base and holds.
 One simulator: while joint_states has more than one publisher (the caller says so with
 ``single_source``), a state stamped at or before the last accepted one comes from another source
 (a bag replay, a second simulator) and is rejected without changing anything, and so is one
-more than MAX_FOLLOWED_STEP_NS after it (a stray publisher with wall-clock stamps), unless the
+more than MAX_FOLLOWED_STEP_NS after it (a stray publisher with wall-clock stamps; the rule is
+:func:`arm2r.stamps.foreign_state_reason`, the kinematics node follows it too), unless the
 followed source went quiet (stale: then it is a restart).
 
 Message checks (:func:`sizes_reason`, :func:`match_joint_names`, :func:`frame_reason`): sizes
@@ -85,7 +86,12 @@ from arm2r.dynamics import inverse_dynamics
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.schedule import TargetSchedule
-from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
+from arm2r.stamps import (  # MAX_FOLLOWED_STEP_NS: the one-source rule's, re-exported
+    MAX_FOLLOWED_STEP_NS,
+    foreign_state_reason,
+    format_seconds,
+    seconds_to_ns,
+)
 from arm2r.trajectory import (
     MAX_POINTS,
     Tolerances,
@@ -341,12 +347,6 @@ class RecordingLog:
         self.records.append(('error', message))
 
 
-#: While joint_states has more than one publisher, the followed simulator's next state is at
-#: most this far (sim time) after the last accepted one: one publish period (10 ms by default,
-#: 10 s at the slowest publish_rate of 0.1 Hz) or a ~/reset's jump of one period.
-MAX_FOLLOWED_STEP_NS = 10 * NS_PER_S
-
-
 class TorqueController:
     """Modes, targets and their stamp schedule, the hold, the wrench timeout (module docstring).
 
@@ -591,14 +591,11 @@ class TorqueController:
         restarted simulator (the time base restarts, the arm holds).
         """
         now_before = self._now_ns
-        if not single_source and now_before is not None and not self._stale and not (
-                0 < now_ns - now_before <= MAX_FOLLOWED_STEP_NS):
-            self.foreign_states += 1
-            how = 'not after' if now_ns <= now_before else \
-                f'more than {format_seconds(MAX_FOLLOWED_STEP_NS)} after'
-            return (f'joint state from another source: stamp {format_seconds(now_ns)} is {how} '
-                    f'{format_seconds(now_before)}, the last accepted (joint_states has more '
-                    'than one publisher)')
+        if not single_source and now_before is not None and not self._stale:
+            foreign = foreign_state_reason(now_ns, now_before)  # arm2r.stamps: the rule
+            if foreign is not None:
+                self.foreign_states += 1
+                return foreign
         if self._stale:
             self._stale = False
             self.log.info(f'joint states resumed at t = {format_seconds(now_ns)}')
