@@ -4,10 +4,11 @@
 and sim time (integer ns, :mod:`arm2r.stamps`); it has no clock of its own. Its caller (the
 ``dynamics_node``, or a test) says when a command arrives, when a lockstep timeout expired, when
 to advance, reset, pause or step; each such method returns whether a new state is due for
-publication (``t_ns``, ``q1 q2 qd1 qd2``, ``tau1 tau2``). :class:`Pacer` is the arithmetic of
-the free-running pace timer (how many periods are due at a wall time). :class:`DynamicsConfig`
-validates the simulator's parameters (:data:`PARAMETERS` plus the arm's). :class:`RateMeter`
-judges the achieved real-time factor against the configured one.
+publication (``t_ns``, ``q1 q2 qd1 qd2``, ``tau1 tau2``). :class:`Pacer` is the free-running
+schedule (which periods are due at a wall time, which were missed; :meth:`Simulator.run_tick`
+integrates a tick's). :class:`DynamicsConfig` validates the simulator's parameters
+(:data:`PARAMETERS` plus the arm's). :class:`RateMeter` judges the achieved real-time factor
+against the configured one.
 
 Physics: a *publish period* is ``steps_per_publish`` physics steps of ``dt``, each
 :func:`arm2r.dynamics.physics_step_scalar` (torque saturated to ``tau_max``, one ``rk4`` or
@@ -29,7 +30,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -481,12 +482,14 @@ class Simulator:
 
     # ----------------------------------------------------------------- physics
 
-    def advance(self) -> bool:
+    def advance(self, publish: bool = True) -> bool:
         """Integrate one publish period with the held torque (after the watchdog), whether
         paused or not: the caller paces it (free-running timer, :meth:`step_paused`).
 
-        True: ``t_ns`` moved one period on and the new state is due. False: the state became
-        non-finite; the state before the period is kept, the simulator paused (``fault``).
+        True: ``t_ns`` moved one period on and the new state is due (``publish`` False: the
+        state of a missed slot, integrated and not published, so its stamp is no answer a
+        command may name; see :meth:`run_tick`). False: the state became non-finite; the state
+        before the period is kept, the simulator paused (``fault``).
         """
         t_ns = self.t_ns
         if self.has_command and t_ns - self._cmd_ns < self._timeout_ns:
@@ -520,11 +523,44 @@ class Simulator:
         self.tau1 = applied1
         self.tau2 = applied2
         self.t_ns = t_ns + n * self._dt_ns
-        self._published(self.t_ns)
+        if publish:
+            self._published(self.t_ns)
         self.physics_steps += n
         self.periods += 1
         self._answered = False
         return True
+
+    def run_tick(self, skip: int, due: int, publish: Callable[[], object], deadline: float,
+                 clock: Callable[[], float]) -> bool:
+        """Free-running: integrate the periods of one pace tick (:meth:`Pacer.take`): first
+        ``skip`` periods of missed slots, integrated and not published (the catch-up rule,
+        ``docs/NODES.md#dynamics``), then ``due`` periods, ``publish()`` called after each
+        (the caller publishes ``t_ns`` and the state).
+
+        Stops early when ``clock()`` (s) passes ``deadline`` after a period, or when a period
+        fails (non-finite: the simulator pauses, see :meth:`advance`); either way the last
+        state integrated is published if it was not, so no tick ends on an unpublished state.
+        Returns False when it stopped early (the pace must then slip, :meth:`Pacer.slip`).
+        """
+        pending = False  # a missed slot's state integrated and not yet published
+        complete = True
+        for i in range(skip + due):
+            missed = i < skip
+            if not self.advance(publish=not missed):
+                complete = False
+                break
+            if missed:
+                pending = True
+            else:
+                pending = False
+                publish()
+            if clock() > deadline:
+                complete = i == skip + due - 1
+                break
+        if pending:
+            self._published(self.t_ns)
+            publish()
+        return complete
 
     def _fail(self, what: str) -> bool:
         self.internal_errors += 1
@@ -572,19 +608,32 @@ class Simulator:
 
 
 class Pacer:
-    """The free-running pace: how many publish periods are due at a wall time.
+    """The free-running schedule: which publish periods are due at a wall time, which of them
+    were missed, and where the pace timer ticks.
 
-    Anchored at wall time ``now`` (s, any monotonic clock), period k is due once
-    ``(now - anchor) * real_time_factor >= k * period_s``. :meth:`take` hands out the periods due
-    and not yet taken, at most ``MAX_CATCH_UP_WALL_S`` of wall time worth (and at least one);
-    beyond that the pace fell behind and must be re-anchored (:meth:`anchor`) instead of bursting.
+    Anchored at wall time ``a`` (s, any monotonic clock), period k (k = 1, 2, ...) is due at its
+    *slot* ``a + k period_s / real_time_factor``; its state is stamped ``k`` periods of sim time
+    after the anchor's, whenever it is published (an absolute schedule: a late tick does not
+    move the stamps or the later slots). The pace timer ticks on the grid ``a + j
+    wall_period_s`` (one period, or several at a high factor: ``MIN_PACE_PERIOD_S``).
+
+    :meth:`take` at a tick's wall time ``now`` hands out the periods due and not yet taken as
+    ``(skip, due, lagging)``: ``skip`` are those of slots that were due by the previous grid
+    tick (missed: that tick did not run in time), ``due`` the rest, this tick's own. The
+    catch-up rule (ros2_control's controller_manager on an overrun): missed slots are
+    integrated but not published, the state of the latest slot is, and the grid keeps its
+    phase. At most ``MAX_CATCH_UP_WALL_S`` of wall time worth is handed out at once; beyond it
+    ``lagging`` is True and the pace must :meth:`slip` (the achieved factor drops) instead of
+    integrating a long stall.
 
     Example (10 ms periods at real time, anchored at 100 s):
         >>> pacer = Pacer(0.01, 1.0, now=100.0)
-        >>> pacer.take(100.035), pacer.take(100.0451)
-        ((3, False), (1, False))
-        >>> pacer.take(101.0)  # 96 due, at most 0.1 s = 10 periods, then re-anchor
-        (10, True)
+        >>> pacer.take(100.0102)  # tick 1, 0.2 ms late: slot 1, published
+        (0, 1, False)
+        >>> pacer.take(100.0351)  # tick 3, 5 ms late; tick 2 never ran: slot 2 missed
+        (1, 1, False)
+        >>> pacer.take(101.0)  # 97 due, at most 0.1 s = 10 periods, then slip
+        (9, 1, True)
     """
 
     def __init__(self, period_s: float, real_time_factor: float, now: float) -> None:
@@ -592,6 +641,9 @@ class Pacer:
         self.real_time_factor = real_time_factor
         #: the most periods :meth:`take` hands out at once
         self.most = max(1, int(MAX_CATCH_UP_WALL_S * real_time_factor / period_s))
+        # slots per wall second, and the timer's grid period
+        self._rate = real_time_factor / period_s
+        self._tick = self.wall_period_s
         self.anchor(now)
 
     @property
@@ -601,18 +653,40 @@ class Pacer:
         return max(self.period_s / self.real_time_factor, MIN_PACE_PERIOD_S)
 
     def anchor(self, now: float) -> None:
-        """Start counting periods from wall time ``now``."""
+        """Start the schedule at wall time ``now`` (the pace timer is armed just after)."""
         self._wall = now
         self._taken = 0
 
-    def take(self, now: float) -> tuple[int, bool]:
-        """``(n, lagging)``: integrate ``n`` periods now; if ``lagging``, more were due than the
-        catch-up bound: call :meth:`anchor` once they are integrated."""
-        due = int((now - self._wall) * self.real_time_factor / self.period_s) - self._taken
-        n = min(due, self.most)
-        if n > 0:
-            self._taken += n
-        return max(n, 0), due > self.most
+    def slip(self, now: float) -> None:
+        """The pace fell behind (a tick cut short or ``lagging``): drop the periods still due
+        and count anew from the grid tick at or before ``now``, keeping the grid's phase."""
+        ticks = math.floor((now - self._wall) / self._tick + _SLOT_SLACK)
+        self.anchor(self._wall + max(ticks, 0) * self._tick)
+
+    def _slots(self, elapsed: float) -> int:
+        """Slots due ``elapsed`` s of wall time after the anchor."""
+        return math.floor(elapsed * self._rate + _SLOT_SLACK)
+
+    def take(self, now: float) -> tuple[int, int, bool]:
+        """``(skip, due, lagging)`` at wall time ``now``: integrate ``skip`` periods without
+        publishing them, then ``due`` published ones; if ``lagging``, more were due than the
+        catch-up bound: call :meth:`slip` once they are integrated."""
+        elapsed = now - self._wall
+        total = self._slots(elapsed) - self._taken
+        if total <= 0:
+            return 0, 0, False
+        if total > self.most:
+            self._taken += self.most
+            return self.most - 1, 1, True
+        previous_tick = (math.floor(elapsed / self._tick + _SLOT_SLACK) - 1) * self._tick
+        skip = min(max(self._slots(previous_tick) - self._taken, 0), total - 1)
+        self._taken += total
+        return skip, total - skip, False
+
+
+#: Rounding slack of the schedule's floor divisions (in periods): a tick exactly on its slot
+#: counts the slot as due whatever the last bits of the float arithmetic say.
+_SLOT_SLACK = 1e-9
 
 
 #: The achieved real-time factor is too slow below this fraction of ``real_time_factor``.

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -580,7 +581,29 @@ def test_mode_and_rate_changes_at_runtime(executor, ros_context):
     assert node.set_parameters([Parameter('lockstep', value=False)])[0].successful
     assert spin_until(executor, lambda: len(probe.states) >= count + 4)
     stamps = stamps_of(probe.states[count:])
-    assert all(b - a == 2 * 10**7 for a, b in itertools.pairwise(stamps))
+    # on the new 20 ms grid (a tick more than a period late skips the missed slots' states)
+    assert all(b > a and (b - a) % (2 * 10**7) == 0 for a, b in itertools.pairwise(stamps))
+
+
+def test_free_running_after_a_stall_publishes_the_latest_slot_once(executor, ros_context):
+    """The executor stalls for 0.1 s (10 periods of 10 ms at real time): the next tick
+    publishes one state, stamped with its slot, its physics integrated through the missed
+    slots, whose states are never published (docs/NODES.md#dynamics, catch-up rule)."""
+    node, probe = setup(executor, ros_context, command_timeout=100.0)  # free fall, 100 Hz
+    assert spin_until(executor, lambda: len(probe.states) >= 3)
+    t_before = node.sim_time_ns
+    time.sleep(0.1)  # no spin: no tick runs
+    assert spin_until(executor, lambda: node.sim_time_ns > t_before)
+    t_after = node.sim_time_ns
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] >= t_after)
+    spin_until(executor, lambda: False, timeout=0.1)
+    assert t_after - t_before >= 9 * 10**7, 'the sim time kept up with the wall time'
+    assert [s[0] for s in probe.states if t_before < s[0] <= t_after] == [t_after]
+    k = t_after // 10**7
+    q_ref, qd_ref = reference(ArmParams(), (0.0, 0.0), k)
+    state = next(s for s in probe.states if s[0] == t_after)
+    np.testing.assert_allclose(state[1], q_ref[k], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(state[2], qd_ref[k], rtol=0, atol=1e-9)
 
 
 def test_a_pace_the_machine_cannot_keep_is_a_warning(executor, ros_context):

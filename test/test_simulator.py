@@ -568,10 +568,37 @@ def test_initial_state_change_applies_at_the_next_reset():
 
 def test_pacer_hands_out_due_periods_once():
     pacer = Pacer(0.01, 1.0, now=100.0)
-    assert pacer.take(100.005) == (0, False)
-    assert pacer.take(100.0355) == (3, False)
-    assert pacer.take(100.0355) == (0, False), 'taken periods are not handed out again'
-    assert pacer.take(100.0505) == (2, False)
+    assert pacer.take(100.005) == (0, 0, False)
+    assert pacer.take(100.0102) == (0, 1, False)  # tick 1, 0.2 ms late: on time
+    assert pacer.take(100.0102) == (0, 0, False), 'taken periods are not handed out again'
+    assert pacer.take(100.0199) == (0, 0, False)  # slot 2 is due at 100.02
+    assert pacer.take(100.0200) == (0, 1, False)  # exactly on its slot
+
+
+def test_pacer_missed_slots_are_skipped_and_later_slots_keep_their_time():
+    # 1 kHz: the executor is busy from 3.1 to 6.1 ms, ticks 4 and 5 never run: slots 4 and 5
+    # are integrated unpublished, slot 6 is published, slot 7 is due at 7 ms as scheduled
+    pacer = Pacer(0.001, 1.0, now=0.0)
+    assert [pacer.take(t) for t in (0.0011, 0.0021, 0.0031)] == [(0, 1, False)] * 3
+    assert pacer.take(0.0061) == (2, 1, False)
+    assert pacer.take(0.0069) == (0, 0, False)
+    assert pacer.take(0.0071) == (0, 1, False)
+
+
+def test_pacer_a_tick_late_by_less_than_a_period_misses_nothing():
+    pacer = Pacer(0.001, 1.0, now=0.0)
+    assert pacer.take(0.00199) == (0, 1, False)  # tick 1, 0.99 ms late: slot 1 only
+    assert pacer.take(0.00201) == (0, 1, False)  # tick 2 on time
+
+
+def test_pacer_several_periods_per_tick_at_a_high_factor_are_all_published():
+    # 1 kHz at 4x: 4 slots per 1 ms tick (MIN_PACE_PERIOD_S), published; a missed tick's 4
+    # slots are skipped
+    pacer = Pacer(0.001, 4.0, now=0.0)
+    assert pacer.wall_period_s == 0.001
+    assert pacer.take(0.0011) == (0, 4, False)
+    assert pacer.take(0.0021) == (0, 4, False)
+    assert pacer.take(0.0041) == (4, 4, False)
 
 
 def test_pacer_real_time_factor_and_catch_up_bound():
@@ -579,22 +606,108 @@ def test_pacer_real_time_factor_and_catch_up_bound():
     # 40 periods
     pacer = Pacer(0.01, 4.0, now=0.0)
     assert pacer.most == 40
-    assert pacer.take(0.0101) == (4, False)
-    assert pacer.take(0.0101 + 0.1) == (40, False)  # exactly at the bound: no lag
-    assert pacer.take(1.0) == (40, True)  # 400 due in all: burst bounded, re-anchor asked
-    pacer.anchor(1.001)
-    assert pacer.take(1.0061) == (2, False)  # counted from the new anchor
+    assert pacer.take(0.0026) == (0, 1, False)
+    assert pacer.take(0.0026 + 0.1) == (39, 1, False)  # exactly at the bound: no lag
+    assert pacer.take(1.0) == (39, 1, True)  # 359 due: bounded, slip asked
+
+
+def test_pacer_slip_keeps_the_grid_phase():
+    # Anchored at 0 with 1 ms ticks; after a stall the pace slips at 50.7 ms: the schedule
+    # counts again from the grid tick at 50 ms, so the next tick (51 ms, 0.1 ms late) is on
+    # time for exactly one slot. Anchored at 50.7 ms instead, it would get none and the one
+    # after two.
+    pacer = Pacer(0.001, 1.0, now=0.0)
+    assert pacer.take(0.0507) == (49, 1, False)
+    pacer.slip(0.0507)
+    assert pacer.take(0.0511) == (0, 1, False)
+    assert pacer.take(0.0521) == (0, 1, False)
 
 
 def test_pacer_bound_is_at_least_one_period():
     pacer = Pacer(1.0, 1.0, now=0.0)  # a 1 s period is longer than the 0.1 s bound
     assert pacer.most == 1
-    assert pacer.take(3.5) == (1, True)
+    assert pacer.take(3.5) == (0, 1, True)
 
 
 def test_pacer_timer_period():
     assert Pacer(0.01, 2.0, now=0.0).wall_period_s == 0.005
     assert Pacer(0.001, 10.0, now=0.0).wall_period_s == 0.001  # MIN_PACE_PERIOD_S
+
+
+# --------------------------------------------------------------------------- pace ticks
+
+class Published:
+    """The states a tick hands to ``publish()``: (stamp ns, q1)."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+        self.states: list[tuple[int, float]] = []
+
+    def __call__(self) -> None:
+        self.states.append((self.sim.t_ns, self.sim.q1))
+
+
+def never(deadline: float = 0.0):
+    return lambda: deadline  # a clock that never passes the deadline
+
+
+def test_a_tick_with_missed_slots_publishes_only_the_latest_at_its_slot():
+    sim, _ = make()
+    twin, _ = make()  # the same arm advanced period by period
+    published = Published(sim)
+    assert sim.run_tick(2, 1, published, 1.0, never())
+    expected = []
+    for _ in range(3):
+        assert twin.advance()
+        expected.append((twin.t_ns, twin.q1))
+    assert published.states == expected[2:]  # stamp 3 P: the slot, with the physics to it
+    assert sim.periods == 3 and sim.t_ns == 3 * P
+
+
+def test_missed_slots_are_not_published_stamps_so_no_answer_may_name_them():
+    sim, _ = make(command_timeout=10.0)
+    assert sim.run_tick(2, 1, Published(sim), 1.0, never())
+    assert not sim.command(1.0, 0.0, answers_ns=3 * P)  # the published one: own
+    for stamp in (P, 2 * P):
+        with pytest.raises(CommandRefusedError, match='foreign answer'):
+            sim.command(1.0, 0.0, answers_ns=stamp)
+
+
+def test_a_tick_publishes_every_due_period():
+    sim, _ = make()
+    published = Published(sim)
+    assert sim.run_tick(0, 4, published, 1.0, never())
+    assert [t for t, _ in published.states] == [P, 2 * P, 3 * P, 4 * P]
+
+
+def test_a_tick_cut_at_its_deadline_publishes_the_state_it_reached():
+    sim, _ = make()
+    published = Published(sim)
+    calls = []
+
+    def clock() -> float:  # passes the deadline (1.0) after the second period
+        calls.append(1)
+        return 0.0 if len(calls) < 2 else 2.0
+
+    assert not sim.run_tick(5, 1, published, 1.0, clock)
+    assert sim.t_ns == 2 * P and [t for t, _ in published.states] == [2 * P]
+    assert not sim.command(1.0, 0.0, answers_ns=2 * P)  # published: an answer may name it
+
+
+def test_a_tick_that_fails_publishes_the_last_good_state(monkeypatch):
+    real_step = dynamics.physics_step_scalar
+    calls = []
+
+    def diverging_step(*args):  # the third period fails
+        calls.append(1)
+        return real_step(*args) if len(calls) <= 20 else (math.nan,) + real_step(*args)[1:]
+
+    monkeypatch.setattr(dynamics, 'physics_step_scalar', diverging_step)
+    sim, _ = make()
+    published = Published(sim)
+    assert not sim.run_tick(4, 1, published, 1.0, never())
+    assert sim.paused and sim.internal_errors == 1
+    assert [t for t, _ in published.states] == [2 * P] and sim.t_ns == 2 * P
 
 
 # --------------------------------------------------------------------------- rate meter

@@ -259,16 +259,17 @@ class DynamicsNode(Node):
         if self._rate_from_tick:
             self._rate_from_tick = False
             self._rate.anchor(now, sim.t_ns)
-        n, lagging = self._pacer.take(now)
-        deadline = now + MAX_TICK_WALL_S
-        for _ in range(n):
-            if not self._published_or_stopped(sim.advance()):
-                return
-            if _monotonic() > deadline:  # slower than the pace: let the other callbacks run
-                lagging = True
-                break
-        if lagging:
-            self._pacer.anchor(_monotonic())
+        skip, due, lagging = self._pacer.take(now)
+        if not skip + due:
+            return
+        # Slower than the pace (cut at the deadline) or too far behind: the pace slips, and the
+        # other callbacks run before the next tick.
+        if not sim.run_tick(skip, due, self._publish, now + MAX_TICK_WALL_S, _monotonic):
+            lagging = True
+        if sim.paused:  # a period failed: the simulator paused itself
+            self._stop_timers()
+        elif lagging:
+            self._pacer.slip(_monotonic())
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
