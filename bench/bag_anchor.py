@@ -15,18 +15,11 @@ CHUNK_SIZE = 256 * 1024
 
 
 def measure(n: int) -> dict[str, float]:
+    from bench_bag import joint_state_bytes
     from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
 
-    datas = []
-    for i in range(n):
-        message = JointState(name=['joint1', 'joint2'], position=[1e-3 * i, -1e-3 * i],
-                             velocity=[0.1, 0.2], effort=[1.0, 2.0])
-        message.header.stamp.sec = i // 1000
-        message.header.stamp.nanosec = (i % 1000) * 1_000_000
-        datas.append(serialize_message(message))
+    datas = joint_state_bytes(n)
     with tempfile.TemporaryDirectory(prefix='bench_mcap_') as tmp:
         path = os.path.join(tmp, 'anchor.mcap')
         start = time.perf_counter()

@@ -45,7 +45,8 @@ TOPIC = '/bench/joint_states'
 TOOL = [sys.executable, '-m', 'arm2r.bag.cli']
 
 
-def _joint_state_bytes(n: int) -> list[bytes]:
+def joint_state_bytes(n: int) -> list[bytes]:
+    """``n`` rclpy-serialised 2-joint JointStates, 1 ms apart (the messages of every figure)."""
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
@@ -62,7 +63,7 @@ def _joint_state_bytes(n: int) -> list[bytes]:
 def _measure_files(n: int, folder: Path) -> dict:
     from arm2r.bag import BagWriter, bag_summary
 
-    datas = _joint_state_bytes(n)
+    datas = joint_state_bytes(n)
     path = folder / 'write.mcap'
     start = time.perf_counter()
     with BagWriter(path) as bag:
@@ -183,7 +184,7 @@ def _measure_play(n: int, rate_hz: float | None, folder: Path, context) -> dict:
     period_ns = 1_000_000 if rate_hz is None else int(round(1e9 / rate_hz))
     with BagWriter(source) as bag:
         bag.add_channel(TOPIC, 'sensor_msgs/msg/JointState')
-        for i, data in enumerate(_joint_state_bytes(n)):
+        for i, data in enumerate(joint_state_bytes(n)):
             bag.write(TOPIC, data, 10**9 + i * period_ns)
     recorder = _Recorder(folder / f'play_{label}_received.mcap')
     player = None

@@ -80,6 +80,25 @@ def _stop(process: subprocess.Popen) -> None:
         process.wait(timeout=10)
 
 
+def _play_while_spinning(executor, args: list[str], done, timeout: float) -> str:
+    """``bag play ARGS`` in a subprocess while ``executor`` spins until ``done()`` (up to
+    ``timeout`` s) and the player exits (10 s more); its stderr, once it exited 0 without a
+    traceback."""
+    process = subprocess.Popen([*TOOL, 'play', *args], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, done, timeout)
+        deadline = time.monotonic() + 10.0
+        while process.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        _stop(process)
+    _, stderr = process.communicate()
+    assert process.returncode == 0, stderr
+    assert 'Traceback' not in stderr
+    return stderr
+
+
 def _joint_bag(path: Path, n: int, spacing_ns: int, topic: str = '/joint_states',
                pose_topic: str | None = None, **writer_options) -> list[bytes]:
     """A bag of ``n`` JointStates (rclpy-serialised) ``spacing_ns`` apart; returns the bytes."""
@@ -333,21 +352,10 @@ def test_play_process_delivers_the_bag_bytes_in_order_with_the_recorded_spacing(
     clocks: list[int] = []
     node.create_subscription(
         Clock, '/clock', lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
-    process = subprocess.Popen(
-        [*TOOL, 'play', str(bag), '--topics', '/bag_test/play_src',
-         '--remap', '/bag_test/play_src:=/bag_test/play_dst', '--rate', str(rate),
-         '--delay', '15', '--clock', '50'],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        spin_until(executor, lambda: len(arrivals) == n, 30.0)
-        deadline = time.monotonic() + 10.0
-        while process.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        _stop(process)
-    _, stderr = process.communicate()
-    assert process.returncode == 0, stderr
-    assert 'Traceback' not in stderr
+    _play_while_spinning(
+        executor, [str(bag), '--topics', '/bag_test/play_src',
+                   '--remap', '/bag_test/play_src:=/bag_test/play_dst', '--rate', str(rate),
+                   '--delay', '15', '--clock', '50'], lambda: len(arrivals) == n, 30.0)
     assert [data for _, data in arrivals] == sent  # all, in order, byte for byte
     assert arrivals[-1][0] - arrivals[0][0] >= 0.8 * duration_s / rate
     assert chatter == []  # not selected with --topics
@@ -742,18 +750,9 @@ def test_play_process_plays_every_message_of_a_split_rosbag2_bag_in_order(ros_co
         node.create_subscription(String, '/' + topic,
                                  lambda m, t=topic: received[t].append(m.data), deep)
     # The bag spans 2 us of log time: at rate 4e-7 it plays over 5 s.
-    process = subprocess.Popen(
-        [*TOOL, 'play', str(ROSBAG2_DATA / 'wbag'), '--rate', '4e-7', '--delay', '15'],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        spin_until(executor, lambda: received == expected, 60.0)
-        deadline = time.monotonic() + 10.0
-        while process.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        _stop(process)
-    _, stderr = process.communicate()
-    assert process.returncode == 0, stderr
+    stderr = _play_while_spinning(
+        executor, [str(ROSBAG2_DATA / 'wbag'), '--rate', '4e-7', '--delay', '15'],
+        lambda: received == expected, 60.0)
     assert 'published 6074 messages' in stderr
     assert {t: len(m) for t, m in received.items()} == {t: len(m) for t, m in expected.items()}
     assert received == expected
