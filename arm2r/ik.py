@@ -36,7 +36,7 @@ from arm2r.inputs import as_number, as_pair
 from arm2r.model import ArmParams
 from arm2r.params import ARM_PARAMETERS, ParamSpec, arm_params_from_values, check_values
 from arm2r.schedule import TargetSchedule
-from arm2r.stamps import seconds_to_ns
+from arm2r.stamps import foreign_state_reason, seconds_to_ns
 
 RequestT = TypeVar('RequestT')
 
@@ -215,6 +215,15 @@ def check_ik_request(frame_id: str, position, orientation, frame: str = FRAME) -
     if reason is None and not (_all_finite(position) and _all_finite(orientation)):
         x, y, z = position
         reason = f'non-finite pose (position {x}, {y}, {z})'
+    return reason
+
+
+def check_wrench(frame_id: str, values, frame: str = FRAME) -> str | None:
+    """None for a valid force target (``frame_id`` per :func:`check_frame` against ``frame``,
+    the six ``values``, force then torque (N, N m), finite), else the rejection reason."""
+    reason = check_frame(frame_id, frame)
+    if reason is None and not _all_finite(values):
+        reason = 'non-finite wrench'
     return reason
 
 
@@ -419,6 +428,58 @@ class IKRequests(Generic[RequestT]):
             self.solved += 1
 
 
+#: Wall seconds without a joint state after which a stamp going back is a restarted simulator
+#: even while two publishers are matched (a killed one stays matched until its DDS lease ends).
+RESTART_QUIET_S = 0.5
+
+
+class FollowedClock:
+    """The kinematics node's *now*: the stamp (integer ns, sim time) of the last joint state
+    accepted from the one simulator it follows.
+
+    :meth:`accept` takes a valid state's stamp and its arrival (wall s, monotonic). While the
+    followed source is live (a state within :data:`RESTART_QUIET_S`) and ``joint_states`` has
+    more than one publisher, a stamp that is not the followed source's next
+    (:func:`arm2r.stamps.foreign_state_reason`, the controller's rule: at or before the last,
+    or more than 10 s after it) is another source's: rejected, nothing changes. Otherwise it is
+    accepted; a stamp before the last one then is a clock reset (a restarted simulator), said
+    by :attr:`jumped_from` (the now it jumped back from) and counted in :attr:`jumps_back`.
+
+    Example:
+        >>> clock = FollowedClock()
+        >>> clock.accept(5_000_000, 0.0, lambda: 2), clock.now_ns
+        (None, 5000000)
+        >>> clock.accept(1_000_000, 0.1, lambda: 2)[:31]
+        'joint state from another source'
+        >>> clock.accept(1_000_000, 0.1, lambda: 1), clock.jumped_from, clock.jumps_back
+        (None, 5000000, 1)
+    """
+
+    def __init__(self) -> None:
+        self.now_ns: int | None = None
+        self.jumped_from: int | None = None
+        self.jumps_back = 0
+        self._last_wall = -math.inf
+
+    def accept(self, stamp_ns: int, wall_s: float, publishers) -> str | None:
+        """None if the state stamped ``stamp_ns`` is accepted (now = ``stamp_ns``), else why it
+        is another source's. ``publishers()`` (the matched count) is asked only when the stamp
+        breaks the rule."""
+        now = self.now_ns
+        self.jumped_from = None
+        if now is not None:
+            foreign = foreign_state_reason(stamp_ns, now)
+            if foreign is not None and wall_s - self._last_wall < RESTART_QUIET_S and \
+                    publishers() > 1:
+                return foreign
+            if stamp_ns < now:
+                self.jumped_from = now
+                self.jumps_back += 1
+        self.now_ns = stamp_ns
+        self._last_wall = wall_s
+        return None
+
+
 class ForceArrow:
     """The force target the kinematics node draws at the end effector, and for how long.
 
@@ -463,7 +524,8 @@ class ForceArrow:
         return tip[0] + scale * fx, tip[1] + scale * fy
 
 
-__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'FRAME', 'ForceArrow', 'IKAnswer', 'IKRequests',
-           'JointSample', 'KinematicsConfig', 'MAX_FRAME_ID_CHARS', 'MAX_JOINT_ENTRIES',
-           'MAX_JOINT_NAME_CHARS', 'PARAMETERS', 'REASONS', 'UNREACHABLE', 'answer_frame',
-           'check_frame', 'check_ik_request', 'parse_joint_state', 'solve_ik_request']
+__all__ = ['ALL_PARAMETERS', 'BRANCHES', 'FRAME', 'FollowedClock', 'ForceArrow', 'IKAnswer',
+           'IKRequests', 'JointSample', 'KinematicsConfig', 'MAX_FRAME_ID_CHARS',
+           'MAX_JOINT_ENTRIES', 'MAX_JOINT_NAME_CHARS', 'PARAMETERS', 'REASONS',
+           'RESTART_QUIET_S', 'UNREACHABLE', 'answer_frame', 'check_frame', 'check_ik_request',
+           'check_wrench', 'parse_joint_state', 'solve_ik_request']

@@ -16,6 +16,8 @@ from hypothesis import strategies as st
 
 import arm2r.ik
 from arm2r.ik import (
+    RESTART_QUIET_S,
+    FollowedClock,
     ForceArrow,
     IKRequests,
     JointSample,
@@ -23,6 +25,7 @@ from arm2r.ik import (
     answer_frame,
     check_frame,
     check_ik_request,
+    check_wrench,
     parse_joint_state,
     solve_ik_request,
 )
@@ -441,3 +444,61 @@ def test_an_answer_copies_a_bounded_frame_only():
     assert answer_frame('world') == 'world'
     assert answer_frame('w' * 256) == 'w' * 256
     assert answer_frame('w' * 257) == ''
+
+
+def test_a_wrench_needs_the_frame_then_six_finite_numbers():
+    assert check_wrench('', (1.0, -2.0, 0.0, 0.0, 0.0, 0.5)) is None
+    assert check_wrench('', (1.0, math.nan, 0.0, 0.0, 0.0, 0.0)) == 'non-finite wrench'
+    assert check_wrench('', (0.0, 0.0, 0.0, 0.0, 0.0, -math.inf)) == 'non-finite wrench'
+    assert check_wrench('world', (math.nan,) * 6).startswith("frame_id 'world'")
+    assert check_wrench('base_link', (0.0,) * 6, 'left/base_link').startswith('frame_id')
+
+
+# --------------------------------------------------------------------------- the followed clock
+
+MS = 1_000_000
+
+
+class Publishers:
+    """The matched publisher count, and how often it was asked."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.asked = n, 0
+
+    def __call__(self) -> int:
+        self.asked += 1
+        return self.n
+
+
+def test_with_one_publisher_every_stamp_is_followed_and_going_back_is_a_reset():
+    clock, one = FollowedClock(), Publishers(1)
+    assert clock.now_ns is None
+    assert clock.accept(10 * NS, 0.0, one) is None and clock.now_ns == 10 * NS
+    assert clock.accept(10 * NS + MS, 0.01, one) is None and clock.jumped_from is None
+    assert one.asked == 0  # the stamp followed the rule: the graph is not asked
+    assert clock.accept(5 * NS, 0.02, one) is None  # back: a restarted simulator
+    assert (clock.now_ns, clock.jumped_from, clock.jumps_back) == (5 * NS, 10 * NS + MS, 1)
+    assert clock.accept(5 * NS, 0.03, one) is None and clock.jumped_from is None  # same stamp
+    assert clock.accept(2000 * NS, 0.04, one) is None  # far ahead, one publisher: followed
+
+
+@pytest.mark.parametrize(('stamp', 'how'), [
+    (10 * NS, 'is not after 10 s'), (9 * NS, 'is not after 10 s'),
+    (20 * NS + 1, 'is more than 10 s after 10 s'),
+    (1_797_000_000 * NS, 'is more than 10 s after 10 s')])  # a wall-clock stamp
+def test_with_two_publishers_another_sources_stamp_changes_nothing(stamp, how):
+    clock, two = FollowedClock(), Publishers(2)
+    clock.accept(10 * NS, 0.0, two)
+    reason = clock.accept(stamp, 0.1, two)
+    assert reason.startswith('joint state from another source: stamp ') and how in reason
+    assert 'the last accepted (joint_states has more than one publisher)' in reason
+    assert (clock.now_ns, clock.jumped_from, clock.jumps_back, two.asked) == (10 * NS, None, 0, 1)
+    assert clock.accept(20 * NS, 0.2, two) is None  # exactly 10 s on: the followed one's
+
+
+def test_after_half_a_second_without_a_state_the_next_one_is_a_restart_even_with_two():
+    clock, two = FollowedClock(), Publishers(2)
+    clock.accept(10 * NS, 100.0, two)
+    assert clock.accept(NS, 100.0 + RESTART_QUIET_S - 0.01, two) is not None
+    assert clock.accept(NS, 100.0 + RESTART_QUIET_S, two) is None
+    assert (clock.now_ns, clock.jumped_from, clock.jumps_back) == (NS, 10 * NS, 1)

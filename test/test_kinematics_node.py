@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -25,7 +26,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r.ros.kinematics_node import KinematicsNode
-from arm2r.ros.common import ns_to_stamp, stamp_to_ns
+from arm2r.ros.common import make_executor, ns_to_stamp, stamp_to_ns
 
 L1, L2 = 1.0, 0.8
 NS = 1_000_000_000
@@ -91,6 +92,18 @@ class Probe(Node):
         msg.pose.position.z = 0.7  # ignored by design
         msg.pose.orientation.w = 1.0
         self.request_pub.publish(msg)
+
+
+@pytest.fixture(params=['single', 'events'])
+def executor(request, ros_context):
+    """Each test on both executors arm2r ships (arm2r.ros.common.make_executor); nodes added
+    are destroyed after."""
+    ex = make_executor(ros_context, request.param)
+    yield ex
+    for node in list(ex.get_nodes()):
+        ex.remove_node(node)
+        node.destroy_node()
+    ex.shutdown()
 
 
 @pytest.fixture
@@ -492,7 +505,7 @@ def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, 
         return node.diagnostics.rejected_total
 
     _spin_for(executor, live_then_replay)
-    assert 'joint state from another source: stamp 1.000000 s is not after 10.' in \
+    assert 'joint state from another source: stamp 1 s is not after 10.' in \
         ' '.join(node.diagnostics.last_reason.values())
     assert all(stamp_to_ns(pose.header.stamp) > 10 * NS for pose in probe.poses[1:])
     assert probe.answers == [] and node.pending_requests == 1
@@ -514,6 +527,92 @@ def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, 
     probe.state((0.0, 0.0), stamp_ns=NS)
     _spin_for(executor, lambda: len(probe.answers) == 2)
     assert node.ik_unsolved['clock_jumped_back'] == 2
+
+
+def test_a_publisher_of_wall_clock_stamps_next_to_the_simulator_is_not_followed(rig, executor,
+                                                                                ros_context):
+    """Issue 11: a node stamping joint states with wall-clock time (~1.8e9 s) next to the
+    simulator (sim time ~10 s) used to be taken as the next state, and then every live state
+    looked old: the node followed the stray source. Its states are another source's now."""
+    node, probe = rig()
+    send_state(executor, probe, (0.3, 0.9), 10 * NS)
+    send_request(executor, node, probe, *TARGET, stamp_ns=20 * NS)
+    stray = Node('stray', context=ros_context, namespace=probe.get_namespace())
+    stray_pub = stray.create_publisher(JointState, 'joint_states', RELIABLE)
+    executor.add_node(stray)
+    _spin_for(executor, lambda: node._states_sub.get_publisher_count() == 2, timeout=10.0)
+    wrong = JointState(name=['joint1', 'joint2'], position=[1.0, 1.0])
+    live_ns = 10 * NS
+    for k in range(1, 4):  # one state of each, both handled, three times
+        live_ns += NS // 100
+        probe.state((0.3, 0.9), stamp_ns=live_ns)
+        wrong.header.stamp = ns_to_stamp(time.time_ns())
+        stray_pub.publish(wrong)
+        _spin_for(executor, lambda k=k: node.diagnostics.rejected_total == k and
+                  node._joint_states_processed == k + 1)
+    count = len(probe.poses)
+    send_state(executor, probe, (0.3, 0.9), live_ns + NS // 100)  # still followed
+    assert len(probe.poses) > count
+    assert all(stamp_to_ns(pose.header.stamp) <= 20 * NS for pose in probe.poses)
+    x, y = fk(0.3, 0.9)
+    assert all(p.pose.position.x == pytest.approx(x, abs=1e-12) and
+               p.pose.position.y == pytest.approx(y, abs=1e-12) for p in probe.poses)
+    reasons = ' '.join(node.diagnostics.last_reason.values())
+    assert 'joint state from another source: stamp ' in reasons and \
+        f'is more than 10 s after {live_ns / NS:g} s' in reasons
+    # the request stamped 20 s (sim) waits for the simulator's 20 s, not for the stray's now
+    assert probe.answers == [] and node.pending_requests == 1
+    assert node._status()['now'].startswith('10.')
+
+
+def test_the_ros_clock_is_the_accepted_stamp_without_a_clock_subscription(rig, executor):
+    """use_sim_time: the node's ROS time is the last accepted joint state's stamp (no /clock
+    subscription, so no /clock delivery per simulator step); use_sim_time still switches it."""
+    node, probe = rig()
+    assert not [sub for sub in node.subscriptions if sub.topic_name == '/clock']
+    send_state(executor, probe, (0.3, 0.9), 12 * NS + 345)
+    assert node.get_clock().now().nanoseconds == 12 * NS + 345
+    node.set_parameters([Parameter('use_sim_time', value=False)])
+    assert abs(node.get_clock().now().nanoseconds - time.time_ns()) < 60 * NS
+    node.set_parameters([Parameter('use_sim_time', value=True)])
+    send_state(executor, probe, (0.3, 0.9), 13 * NS)
+    assert node.get_clock().now().nanoseconds == 13 * NS
+    assert not [sub for sub in node.subscriptions if sub.topic_name == '/clock']
+
+
+def test_a_request_sent_just_before_a_state_is_answered_at_that_state(rig, executor):
+    """Both waiting when the executor looks (published back to back, as a client does): the
+    SingleThreadedExecutor takes the request first, so it is due at that state. Requests were
+    subscribed after joint_states, and such a request waited for the state after."""
+    node, probe = rig()
+    send_state(executor, probe, (0.3, 0.9), NS)
+    for k in range(2, 6):
+        probe.request(*TARGET)  # stamp 0: at the next joint state
+        probe.state((0.3, 0.9), stamp_ns=k * NS)
+        time.sleep(0.05)  # both delivered before the executor waits (no assertion on time)
+        _spin_for(executor, lambda k=k: len(probe.answers) == k - 1)
+        assert node.pending_requests == 0
+    assert all(fk(*a.position) == pytest.approx(TARGET, abs=1e-9) for a in probe.answers)
+
+
+def test_outputs_nobody_subscribes_to_are_not_computed_and_flow_again_when_subscribed(
+        rig, executor):
+    """No subscriber on the twist: it is neither computed nor checked (an overflowing one is no
+    internal error), the pose still goes out; a new subscriber gets the next twists."""
+    node, probe = rig()
+    probe.destroy_subscription(next(s for s in probe.subscriptions
+                                    if s.topic_name.endswith('end_effector_twist')))
+    _spin_for(executor, lambda: node._twist_pub.get_subscription_count() == 0, timeout=10.0)
+    send_state(executor, probe, (0.3, 0.9), NS, qd=(1e308, 1e308))
+    assert node.internal_errors == 0 and len(probe.poses) == 1
+    twists = []
+    probe.create_subscription(TwistStamped, 'kinematics/end_effector_twist', twists.append,
+                              RELIABLE)
+    _spin_for(executor, lambda: node._twist_pub.get_subscription_count() == 1, timeout=10.0)
+    send_state(executor, probe, (0.3, 0.9), 2 * NS, qd=(0.5, -0.2))
+    _spin_for(executor, lambda: twists)
+    assert stamp_to_ns(twists[0].header.stamp) == 2 * NS
+    assert twists[0].twist.angular.z == pytest.approx(0.3, abs=1e-15)
 
 
 # ----------------------------------------------------------------------------- parameters

@@ -1,16 +1,17 @@
 """Kinematics node: end-effector pose and twist from joint states, IK on request, RViz markers.
 
-The contract (topics, the one-answer-per-request rule, scheduling by stamp, rejections,
-diagnostics, parameters) is docs/NODES.md#kinematics (and #time-and-stamps, #rejections,
-#diagnostics, #parameters). The node converts messages, owns the parameters, publishers and
-diagnostics; the computing is ROS-free: forward kinematics in :mod:`arm2r.kinematics`, the IK
-requests (scheduling by stamp, the policy, the counts) in :class:`arm2r.ik.IKRequests`, the
-force arrow's expiry in :class:`arm2r.ik.ForceArrow`, the bounded input checks in
-:func:`arm2r.ik.parse_joint_state` and :func:`arm2r.ik.check_ik_request`. The node watches the
-graph (:class:`arm2r.ros.graph.GraphWatch`): one publisher on ``joint_states`` and on
-``robot_description``, nobody else on its outputs. The arm model is the graph's
-``robot_description`` unless ``model_source: parameters`` (:class:`arm2r.description.
-ModelSource`); every frame published or accepted is ``<frame_prefix>base_link``.
+The contract is docs/NODES.md#kinematics (and #time-and-stamps, #rejections, #diagnostics,
+#parameters). The node converts messages, owns the parameters, publishers and diagnostics; the
+computing is ROS-free: forward kinematics in :mod:`arm2r.kinematics`; in :mod:`arm2r.ik` the IK
+requests (:class:`~arm2r.ik.IKRequests`: scheduling by stamp, the policy, the counts), the
+force arrow's expiry (:class:`~arm2r.ik.ForceArrow`), the bounded input checks
+(:func:`~arm2r.ik.parse_joint_state`, ``check_*``) and *now*, the last accepted joint state's
+stamp, following one simulator among several publishers (:class:`~arm2r.ik.FollowedClock`, the
+controller's rule). The node watches the graph (:class:`arm2r.ros.graph.GraphWatch`). The arm
+model is ``robot_description`` unless ``model_source: parameters``
+(:class:`arm2r.description.ModelSource`); every frame is ``<frame_prefix>base_link``. The ROS
+clock is set from the accepted stamps (:class:`arm2r.ros.common.StampClock`), not ``/clock``.
+Pose, twist and markers are computed and published only while subscribed.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseStamped, TwistStamped
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -35,19 +37,21 @@ from arm2r.description import ModelSource
 from arm2r.ik import (
     ALL_PARAMETERS,
     PARAMETERS,
+    FollowedClock,
     ForceArrow,
     IKAnswer,
     IKRequests,
     JointSample,
     KinematicsConfig,
     answer_frame,
-    check_frame,
     check_ik_request,
+    check_wrench,
     parse_joint_state,
 )
 from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
+    StampClock,
     follow_robot_description,
     parse_cli,
     run_node,
@@ -55,9 +59,6 @@ from arm2r.ros.common import (
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
 
-#: Wall seconds without a joint state after which a stamp going back is a restarted simulator
-#: even while two publishers are matched (a killed one stays matched until its DDS lease ends).
-RESTART_QUIET_S = 0.5
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
 
@@ -75,12 +76,10 @@ class KinematicsNode(Node):
         self._binding = ParameterBinding(self, ALL_PARAMETERS, self._model.build,
                                          self._on_config)
         self._requests: IKRequests[PoseStamped] = IKRequests(self._binding.config)
-        self._now_ns: int | None = None
-        self._last_state_wall = 0.0
+        self._followed = FollowedClock()  # now: the last accepted joint state's stamp (ns)
         self._joint_states_processed = 0
         self._internal_errors = 0
         self._internal_errors_reported = 0
-        self._clock_jumps = 0
         self._force = ForceArrow()
         self._last_markers_wall: float | None = None
 
@@ -89,12 +88,18 @@ class KinematicsNode(Node):
         self._twist_pub = self.create_publisher(TwistStamped, '~/end_effector_twist', reliable)
         self._ik_pub = self.create_publisher(JointState, '~/ik_solution', reliable)
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', reliable)
+        # Reused, filled in place per message (publish converts at once): no per-message
+        # construction of the nested message objects.
+        self._pose, self._twist = PoseStamped(), TwistStamped()
+        self._answer = JointState(name=list(self._binding.config.joint_names))
         self.diagnostics = NodeDiagnostics(self, self._status)
-        self._states_sub = self.create_subscription(JointState, 'joint_states',
-                                                    self._on_joint_state, reliable)
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
+        # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
+        # subscription order, so a request sent just before a state is due at that state.
         self.create_subscription(PoseStamped, '~/ik_request', self._on_ik_request,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._states_sub = self.create_subscription(JointState, 'joint_states',
+                                                    self._on_joint_state, reliable)
         self.create_subscription(WrenchStamped, 'torque_controller/target_wrench',
                                  self._on_wrench, reliable)
         description = follow_robot_description(self, self._model, self._binding,
@@ -103,6 +108,7 @@ class KinematicsNode(Node):
                                              description.topic_name], outputs=[
             pub.topic_name for pub in (self._pose_pub, self._twist_pub, self._ik_pub,
                                        self._marker_pub)])
+        self._advance_clock = StampClock(self).advance
 
     # ------------------------------------------------------------------ parameters
 
@@ -115,17 +121,16 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
 
-    @property
-    def internal_errors(self) -> int:
-        """Outputs suppressed because they were not finite."""
-        return self._internal_errors
+    internal_errors = property(lambda self: self._internal_errors,
+                               doc='Outputs suppressed because they were not finite.')
 
     def _status(self) -> dict[str, Any]:
+        now = self._followed.now_ns
         status: dict[str, Any] = {
-            'now': 'none' if self._now_ns is None else f'{self._now_ns / NS_PER_S:.3f}',
+            'now': 'none' if now is None else f'{now / NS_PER_S:.3f}',
             'joint_states_processed': self._joint_states_processed,
             **self._requests.totals(),
-            'clock_jumps_back': self._clock_jumps,
+            'clock_jumps_back': self._followed.jumps_back,
             'internal_errors': self._internal_errors,
             **self._model.status(),
         }
@@ -138,14 +143,12 @@ class KinematicsNode(Node):
                                    f'{new_errors} non-finite output(s) suppressed')
         elif self._model.error is not None:
             status['__level__'] = (DiagnosticStatus.ERROR, self._model.error)
-        elif self._now_ns is None:
+        elif now is None:
             status['__level__'] = (DiagnosticStatus.WARN, 'no joint state received yet')
         return status
 
-    @property
-    def pending_requests(self) -> int:
-        """IK requests accepted and waiting for their joint state."""
-        return len(self._requests)
+    pending_requests = property(lambda self: len(self._requests),
+                                doc='IK requests accepted and waiting for their joint state.')
 
     @property
     def ik_unsolved(self) -> dict[str, int]:
@@ -162,56 +165,56 @@ class KinematicsNode(Node):
             self.diagnostics.reject('joint_states', sample)
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
-        if self._now_ns is not None and stamp_ns <= self._now_ns:
-            # One simulator's stamps only increase: with more than one publisher an old stamp
-            # is another source's (a replay), not a clock reset that would drop every request.
-            publishers = self._states_sub.get_publisher_count()
-            quiet = time.monotonic() - self._last_state_wall
-            if publishers > 1 and quiet < RESTART_QUIET_S:
-                self.diagnostics.reject('joint_states', (
-                    f'joint state from another source: stamp {stamp_ns / NS_PER_S:.6f} s is '
-                    f'not after {self._now_ns / NS_PER_S:.6f} s ({publishers} publishers)'))
-                return
-            if stamp_ns < self._now_ns:
-                self._clock_jumped_back(stamp_ns)
-        self._now_ns = stamp_ns
-        self._last_state_wall = time.monotonic()
+        wall = time.monotonic()
+        # Another source's (a replay's old stamps, wall-clock stamps) is not a clock reset.
+        foreign = self._followed.accept(stamp_ns, wall, self._states_sub.get_publisher_count)
+        if foreign is not None:
+            self.diagnostics.reject('joint_states', foreign)
+            return
+        if self._followed.jumped_from is not None:
+            self._clock_jumped_back(stamp_ns, self._followed.jumped_from)
+        self._advance_clock(stamp_ns)
         self._joint_states_processed += 1
-        self._publish_forward_kinematics(msg.header, sample)
+        self._publish_forward_kinematics(msg.header.stamp, sample)
         self._serve_due_requests(sample)
-        self._maybe_publish_markers(msg.header, sample)
+        self._maybe_publish_markers(msg.header, sample, wall)
 
-    def _clock_jumped_back(self, stamp_ns: int) -> None:
-        self._clock_jumps += 1
+    def _clock_jumped_back(self, stamp_ns: int, before_ns: int) -> None:
         dropped = self._requests.drop_all()
         self.get_logger().warning(
             f'joint state stamp {stamp_ns / NS_PER_S:.6f} s is before the previous one '
-            f'({self._now_ns / NS_PER_S:.6f} s): clock reset; answering {len(dropped)} pending '
+            f'({before_ns / NS_PER_S:.6f} s): clock reset; answering {len(dropped)} pending '
             'IK request(s) empty')
         self._force.clear()
         for request, answer in dropped:
             self._publish_ik(request, answer)
 
-    def _publish_forward_kinematics(self, header: Header, sample: JointSample) -> None:
+    def _publish_forward_kinematics(self, stamp: Time, sample: JointSample) -> None:
+        """Pose and twist of the state stamped ``stamp``, each while it has a subscriber (the
+        matched count is the writer's: a reader it has not matched would not get it anyway)."""
         p, q, qd = self.config.arm, sample.q, sample.qd
-        x, y = kin.forward_kinematics(p, q).tolist()
-        yaw = float(kin.end_effector_yaw(q))
-        if not _all_finite((x, y, yaw)):
-            self._internal_error(f'non-finite end-effector pose for q = {q}')
-            return
-        out = Header(stamp=header.stamp, frame_id=self.config.frame)
-        self._pose_pub.publish(PoseStamped(header=out, pose=Pose(
-            position=Point(x=x, y=y, z=0.0),
-            orientation=Quaternion(z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)))))
-        if qd is None:
+        if self._pose_pub.get_subscription_count():
+            x, y = kin.forward_kinematics_scalar(p, q[0], q[1])
+            yaw = float(kin.end_effector_yaw(q))
+            if not _all_finite((x, y, yaw)):
+                self._internal_error(f'non-finite end-effector pose for q = {q}')
+            else:
+                header, pose = self._pose.header, self._pose.pose
+                header.stamp, header.frame_id = stamp, self.config.frame
+                pose.position.x, pose.position.y = x, y
+                pose.orientation.z, pose.orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+                self._pose_pub.publish(self._pose)
+        if qd is None or not self._twist_pub.get_subscription_count():
             return
         vx, vy = kin.end_effector_velocity(p, q, qd).tolist()
         wz = qd[0] + qd[1]
         if not _all_finite((vx, vy, wz)):
             self._internal_error(f'non-finite end-effector twist for q = {q}, qd = {qd}')
             return
-        self._twist_pub.publish(TwistStamped(header=out, twist=Twist(
-            linear=Vector3(x=vx, y=vy, z=0.0), angular=Vector3(z=wz))))
+        header, twist = self._twist.header, self._twist.twist
+        header.stamp, header.frame_id = stamp, self.config.frame
+        twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
+        self._twist_pub.publish(self._twist)
 
     def _internal_error(self, text: str) -> None:
         self._internal_errors += 1
@@ -224,9 +227,8 @@ class KinematicsNode(Node):
         reason = check_ik_request(msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
                                   self.config.frame)
         if reason is None:
-            target = (msg.pose.position.x, msg.pose.position.y)
-            reason = self._requests.offer(stamp_to_ns(msg.header.stamp), msg, target,
-                                          self._now_ns)
+            reason = self._requests.offer(stamp_to_ns(msg.header.stamp), msg, (p.x, p.y),
+                                          self._followed.now_ns)
         if reason is not None:
             self.diagnostics.reject('ik_request', reason)
             self._publish_answer(msg.header, None)
@@ -234,14 +236,13 @@ class KinematicsNode(Node):
             self._answer_expired(self._requests.take_expired())
 
     def _serve_due_requests(self, sample: JointSample) -> None:
-        answers, expired = self._requests.answer_due(self._now_ns, sample.q)
+        answers, expired = self._requests.answer_due(self._followed.now_ns, sample.q)
         for request, answer in answers:
             self._publish_ik(request, answer)
         self._answer_expired(expired)
 
     def _answer_expired(self, expired: list[tuple[PoseStamped, str]]) -> None:
-        # Evicted, or queued before the first joint state and stale by then: rejected like on
-        # arrival, answered empty.
+        # Evicted, or queued before the first joint state and stale by then: as if on arrival.
         for request, reason in expired:
             self.diagnostics.reject('ik_request', reason)
             self._publish_answer(request.header, None)
@@ -263,27 +264,27 @@ class KinematicsNode(Node):
         if solution is not None and not _all_finite(solution):
             self._internal_error(f'non-finite IK solution {solution}')
             solution = None
-        out = Header(stamp=header.stamp, frame_id=answer_frame(header.frame_id))
-        self._ik_pub.publish(JointState(header=out, name=list(self.config.joint_names),
-                                        position=list(solution or ())))
+        answer = self._answer  # name = joint_names (read-only), velocity and effort empty
+        answer.header.stamp, answer.header.frame_id = header.stamp, answer_frame(header.frame_id)
+        answer.position = solution or ()
+        self._ik_pub.publish(answer)
 
     # ------------------------------------------------------------------ force target, markers
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        reason = check_frame(msg.header.frame_id, self.config.frame)
+        f, t = msg.wrench.force, msg.wrench.torque
+        reason = check_wrench(msg.header.frame_id, (f.x, f.y, f.z, t.x, t.y, t.z),
+                              self.config.frame)
         if reason is not None:
             self.diagnostics.reject('torque_controller/target_wrench', reason)
             return
-        f, t = msg.wrench.force, msg.wrench.torque
-        if not _all_finite((f.x, f.y, f.z, t.x, t.y, t.z)):
-            self.diagnostics.reject('torque_controller/target_wrench', 'non-finite wrench')
-            return
-        self._force.offer(float(f.x), float(f.y), stamp_to_ns(msg.header.stamp), self._now_ns)
+        self._force.offer(float(f.x), float(f.y), stamp_to_ns(msg.header.stamp),
+                          self._followed.now_ns)
 
-    def _maybe_publish_markers(self, header: Header, sample: JointSample) -> None:
-        wall = time.monotonic()
+    def _maybe_publish_markers(self, header: Header, sample: JointSample, wall: float) -> None:
         if self._last_markers_wall is not None and \
-                wall - self._last_markers_wall < 1.0 / self.config.marker_rate:
+                wall - self._last_markers_wall < 1.0 / self.config.marker_rate or \
+                not self._marker_pub.get_subscription_count():
             return
         markers = self.build_markers(header, sample.q)
         if markers is None:
@@ -297,8 +298,8 @@ class KinematicsNode(Node):
         config = self.config
         elbow = tuple(float(v) for v in kin.elbow_position(config.arm, q))
         tip = tuple(float(v) for v in kin.forward_kinematics(config.arm, q))
-        arrow_end = self._force.end(tip, self._now_ns, seconds_to_ns(config.target_timeout),
-                                    config.force_arrow_scale)
+        arrow_end = self._force.end(tip, self._followed.now_ns,
+                                    seconds_to_ns(config.target_timeout), config.force_arrow_scale)
         if not _all_finite(elbow + tip + (arrow_end or ())):
             return None
         stamp = (header.stamp, config.frame)
