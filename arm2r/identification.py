@@ -56,6 +56,11 @@ _FRICTION = {1: ('b1', 'fc1'), 2: ('b2', 'fc2')}
 LAG_TIME_CONSTANTS = 15.0
 #: Relative size of a bound violation :func:`physical_parameters` takes for rounding (no warning).
 ROUNDING = 1e-9
+#: Points per sample interval the filters run on (:func:`filtered_regression`): with 4 the
+#: noise-free estimate of the 100 Hz excitation bag moved from 0.7 % to 0.1 % off (b1).
+SUBSTEPS = 4
+#: Sample intervals refined and filtered at a time: memory stays ~ CHUNK * SUBSTEPS rows.
+CHUNK = 20_000
 
 
 # --------------------------------------------------------------------------- the linear model
@@ -165,8 +170,10 @@ def _lowpass_coefficients(t: np.ndarray, w: float, held: bool):
     return a, beta, 1.0 - a - beta
 
 
-def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = None):
-    """``L[u]``, ``L = w / (s + w)``, from zero at ``t[0]``; samples along axis 0.
+def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = None,
+             x0: np.ndarray | None = None):
+    """``L[u]``, ``L = w / (s + w)``, from ``x0`` (default zero) at ``t[0]``; samples along
+    axis 0.
 
     Exact for ``u`` linear between samples: ``x_{k+1} = a x_k + beta u_k + (1 - a - beta)
     u_{k+1}`` with ``a = exp(-w h)``, ``beta = (1 - a (1 + w h)) / (w h)``; columns marked in
@@ -182,7 +189,7 @@ def _lowpass(t: np.ndarray, u: np.ndarray, w: float, held: np.ndarray | None = N
         b_next[:, mask] = 0.0
     drive = b_now * flat[:-1] + b_next * flat[1:]
     out = np.empty_like(flat)
-    x = np.zeros(flat.shape[1])
+    x = np.zeros(flat.shape[1]) if x0 is None else np.asarray(x0, float).reshape(-1)
     out[0] = x
     for k in range(len(a)):
         x = a[k] * x + drive[k]
@@ -227,28 +234,68 @@ def _white_noise_covariance(t, w, effort_hold, yf_w, resid, keep, info):
     return info @ middle @ info
 
 
+def _refine(t, q, qd, tau, m: int, effort_hold: bool):
+    """The samples with ``m - 1`` states inserted evenly into every interval (``m = 1``: as
+    given): ``q`` on the cubic Hermite curve whose slopes are the sampled ``qd`` (the joint
+    rates are q's derivative), ``qd`` linear, ``tau`` held or linear as the filter takes it.
+    Row ``m k`` is sample ``k``. Shapes ``(m (N - 1) + 1, ...)``."""
+    if m == 1:
+        return t, q, qd, tau
+    s = (np.arange(m) / m)[None, :, None]
+    h = np.diff(t)[:, None, None]
+    s2, s3 = s * s, s * s * s
+    q_fine = ((2.0 * s3 - 3.0 * s2 + 1.0) * q[:-1, None] + (s3 - 2.0 * s2 + s) * h * qd[:-1, None]
+              + (3.0 * s2 - 2.0 * s3) * q[1:, None] + (s3 - s2) * h * qd[1:, None])
+
+    def linear(x):
+        return x[:-1, None] + s * (x[1:, None] - x[:-1, None])
+
+    tau_fine = np.broadcast_to(tau[:-1, None], q_fine.shape) if effort_hold else linear(tau)
+    t_fine = t[:-1, None] + s[..., 0] * h[..., 0]
+    return tuple(np.concatenate((x.reshape(-1, *x.shape[2:]), last[-1:]))
+                 for x, last in ((t_fine, t), (q_fine, q), (linear(qd), qd), (tau_fine, tau)))
+
+
 def filtered_regression(p_known: ArmParams, t, q, qd, tau, bandwidth: float,
-                        effort_hold: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                        effort_hold: bool = False,
+                        substeps: int = SUBSTEPS) -> tuple[np.ndarray, np.ndarray]:
     """``(Yf, tauf)``: both sides of the dynamics filtered by ``F = w^2 / (s + w)^2``.
 
     ``tauf = F[tau]`` and ``Yf theta = F[dp/dt + R theta] = (w (L - L L)[P - P(t0)]
     + L L R) theta`` (:func:`momentum_regressor`), so ``tauf = Yf theta`` without qdd.
     ``t`` (N,) s increasing, ``q, qd, tau`` (N, 2); ``bandwidth = w`` (rad/s);
     ``effort_hold``: each effort sample is held until the next one (a simulator's step),
-    else linear between samples. Shapes ``(N, 2, 9)`` and ``(N, 2)``.
+    else linear between samples. The filters run on ``substeps`` points per interval
+    (:func:`_refine`: the nonlinear columns, e.g. ``cos(q2) qd1``, are evaluated between the
+    samples rather than interpolated linearly, which biased the estimate by O(h^2)), in
+    chunks of :data:`CHUNK` intervals (bounded memory). Shapes ``(N, 2, 9)`` and ``(N, 2)``.
     """
-    mom, rest = momentum_regressor(p_known, q, qd)
-    mom = mom - mom[0]
+    m = int(substeps)
+    if m < 1:
+        raise ValueError(f'substeps must be an integer >= 1 (got {substeps!r})')
     n = len(t)
-    stacked = np.concatenate((mom.reshape(n, -1), rest.reshape(n, -1), tau), axis=1)
-    held = np.zeros(stacked.shape[1], dtype=bool)
-    held[-2:] = effort_hold
-    once = _lowpass(t, stacked, bandwidth, held)
-    twice = _lowpass(t, once, bandwidth)
+    p0 = momentum_regressor(p_known, q[0], qd[0])[0]
     k = 2 * N_THETA
-    yf = (bandwidth * (once[:, :k] - twice[:, :k]) + twice[:, k:2 * k]).reshape(n, 2, N_THETA)
-    return yf, twice[:, 2 * k:]
-
+    held = np.zeros(2 * k + 2, dtype=bool)
+    held[-2:] = effort_hold
+    once = twice = None
+    yf = np.empty((n, 2, N_THETA))
+    tf = np.empty((n, 2))
+    for start in range(0, max(n - 1, 1), CHUNK):
+        stop = min(start + CHUNK, n - 1) + 1
+        tc, qc, qdc, tauc = _refine(t[start:stop], q[start:stop], qd[start:stop],
+                                    tau[start:stop], m, effort_hold)
+        mom, rest = momentum_regressor(p_known, qc, qdc)
+        rows = len(tc)
+        stacked = np.concatenate(((mom - p0).reshape(rows, -1), rest.reshape(rows, -1), tauc),
+                                 axis=1)
+        once = _lowpass(tc, stacked, bandwidth, held, None if once is None else once[-1])
+        twice = _lowpass(tc, once, bandwidth, None, None if twice is None else twice[-1])
+        o, tw = once[::m], twice[::m]
+        yf[start:stop] = (bandwidth * (o[:, :k] - tw[:, :k]) + tw[:, k:2 * k]).reshape(
+            -1, 2, N_THETA)
+        tf[start:stop] = tw[:, 2 * k:]
+    return yf, tf
 
 # --------------------------------------------------------------------------- estimation
 
@@ -336,13 +383,15 @@ def _newey_west(scores: np.ndarray, lags: int) -> np.ndarray:
 def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
              effort_hold: bool = False, masses: tuple[float, float] | None = None,
              min_motion: float = 0.05, refuse_ratio: float = 1e-7,
-             warn_ratio: float = 1e-3, settle: float = 0.0) -> IdentificationResult:
+             warn_ratio: float = 1e-3, settle: float = 0.0,
+             substeps: int = SUBSTEPS) -> IdentificationResult:
     """Estimate theta from sampled joint states and efforts (:func:`filtered_regression`).
 
     ``p_known`` gives l1, l2, gravity, coulomb_eps and the limits (its masses etc. are
     ignored); ``t`` (N,) s, increasing, any spacing; ``q, qd`` (N, 2) rad, rad/s; ``tau``
     (N, 2) N m, the applied efforts. ``bandwidth`` w (rad/s) of the filter: above the motion's
-    frequencies, below the noise. Equations before ``t0 + settle`` are dropped.
+    frequencies, below the noise. Equations before ``t0 + settle`` are dropped; ``substeps``
+    as in :func:`filtered_regression`.
 
     Weighted least squares with per-joint weights 1 / sigma_j^2 (sigma_j from the ordinary
     least-squares residual, one re-weighting). The filter correlates neighbouring equations,
@@ -371,7 +420,7 @@ def identify(p_known: ArmParams, t, q, qd, tau, *, bandwidth: float = 20.0,
         raise ValueError(f'the data does not excite {named}: joint '
                          f'{" and ".join(map(str, idle))} does not move (range and speed '
                          f'below {min_motion}); record motion of every joint')
-    yf, tf = filtered_regression(p_known, t, q, qd, tau, w, effort_hold)
+    yf, tf = filtered_regression(p_known, t, q, qd, tau, w, effort_hold, substeps)
     keep = t >= t[0] + settle
     yf, tf = yf[keep], tf[keep]
     a = yf.reshape(-1, N_THETA)

@@ -22,6 +22,7 @@ from arm2r import dynamics
 from arm2r.identification import (
     BASE_NAMES, base_parameters, filtered_regression, identify, physical_parameters, regressor,
 )
+from arm2r import identification
 from arm2r.model import ArmParams
 
 TRUE = ArmParams(l1=1.0, l2=0.8, m1=2.0, m2=1.2, r1=0.35, r2=0.45, I1=0.2, I2=0.05,
@@ -185,6 +186,76 @@ def test_non_uniform_samples():
     assert_close(result.theta, _by_hand(TRUE), rtol=0.01)
 
 
+def _held_run(p: ArmParams, hold: int, steps: int):
+    """(t, q, qd, tau) of the PD run with the torque held over ``hold`` physics steps (a
+    controller at 1 / (hold DT)), sampled where the torque changes."""
+    held = {'tau': None}
+    samples = []
+
+    def torque(t, q, qd):
+        if round(t / DT) % hold == 0:
+            held['tau'] = _pd(t, q, qd)
+            samples.append((t, q, qd, held['tau']))
+        return held['tau']
+
+    q0, qd0 = _reference(0.0)
+    dynamics.simulate(p, q0, qd0, torque, DT, steps)
+    return tuple(np.array(x) for x in zip(*samples, strict=True))
+
+
+def test_sub_steps_remove_the_bias_of_sparse_samples():
+    """100 Hz samples (the simulator's rate): with the columns interpolated linearly between
+    samples (substeps=1), cos(q2) qd1, s2 qd1^2 and the gravity terms are off by O(h^2) and b1
+    comes out 7.7e-4 off; evaluated at 4 points per interval, 5e-5 (no noise, no Coulomb
+    friction, whose kinks between samples are a separate, smaller error)."""
+    p = TRUE.with_changes(fc1=0.0, fc2=0.0)
+    t, q, qd, tau = _held_run(p, 5, 15000)
+    assert len(t) == 3000 and np.allclose(np.diff(t), 0.01)
+    truth = _by_hand(p)
+    fine = identify(KNOWN, t, q, qd, tau, effort_hold=True)
+    coarse = identify(KNOWN, t, q, qd, tau, effort_hold=True, substeps=1)
+    assert abs(fine.theta[5] - truth[5]) < 2e-4 * truth[5]
+    assert abs(coarse.theta[5] - truth[5]) > 4e-4 * truth[5]
+    assert_close(fine.theta[:7], truth[:7], rtol=3e-4)
+
+
+def test_sub_steps_follow_the_cubic_whose_slope_is_qd():
+    """q(t) = 1 + 2 t - t^2 + 0.5 t^3 sampled with its exact rate on an uneven grid: the states
+    inserted between the samples are the cubic's (Hermite with slopes qd: exact for cubics),
+    so the filtered regressor equals that of the samples given at every quarter step."""
+    t = np.cumsum(np.r_[0.0, np.tile([0.01, 0.02, 0.015], 40)])
+    fine_t = np.concatenate([np.linspace(a, b, 4, endpoint=False) for a, b in
+                             zip(t[:-1], t[1:], strict=True)] + [t[-1:]])
+
+    def state(x):
+        q = np.stack((1.0 + 2.0 * x - x * x + 0.5 * x ** 3, 0.3 - x + 0.2 * x ** 3), axis=-1)
+        qd = np.stack((2.0 - 2.0 * x + 1.5 * x * x, -1.0 + 0.6 * x * x), axis=-1)
+        return q, qd
+
+    q, qd = state(t)
+    fq, fqd = state(fine_t)
+    tau = np.stack((np.sin(t), np.cos(t)), axis=-1)
+    # qd is quadratic, interpolated linearly: compare with qd's own chords at the sub-points
+    chords = np.concatenate([qd[k] + (fine_t[4 * k:4 * k + 4, None] - t[k]) / (t[k + 1] - t[k])
+                             * (qd[k + 1] - qd[k]) for k in range(len(t) - 1)] + [qd[-1:]])
+    held_tau = np.concatenate([np.repeat(tau[:-1], 4, axis=0), tau[-1:]])
+    yf, tf = filtered_regression(KNOWN, t, q, qd, tau, 20.0, True)
+    yf_fine, tf_fine = filtered_regression(KNOWN, fine_t, fq, chords, held_tau, 20.0, True,
+                                           substeps=1)
+    assert_close(yf, yf_fine[::4], atol=1e-12)
+    assert_close(tf, tf_fine[::4], atol=1e-12)
+    assert np.abs(fq[1:-1:4] - (0.75 * q[:-1] + 0.25 * q[1:])).max() > 1e-7  # not the chord
+
+
+def test_filtering_in_chunks_changes_nothing(run, monkeypatch):
+    t, q, qd, tau = run
+    whole = filtered_regression(KNOWN, t, q, qd, tau, 20.0, True)
+    monkeypatch.setattr(identification, 'CHUNK', 777)
+    chunked = filtered_regression(KNOWN, t, q, qd, tau, 20.0, True)
+    assert len(t) > 10 * 777
+    assert np.array_equal(whole[0], chunked[0]) and np.array_equal(whole[1], chunked[1])
+
+
 def _joint_2_held(q2: float, gravity=(0.0, -9.81), swing: float = 0.0, eps: float = 0.05):
     """A run in which joint 2 stays at q2 (or swings by ``swing`` rad over the run's 12 s):
     tau from the inverse dynamics of the motion."""
@@ -240,6 +311,8 @@ def test_bad_inputs_are_named():
         identify(KNOWN, t[:10], q[:10], q[:10], q[:10])
     with pytest.raises(ValueError, match='bandwidth must be > 0'):
         identify(KNOWN, t, q, q, q, bandwidth=0.0)
+    with pytest.raises(ValueError, match='substeps must be an integer >= 1'):
+        identify(KNOWN, t, q + np.arange(100)[:, None] * 0.01, q + 1.0, q, substeps=0)
     with pytest.raises(ValueError, match='masses must be > 0 kg'):
         physical_parameters(_by_hand(TRUE), KNOWN, masses=(0.0, 1.0))
     with pytest.raises(ValueError, match='masses.1. must be a real number'):
