@@ -8,7 +8,9 @@ from __future__ import annotations
 import itertools
 import os
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.context import Context
 from rclpy.node import Node
 from ros_helpers import spin_until
 from std_msgs.msg import Float64MultiArray
@@ -88,3 +90,41 @@ def test_a_problem_lists_at_most_four_sources(executor, ros_context):
     assert spin_until(executor, lambda: graph.problems and '6 publishers' in graph.problems[0],
                       10.0), graph.problems
     assert graph.problems[0].endswith('and 2 more')
+
+
+def test_endpoints_that_cannot_talk_to_the_node_are_problems(executor, ros_context):
+    # rclpy's QoS event handlers (a log line) are off on arm2r's endpoints; the watch says it.
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from arm2r.ros.common import NO_PUB_EVENTS, NO_SUB_EVENTS
+
+    ns = _namespace()
+    watcher = Node('watcher', namespace=ns, context=ros_context)
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    watcher.create_subscription(Float64MultiArray, 'in', lambda m: None, reliable,
+                                event_callbacks=NO_SUB_EVENTS)
+    watcher.create_publisher(Float64MultiArray, 'out', 10, event_callbacks=NO_PUB_EVENTS)
+    graph = NodeDiagnostics(watcher).watch_graph()
+    executor.add_node(watcher)
+    # Another context: one DDS participant cannot hold a topic under two types. Nothing needs
+    # to spin it: discovery runs in DDS's threads.
+    other = Context()
+    rclpy.init(context=other)
+    try:
+        peer = Node('peer', namespace=ns, context=other)
+        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        peer.create_publisher(Float64MultiArray, 'in', best_effort)  # offers less than needed
+        peer.create_subscription(String, 'out', lambda m: None, 10)  # another type
+        assert spin_until(executor, lambda: len(graph.problems) == 2, 10.0), graph.problems
+        qos, typed = graph.problems  # subscriptions first
+        assert typed == (f'1 subscriber(s) of another type on {ns}/out (this node: '
+                         'std_msgs/msg/Float64MultiArray), no messages between them: '
+                         f'{ns}/peer (std_msgs/msg/String)')
+        assert qos.startswith(f'1 publisher(s) with incompatible QoS on {ns}/in, no messages '
+                              'between them (')
+        assert qos.endswith(f'): {ns}/peer') and 'reliab' in qos.lower()
+        peer.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=other)
+    assert spin_until(executor, lambda: graph.problems == (), 10.0), graph.problems

@@ -34,6 +34,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time as RosTime
@@ -158,6 +159,15 @@ class ParameterBinding(Generic[ConfigT]):
             self._on_change(self.config)
 
 
+#: Event callbacks of arm2r's subscriptions and publishers: none. rclpy's defaults (a log line
+#: on incompatible QoS, one on an incompatible type) are two waitables per endpoint, and the
+#: SingleThreadedExecutor rebuilds every waitable into its wait set at every wait, in Python
+#: (~5-10 us each a wait, docs/benchmarks.md#issue-13-the-lockstep-loop-hop-by-hop): for the
+#: controller's nine endpoints that was more than the bare loop's whole wait. The graph watch
+#: (:class:`arm2r.ros.graph.GraphWatch`) reports both problems on /diagnostics instead.
+NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
 #: ``robot_description`` as robot_state_publisher offers it: reliable, transient local, depth 1,
 #: so a node started later still gets the description in force.
 DESCRIPTION_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -177,7 +187,7 @@ def follow_robot_description(node: Node, model: Any, binding: ParameterBinding,
         else:
             binding.adopt(config)
     return node.create_subscription(String, 'robot_description', on_description,
-                                    DESCRIPTION_QOS)
+                                    DESCRIPTION_QOS, event_callbacks=NO_SUB_EVENTS)
 
 
 # --------------------------------------------------------------------------- diagnostics
@@ -213,11 +223,19 @@ def reason_category(reason: str) -> str:
     return _NUMBER.sub('#', reason[:cut]).strip() or 'invalid'
 
 
+#: Wall period of the graph survey (:meth:`NodeDiagnostics.watch_graph`).
+GRAPH_PERIOD_S = 0.5
+
+
 class NodeDiagnostics:
     """Counts rejected inputs per reason and publishes /diagnostics at 1 Hz (wall time).
 
     ``status()`` is called at each publication and returns extra key/values (loop rate,
     watchdog state, ...) and an optional (level, message) override.
+
+    The node's periodic housekeeping shares this object's one steady timer (:meth:`every`: the
+    graph survey, the controller's stale-state check): each timer is one more entity in every
+    wait set the SingleThreadedExecutor builds, ~5-15 us a wait (docs/benchmarks.md).
     """
 
     def __init__(self, node: Node, status: Callable[[], dict[str, Any]] | None = None,
@@ -230,18 +248,47 @@ class NodeDiagnostics:
         self.last_reason: dict[str, str] = {}
         self.level = DiagnosticStatus.OK
         self.message = 'ok'
-        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                          event_callbacks=NO_PUB_EVENTS)
         # Wall clock on purpose: a lockstep simulation runs sim time far faster than real time.
-        self._timer = node.create_timer(
-            period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._jobs: list[list[Any]] = []  # [period_s, next due (steady s), job]
+        self._timer = node.create_timer(period, self._tick, clock=self._steady)
+        self.every(period, self.publish)
+
+    def _now_s(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
+
+    def every(self, period_s: float, job: Callable[[], Any]) -> None:
+        """Call ``job()`` every ``period_s`` seconds of wall time, from this object's timer
+        (which then ticks at the shortest period asked for: a job runs at the first tick at or
+        after its due time, half a tick early at most)."""
+        self._jobs.append([period_s, self._now_s() + period_s, job])
+        tick_ns = round(min(j[0] for j in self._jobs) * 1e9)
+        if tick_ns != self._timer.timer_period_ns:
+            self._timer.timer_period_ns = tick_ns
+            self._timer.reset()
+
+    def _tick(self) -> None:
+        now = self._now_s()
+        half_tick = self._timer.timer_period_ns * 0.5e-9
+        for entry in self._jobs:
+            period_s, due, job = entry
+            if now >= due - half_tick:
+                # The next due time keeps the schedule, unless the ticks fell behind it.
+                entry[1] = due + period_s if due + period_s > now else now + period_s
+                job()
 
     def watch_graph(self, inputs: Sequence[str] = (), outputs: Sequence[str] = ()) -> GraphWatch:
-        """Watch the graph for conflicting sources (:class:`arm2r.ros.graph.GraphWatch`): while
-        there is a problem the status is ERROR naming the sources, published at once when the
-        problem appears or clears."""
+        """Watch the graph for conflicting sources and endpoints that cannot talk to the node
+        (:class:`arm2r.ros.graph.GraphWatch`, surveyed every GRAPH_PERIOD_S): while there is a
+        problem the status is ERROR naming the sources, published at once when the problem
+        appears or clears."""
         from arm2r.ros.graph import GraphWatch
 
-        self.graph = GraphWatch(self._node, inputs, outputs, lambda _: self.publish())
+        self.graph = GraphWatch(self._node, inputs, outputs, lambda _: self.publish(),
+                                period_s=None)
+        self.every(GRAPH_PERIOD_S, self.graph.check)
         return self.graph
 
     @property

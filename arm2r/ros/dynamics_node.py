@@ -36,6 +36,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from arm2r.ros.common import (
     DESCRIPTION_QOS,
+    NO_PUB_EVENTS,
+    NO_SUB_EVENTS,
     NodeDiagnostics,
     ParameterBinding,
     answer_tag,
@@ -74,14 +76,17 @@ class DynamicsNode(Node):
         self._clock_msg = ClockMsg()
 
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._js_pub = self.create_publisher(JointState, 'joint_states', reliable10)
-        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', reliable10)
-                           if cfg.publish_clock else None)
+
+        def publisher(msg_type: type, topic: str, qos: QoSProfile) -> Any:
+            # No QoS event handlers (common.NO_PUB_EVENTS: the graph watch reports mismatches).
+            return self.create_publisher(msg_type, topic, qos, event_callbacks=NO_PUB_EVENTS)
+        self._js_pub = publisher(JointState, 'joint_states', reliable10)
+        self._clock_pub = publisher(ClockMsg, '/clock', reliable10) if cfg.publish_clock else None
         # As robot_state_publisher offers it: the last description, kept for late joiners.
-        self._description_pub = self.create_publisher(String, 'robot_description',
-                                                      DESCRIPTION_QOS)
+        self._description_pub = publisher(String, 'robot_description', DESCRIPTION_QOS)
         self._description = ''
-        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10)
+        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10,
+                                       event_callbacks=NO_SUB_EVENTS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
@@ -93,9 +98,10 @@ class DynamicsNode(Node):
         self._published_wall = _monotonic()
         self._pacer: Pacer | None = None  # made by _configure_timers in free-running mode
 
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._pace_timer = self.create_timer(1.0, self._on_pace_timer, clock=steady)
-        self._lockstep_timer = self.create_timer(1.0, self._on_lockstep_timeout, clock=steady)
+        # One timer, the mode's pace or lockstep timeout (each timer costs every wait of the
+        # SingleThreadedExecutor, docs/benchmarks.md).
+        self._pace_timer = self._lockstep_timer = self.create_timer(
+            1.0, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._load_timing(cfg)
         self._configure_timers()
         self._publish_description()
@@ -154,8 +160,7 @@ class DynamicsNode(Node):
                 self._pace_timer.reset()
 
     def _stop_timers(self) -> None:
-        self._pace_timer.cancel()
-        self._lockstep_timer.cancel()
+        self._pace_timer.cancel()  # the lockstep timer too: one timer
 
     # ----------------------------------------------------------------- publication
 
@@ -165,21 +170,16 @@ class DynamicsNode(Node):
         sec, nanosec = divmod(sim.t_ns, NS_PER_S)
         if self._clock_pub is not None:
             clock_stamp = self._clock_msg.clock
-            clock_stamp.sec = sec
-            clock_stamp.nanosec = nanosec
+            clock_stamp.sec, clock_stamp.nanosec = sec, nanosec
             self._clock_pub.publish(self._clock_msg)
         js = self._js
         stamp = js.header.stamp
-        stamp.sec = sec
-        stamp.nanosec = nanosec
+        stamp.sec, stamp.nanosec = sec, nanosec
         # In-place writes into the message's arrays skip the generated setters' checks.
         position, velocity, effort = js.position, js.velocity, js.effort
-        position[0] = sim.q1
-        position[1] = sim.q2
-        velocity[0] = sim.qd1
-        velocity[1] = sim.qd2
-        effort[0] = sim.tau1
-        effort[1] = sim.tau2
+        position[0], position[1] = sim.q1, sim.q2
+        velocity[0], velocity[1] = sim.qd1, sim.qd2
+        effort[0], effort[1] = sim.tau1, sim.tau2
         self._js_pub.publish(js)
         if self._lockstep and not sim.paused:
             # The lockstep timeout runs from here, but the timer is not reset per cycle: a
@@ -227,10 +227,13 @@ class DynamicsNode(Node):
             if err.alarm:  # a second commanding source: ERROR now, not at the next status
                 self.diagnostics.publish()
             return
-        if advanced:
-            self._publish()
-        elif self.simulator.paused:
-            self._stop_timers()
+        self._published_or_stopped(advanced)
+
+    def _on_timer(self) -> None:
+        if self._lockstep:
+            self._on_lockstep_timeout()
+        else:
+            self._on_pace_timer()
 
     def _on_lockstep_timeout(self) -> None:
         sim = self.simulator

@@ -29,7 +29,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -52,6 +51,8 @@ from arm2r.ik import check_frame
 from arm2r.ros.common import (
     follow_robot_description,
     MAX_SOURCE_CHARS,
+    NO_PUB_EVENTS,
+    NO_SUB_EVENTS,
     NodeDiagnostics,
     ParameterBinding,
     StampClock,
@@ -135,14 +136,15 @@ class TorqueControllerNode(Node):
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Deep target queues: a replay can queue a full burst before un-pausing the simulator.
         deep = QoSProfile(depth=MAX_PENDING, reliability=ReliabilityPolicy.RELIABLE)
-        self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10)
-        self._state_sub = self.create_subscription(JointState, STATE_TOPIC,
-                                                   self._on_joint_state, reliable10)
-        self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
-        self.create_subscription(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
-        self.create_subscription(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory,
-                                 reliable10)
+        # No QoS event handlers (common.NO_SUB_EVENTS: the graph watch reports mismatches).
+        self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10,
+                                                  event_callbacks=NO_PUB_EVENTS)
+        self._state_sub = self._subscribe(JointState, STATE_TOPIC, self._on_joint_state,
+                                          reliable10)
+        self._subscribe(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
+        self._subscribe(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
+        self._subscribe(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
+        self._subscribe(JointTrajectory, TRAJECTORY_TOPIC, self._on_trajectory, reliable10)
         self.diagnostics = NodeDiagnostics(self, self._diagnostic_status)
         description = follow_robot_description(self, self._model, self._binding,
                                                self.diagnostics.reject)
@@ -153,10 +155,13 @@ class TorqueControllerNode(Node):
         self.stamp_clock = StampClock(self)
         self._advance_clock = self.stamp_clock.advance
         self._last_state_wall = time.monotonic()
-        self.create_timer(STALE_CHECK_PERIOD_S, self._check_stale,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.diagnostics.every(STALE_CHECK_PERIOD_S, self._check_stale)
 
     config = property(lambda self: self._binding.config, doc='The validated configuration.')
+
+    def _subscribe(self, msg_type: type, topic: str, callback: Any, qos: QoSProfile) -> Any:
+        return self.create_subscription(msg_type, topic, callback, qos,
+                                        event_callbacks=NO_SUB_EVENTS)
 
     def _on_config(self, cfg: ControllerConfig) -> None:
         reason = self.controller.configure(cfg)
