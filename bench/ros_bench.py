@@ -26,9 +26,13 @@ another) and reads the JSON line the case prints last. Cases:
   shares the 2 cores and the joint_states delivery; its /diagnostics ``joint_states_processed``
   over the same window is returned as ``kinematics_rate`` (it keeps up if that equals
   ``rate``).
-* ``realtime-1khz``: DynamicsNode free-running (publish_rate 1000, real_time_factor 1) and
-  TorqueControllerNode in one child process; this process records the wall receive time of each
-  joint_states: achieved rate, p50/p99/max period.
+* ``realtime-1khz`` / ``realtime-bare``: DynamicsNode free-running (publish_rate 1000,
+  real_time_factor 1) and TorqueControllerNode in one child process / its anchor, a bare node
+  with a 1 kHz steady timer publishing a JointState per tick (:class:`BareTimerSim`) and
+  BareController, the same layout and messages. Achieved rate and sim/wall from this process's
+  receive times; p50/p99/max period from the sim's publish times (child side, as below) and
+  ``recv_*`` from the receive times; the controller's answer latency (command publish after
+  its state's publish, child side) p50/p99 and commands per state.
 * ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped stamped with the
   stamp of the JointState it publishes next, so it is due at that state) and then that JointState,
   and waits for the answer on ``kinematics/ik_solution`` (the answer copies the request's
@@ -90,6 +94,8 @@ import timing  # noqa: E402
 RELIABLE10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 JOINTS = ['joint1', 'joint2']
 RESTART_S = 0.05
+#: The free-running period of ``realtime-1khz`` and of its anchor ``realtime-bare``.
+REALTIME_PERIOD_S = 0.001
 
 
 def make_executor(kind: str, context: Context):
@@ -201,6 +207,39 @@ class BareController(Node):
         if len(msg.position) != 2:
             return
         self._pub.publish(self._cmd)
+
+
+class BareTimerSim(Node):
+    """A steady-clock timer at 1 kHz publishing one JointState per tick, stamped with the tick's
+    slot (k ms after the first), and subscribing the commands (no work): the anchor of
+    ``realtime-1khz``, what a bare rclpy node with a 1 kHz timer costs on the same executor."""
+
+    def __init__(self, context: Context) -> None:
+        from rclpy.clock import Clock, ClockType
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        super().__init__('bare_timer_sim', context=context)
+        self._t_ns = 0
+        self._js = JointState()
+        self._js.name = list(JOINTS)
+        self._js.position = [0.3, 0.9]
+        self._js.velocity = [0.0, 0.0]
+        self._js.effort = [0.0, 0.0]
+        self._pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
+        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                 self._on_command, 10)
+        self.create_timer(REALTIME_PERIOD_S, self._on_tick,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_command(self, msg) -> None:
+        pass
+
+    def _on_tick(self) -> None:
+        self._t_ns += 1_000_000
+        stamp = self._js.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
+        self._pub.publish(self._js)
 
 
 class BareFK(Node):
@@ -318,8 +357,8 @@ def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]],
     """Child process: build the named nodes, spin until SIGTERM, print 'ready' once built.
 
     ``timed``: names of nodes (among ``names``) whose joint_states publish times are recorded
-    (:func:`publish_times`) and printed on exit as one JSON line
-    ``{"publish_times": {name: [perf_counter, ...]}}``.
+    (:func:`publish_times`; ``name:topic`` for the publisher on another topic) and printed on
+    exit as one JSON line ``{"publish_times": {name: [perf_counter, ...]}}``.
     """
     context = Context()
     rclpy.init(context=context)
@@ -334,14 +373,18 @@ def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]],
             nodes.append(BareIK(context))
         elif name == 'bare-fk':
             nodes.append(BareFK(context))
+        elif name == 'bare-timer':
+            nodes.append(BareTimerSim(context))
         elif name.startswith('flood-'):
             nodes.append(Flood(context, int(name.split('-', 1)[1])))
         elif name == 'raw-counter':
             nodes.append(RawCounter(context))
         else:
             nodes.append(arm2r_node(name, context, overrides.get(name, {})))
-    times = {name: publish_times(node) for name, node in zip(names, nodes, strict=True)
-             if name in (timed or ())}
+    # 'node' times its joint_states publisher, 'node:topic' the publisher on that topic.
+    by_name = dict(zip(names, nodes, strict=True))
+    times = {spec: publish_times(by_name[spec.split(':')[0]], *spec.split(':')[1:])
+             for spec in timed or ()}
     spinner = Spinner(kind, nodes, context)
     print('ready', flush=True)
     spinner.spin_until(stop.is_set, timeout=3600.0)
@@ -548,13 +591,20 @@ class JointStateProbe(Node):
         self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
 
-def case_realtime(kind: str, duration: float) -> dict[str, Any]:
+def case_realtime(kind: str, duration: float, bare: bool = False) -> dict[str, Any]:
+    """A 1 kHz free-running sim and a controller answering each state, in one child process;
+    ``bare``: BareTimerSim + BareController (the anchor), else DynamicsNode + TorqueController
+    (joint mode, holding). Periods from the sim's publish times (child side, as the loop
+    cases) and from this process's receive times (:class:`JointStateProbe`, what a
+    subscriber sees); the controller's answer latency from its command publish times."""
     context = Context()
     rclpy.init(context=context)
     probe = JointStateProbe(context)
     spinner = Spinner(kind, [probe], context)
+    sim, ctrl = ('bare-timer', 'bare-controller') if bare else ('dynamics', 'controller')
     with Children() as children:
-        children.start(kind, ['dynamics', 'controller'], {'dynamics': REALTIME})
+        children.start(kind, [sim, ctrl], {} if bare else {'dynamics': REALTIME},
+                       timed=[sim, f'{ctrl}:commands'])
         if not spinner.spin_until(lambda: len(probe.times) > 0, START_TIMEOUT_S):
             raise RuntimeError(f'no joint state within {START_TIMEOUT_S} s')
         spinner.spin_for(1.0)
@@ -562,20 +612,38 @@ def case_realtime(kind: str, duration: float) -> dict[str, Any]:
         spinner.spin_for(duration)
         times = probe.times[start:]
         stamps = probe.stamps[start:]
+        published = children.stop()
     spinner.stop()
     rclpy.try_shutdown(context=context)
     if len(times) < 10:
         raise RuntimeError(f'only {len(times)} joint states received')
     periods = sorted(b - a for a, b in zip(times[:-1], times[1:], strict=True))
     wall = times[-1] - times[0]
+    t0, t1 = times[0], times[-1]
+    states = [t for t in published.get(sim, []) if t0 <= t <= t1]
     return {
         'rate': (len(times) - 1) / wall,
         'sim_rate': (stamps[-1] - stamps[0]) / 1e9 / wall,
-        'p50_s': timing.percentile(periods, 0.50),
-        'p99_s': timing.percentile(periods, 0.99),
-        'max_s': periods[-1],
+        **period_stats(states, t0, t1),
+        'recv_p50_s': timing.percentile(periods, 0.50),
+        'recv_p99_s': timing.percentile(periods, 0.99),
+        'recv_max_s': periods[-1],
+        **answer_stats(states, published.get(f'{ctrl}:commands', [])),
         'messages': len(times),
     }
+
+
+def answer_stats(states: list[float], commands: list[float]) -> dict[str, float]:
+    """The controller's answers within the states' window: each command's publish time minus
+    that of the latest state published before it (the state it answers: one command per state,
+    in order), p50/p99 (s), and ``answered``, commands per state."""
+    import bisect
+
+    inside = [c for c in commands if states[0] <= c <= states[-1]]
+    latencies = sorted(c - states[bisect.bisect_right(states, c) - 1] for c in inside)
+    return {'answer_p50_s': timing.percentile(latencies, 0.50),
+            'answer_p99_s': timing.percentile(latencies, 0.99),
+            'answered': len(inside) / max(1, len(states) - 1)}
 
 
 class IKClient(Node):
@@ -875,6 +943,7 @@ CASES = {
     'lockstep-3proc': lambda k, d: case_lockstep_procs(
         k, d, ['kinematics', 'dynamics', 'controller']),
     'realtime-1khz': case_realtime,
+    'realtime-bare': lambda k, d: case_realtime(k, d, bare=True),
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
     'ik-bare': lambda k, d: case_ik(k, d, bare=True),
     'bag-record': lambda k, d: case_bag_record(k, int(d)),

@@ -104,8 +104,8 @@ def _run_case_once(case: str, executor: str, duration: float) -> dict[str, Any]:
 
 
 ROS_CASES = ('pingpong-1proc', 'lockstep-1proc', 'lockstep-1proc-wallclock', 'pingpong-2proc',
-             'lockstep-2proc', 'pingpong-3proc', 'lockstep-3proc', 'realtime-1khz', 'ik-bare',
-             'ik-roundtrip')
+             'lockstep-2proc', 'pingpong-3proc', 'lockstep-3proc', 'realtime-bare',
+             'realtime-1khz', 'ik-bare', 'ik-roundtrip')
 #: Lockstep case -> (its ping-pong anchor case, words for the row names, anchor name).
 LOOP_CASES = {
     'lockstep-1proc': ('pingpong-1proc', 'one process', 'bare ping-pong, 1 process'),
@@ -113,7 +113,8 @@ LOOP_CASES = {
     'lockstep-3proc': ('pingpong-3proc', 'three processes', 'bare ping-pong, 3 processes'),
 }
 #: The figure deciding which round of a case is kept, and whether larger is better.
-ROUND_KEY = {'realtime-1khz': ('p99_s', False), 'ik-bare': ('p50_s', False),
+ROUND_KEY = {'realtime-1khz': ('p99_s', False), 'realtime-bare': ('p99_s', False),
+             'ik-bare': ('p50_s', False),
              'ik-roundtrip': ('p50_s', False)}
 
 
@@ -200,17 +201,32 @@ def ros_rows(duration: float, raw: dict[str, Any], rounds: int = 2) -> list[Row]
                 + (f'; kinematics processed {kin_rate:,.0f} joint_states/s'
                    if kin_rate is not None else ''))))
         rows.extend(period_rows('lockstep-3proc'))
-        rt = r['realtime-1khz']
+        rt, bare = r['realtime-1khz'], r['realtime-bare']
+        rt_err = err('realtime-1khz', 'realtime-bare')
+        bare_name = 'bare rclpy 1 kHz timer + bare controller, same layout'
         rows.append(Row(
             sec, '1 kHz real time: achieved joint_states rate', '1/s', ours=rt.get('rate'),
-            anchor=1000.0 if 'rate' in rt else None, anchor_name='nominal', better='higher',
-            note=err('realtime-1khz') or (
-                f'p50 period {rt["p50_s"] * 1e3:.3f} ms, max {rt["max_s"] * 1e3:.2f} ms, '
-                f'sim/wall {rt["sim_rate"]:.4f}, {rt["messages"]} messages')))
+            anchor=bare.get('rate'), anchor_name=bare_name, better='higher',
+            note=rt_err or (
+                f'sim/wall {rt["sim_rate"]:.4f}; {rt["messages"]} messages; a late tick skips '
+                'the slots it missed (both)')))
         rows.append(Row(
             sec, '1 kHz real time: p99 joint_states period', 's', ours=rt.get('p99_s'),
-            anchor=1e-3 if 'p99_s' in rt else None, anchor_name='nominal period',
-            target=Target('value', '<=', 1.2e-3, 'ours <= 1.2 ms')))
+            anchor=bare.get('p99_s'), anchor_name=bare_name,
+            target=Target('ratio', '<=', 1.2, 'ratio <= 1.2'),
+            note=rt_err or (
+                f'recorded at the publisher; p50 {rt["p50_s"] * 1e3:.3f} ms (anchor '
+                f'{bare["p50_s"] * 1e3:.3f}), max {rt["max_s"] * 1e3:.2f} ms (anchor '
+                f'{bare["max_s"] * 1e3:.2f}); received in another process: p99 '
+                f'{rt["recv_p99_s"] * 1e3:.2f} ms (anchor {bare["recv_p99_s"] * 1e3:.2f})')))
+        rows.append(Row(
+            sec, '1 kHz real time: controller answer, p99 after its state', 's',
+            ours=rt.get('answer_p99_s'), anchor=bare.get('answer_p99_s'),
+            anchor_name='bare controller (no control law)',
+            target=Target('value', '<=', 1e-3, 'ours <= 1 ms (the period)'),
+            note=rt_err or (f'p50 {rt["answer_p50_s"] * 1e6:.0f} us (anchor '
+                            f'{bare["answer_p50_s"] * 1e6:.0f} us); '
+                            f'{rt["answered"]:.3f} commands per state')))
         for q, key in (('p50', 'p50_s'), ('p99', 'p99_s')):
             rows.append(Row(
                 sec, f'IK request -> solution round trip, {q}', 's',
