@@ -48,8 +48,10 @@ $(BENCH_STAMP): $(STAMP) bench/requirements.txt
 bench: $(BENCH_STAMP)
 	$(PY) bench/run.py
 
+# Every scenario bag, or some: `make bags BAGS="excitation trajectory"`.
+BAGS ?=
 bags: $(STAMP)
-	$(PY) -m arm2r.scenarios --out bags
+	$(PY) -m arm2r.scenarios --out bags $(BAGS)
 
 soak: $(STAMP)
 	$(PY) bench/soak.py

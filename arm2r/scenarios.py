@@ -10,11 +10,12 @@ lockstep with the in-process :class:`arm2r.bag.record.BagRecorder`, to ``<out>/<
 * ``wrench_push``: wrench mode from the start, streams of force targets on
   ``torque_controller/target_wrench``.
 * ``impedance``: cartesian mode, pose targets on ``torque_controller/target_pose``.
-* ``excitation``: the simulator and the controller only (no kinematics, so the controller's
-  ``target_joints`` is its own, not the IK answer), joint mode, a 20 Hz stream of joint
-  targets along a Fourier series (:data:`EXCITATION`) on ``torque_controller/target_joints``;
-  the simulated arm is :data:`TRUE_ARM` (non-uniform links, friction on) while the controller
-  keeps the default model: the bag ``bag identify`` is tested on (issue 14).
+* ``excitation``: the simulator and the controller only (no kinematics), joint mode, one
+  trajectory_msgs/JointTrajectory (:data:`EXCITATION`: 600 points with velocities over 60 s,
+  a periodic Fourier series, :class:`FourierExcitation`) on ``torque_controller/joint_trajectory``,
+  tracked by computed torque; the simulated arm is :data:`TRUE_ARM` (non-uniform links,
+  friction on) while the controller keeps the default model: the bag ``bag identify`` is tested
+  on (issue 14).
 * ``trajectory``: joint mode, one trajectory_msgs/JointTrajectory (:data:`TRAJECTORY`, 5 points
   with velocities over 4 s) on ``torque_controller/joint_trajectory``, tracked by computed
   torque (issue 12).
@@ -148,17 +149,82 @@ class Scenario:
         return out
 
 
+@dataclass(frozen=True)
+class FourierExcitation:
+    """A periodic excitation for identification, as JointTrajectory points (issue 14).
+
+    ``q_i(t) = q_i(0) + e(t) (s_i(t) - s_i(0))``, ``s_i(t) = sum_k a_ik sin(2 pi f_k t +
+    phi_ik)`` (rad; f in Hz, t in s from the trajectory's start), with the envelope ``e(t)`` a
+    quintic smoothstep from 0 to 1 over the first ``ramp`` seconds and back to 0 over the last
+    ``ramp``, so the arm starts and ends at rest at ``q(0)`` (a JointTrajectory must end at
+    rest; a start with the series' full speed kicked the torque range up by half). Periodic:
+    every f_k a multiple of ``1 / period``, so a longer run adds periods rather than rarer phase
+    alignments (the torque range, and with it a noise of 1 % of the range, stays that of one
+    period). Velocities ``qd = e' (s - s(0)) + e s'`` (rad/s).
+    """
+
+    offsets: tuple[float, float]
+    frequencies: tuple[float, ...]
+    amplitudes: tuple[tuple[float, ...], tuple[float, ...]]
+    phases: tuple[tuple[float, ...], tuple[float, ...]]
+    duration: float
+    ramp: float = 2.0
+    rate: float = 10.0  # points per second
+
+    def sample(self, t) -> tuple[Any, Any]:
+        """``(q, qd)`` at times ``t`` (s, shape (N,)): (N, 2) rad and rad/s."""
+        import numpy as np
+
+        t = np.asarray(t, float)
+        w = 2.0 * math.pi * np.asarray(self.frequencies)
+        amp, phase = np.asarray(self.amplitudes), np.asarray(self.phases)
+        arg = w * t[:, None, None] + phase
+        s = np.sum(amp * np.sin(arg), -1) - np.sum(amp * np.sin(phase), -1)
+        sd = np.sum(amp * w * np.cos(arg), -1)
+        up, up_rate = _smoothstep(t / self.ramp)
+        down, down_rate = _smoothstep((self.duration - t) / self.ramp)
+        e = (up * down)[:, None]
+        e_rate = ((up_rate * down - up * down_rate) / self.ramp)[:, None]
+        return np.asarray(self.offsets) + e * s, e_rate * s + e * sd
+
+    def points(self) -> tuple[tuple[float, tuple[float, float], tuple[float, float]], ...]:
+        """(time_from_start s, positions, velocities) every 1/rate s from 1/rate to duration
+        (the last at rest), rounded to 1e-12 (the bag stores what the test recomputes)."""
+        times = [k / self.rate for k in range(1, round(self.duration * self.rate) + 1)]
+        q, qd = self.sample(times)
+        return tuple((t, (round(float(a), 12), round(float(b), 12)),
+                      (round(float(c), 12), round(float(d), 12)))
+                     for t, (a, b), (c, d) in zip(times, q, qd, strict=True))
+
+
+def _smoothstep(x):
+    """``(S(x), S'(x))`` of ``S = 10 x^3 - 15 x^4 + 6 x^5`` on [0, 1] (0 before, 1 after)."""
+    import numpy as np
+
+    x = np.clip(x, 0.0, 1.0)
+    return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x), 30.0 * x * x * (1.0 - x) ** 2
+
+
 #: The simulated arm of the excitation scenario: parameters no node defaults to (links not
 #: uniform rods, heavier link 1, COM of link 2 inboard, viscous and Coulomb friction).
 TRUE_ARM = {'m1': 1.4, 'm2': 0.9, 'r1': 0.42, 'r2': 0.33, 'I1': 0.15, 'I2': 0.035,
             'b1': 0.3, 'b2': 0.15, 'fc1': 0.4, 'fc2': 0.2}
-#: q_i(t) = q_i(0) + sum_k a_ik sin(2 pi f_k t + phi_ik): four incommensurate frequencies per
-#: joint, within +-1.3 rad of the start (far inside the joint limits), peak efforts about half
-#: of tau_max (checked by test_scenarios), 30 s: the 1 % bar of issue 14 with a margin.
-EXCITATION = FourierJoints(
-    'excitation', offsets=(0.3, 0.9), frequencies=(0.13, 0.31, 0.53, 0.87),
-    amplitudes=((0.55, 0.35, 0.2, 0.08), (0.5, 0.4, 0.25, 0.1)),
-    phases=((0.0, 1.1, 2.3, 0.7), (0.4, 2.0, 4.1, 1.3)), duration=30.0, at=0.1)
+#: Period 10 s (0.1 to 0.4 Hz), amplitudes and phases from a random search minimising the
+#: standard errors of b1, fc1, b2, fc2 per second (ordinary least squares with the true
+#: accelerations, effort noise 1 % of each joint's range): per second of data 2.4 times the
+#: information on b1 of the former 4-frequency series, mostly by a smaller torque range (17 N m
+#: instead of 36 on joint 1: the noise is 1 % of it). Peak efforts about a third of tau_max,
+#: q2 within +-1.6 rad (test_bag_identify, test_scenarios). 60 s: every base parameter within
+#: 5 % with the noise of issue 14 (standard errors of 1.2 % at most, test_bag_identify).
+EXCITATION_SERIES = FourierExcitation(
+    offsets=(-0.49, 1.12), frequencies=(0.1, 0.2, 0.3, 0.4),
+    amplitudes=((0.27, 0.54, 0.49, 0.46), (0.96, 0.23, 0.54, 0.41)),
+    phases=((0.3, 3.17, 3.04, 2.22), (5.68, 0.83, 1.27, 2.04)), duration=60.0)
+#: Tracked by computed torque with the default model (not the true arm): the joint error was
+#: 1.9 mrad at most at the points and 0.19 mrad from the end on (the nodes' trajectory gains);
+#: the tolerances only catch a trajectory that was not followed.
+EXCITATION = FollowTrajectory('excitation', EXCITATION_SERIES.points(), point_tolerance=0.01,
+                              end_tolerance=0.005, settle=1.0, at=0.1)
 
 
 #: 5 points over 4 s from the default initial position (0.3, 0.9) rad, with velocities (a
@@ -207,14 +273,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         'excitation',
         'identification excitation: the simulator (an arm with non-uniform links and friction) '
-        'and the controller (default model) in joint mode, a 20 Hz stream of joint targets '
-        'along a Fourier series for 30 s',
-        mode='joint', end=31.0, steps=(EXCITATION,), without_kinematics=True,
+        'and the controller (default model) in joint mode, one JointTrajectory of 600 points '
+        'along a periodic Fourier series for 60 s, tracked by computed torque',
+        mode='joint', end=61.5, steps=(EXCITATION,), without_kinematics=True,
         overrides={'dynamics': {**TRUE_ARM, 'initial_positions':
-                                [float(x) for x in EXCITATION.positions([0.0])[0]]},
-                   # the whole stream is preloaded: its last target is 30 s ahead
-                   'torque_controller': {'max_joint_velocity': 4.0,
-                                         'max_target_lead': 60.0}}),
+                                list(EXCITATION_SERIES.offsets)}}),
     Scenario(
         'trajectory',
         'joint mode: one JointTrajectory of 5 points with velocities over 4 s on '

@@ -246,13 +246,13 @@ def test_cli_refusal_is_one_line_exit_1(tmp_path):
 
 def test_noisy_bag_within_5_percent_and_errors_within_3_sigma(bag_data):
     """Issue 14's second bar: position noise 1e-4 rad and effort noise 1 % of each joint's
-    range added to the bag's samples (the velocities as recorded, as in test_identification).
+    range added to the bag's samples (the velocities as recorded, as in test_identification):
+    every base parameter within 5 % and within 3 reported standard errors of the truth.
 
-    The inertial and gravity parameters come within 5 %; the friction ones of this 30 s,
-    100 Hz bag have standard errors of 2-5 % at that noise (b1 about 5 %: 1 % of joint 1's
-    58 N m range per sample against a friction torque below 1 N m), so for them only the
-    honesty of the reported errors is asserted (test_identification meets 5 % for every
-    parameter on 40 s at 500 Hz)."""
+    The bar rests on the excitation (arm2r.scenarios.EXCITATION: 60 s of a periodic series
+    with a torque range of 18 N m on joint 1); the former 30 s series (36 N m) gave b1 12 % and
+    fc1 6 % off with this seed, standard errors 4.8 % and 2.8 %. The standard errors must also
+    be small enough to mean something: each below 1.5 % of its parameter."""
     samples, known, (t, q, qd, tau), _ = bag_data
     rng = np.random.default_rng(14)
     q_noisy = q + rng.normal(0.0, 1e-4, q.shape)
@@ -260,10 +260,11 @@ def test_noisy_bag_within_5_percent_and_errors_within_3_sigma(bag_data):
     result = identify(known, t, q_noisy, qd, tau_noisy, effort_hold=True)
     truth = _truth()
     error = result.theta - truth
-    assert np.all(np.abs(error[:5]) < 0.05 * truth[:5]), dict(zip(result.names, error / truth,
-                                                                  strict=True))
+    named = dict(zip(result.names, (error / truth).round(4), strict=True))
+    assert np.all(np.abs(error) < 0.05 * truth), named
     assert np.all(np.abs(error) < 3.0 * result.standard_errors), (
-        dict(zip(result.names, error / result.standard_errors, strict=True)))
+        dict(zip(result.names, (error / result.standard_errors).round(2), strict=True)))
+    assert np.all(result.standard_errors < 0.015 * truth), result.standard_errors / truth
 
 
 def test_known_masses_give_the_true_centres_of_mass_and_inertias(tmp_path):

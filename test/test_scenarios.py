@@ -25,10 +25,10 @@ EXPECTED = {
                     ('/torque_controller/target_wrench', 26)),
     'impedance': ('cartesian', LOOP | {'/torque_controller/target_pose'},
                   ('/torque_controller/target_pose', 3)),
-    # no kinematics node: 30 s of joint targets at 20 Hz, both ends included
+    # no kinematics node: one JointTrajectory (600 points over 60 s)
     'excitation': ('joint', {'/joint_states', '/clock', '/effort_controller/commands',
-                             '/torque_controller/target_joints'},
-                   ('/torque_controller/target_joints', 601)),
+                             '/torque_controller/joint_trajectory'},
+                   ('/torque_controller/joint_trajectory', 1)),
     # one JointTrajectory (5 points over 4 s), with the kinematics node
     'trajectory': ('joint', LOOP | {'/torque_controller/joint_trajectory'},
                    ('/torque_controller/joint_trajectory', 1)),
@@ -128,11 +128,12 @@ def test_inputs_are_stamped_after_the_first_recorded_state(name):
     """Replayable: each input takes effect at a stamp the replayed simulation still has ahead."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
 
     path = _path(name)
     topic = EXPECTED[name][2][0]
     cls = (WrenchStamped if 'wrench' in topic else JointState if 'joints' in topic
-           else PoseStamped)
+           else JointTrajectory if 'trajectory' in topic else PoseStamped)
     first = min(_joint_states(path))
     stamps = [_stamp(m) for m in _decoded(path, topic, cls)]
     assert stamps == sorted(stamps)
@@ -182,12 +183,13 @@ def test_wrench_push_moves_the_end_effector_along_the_force():
     assert after.x - before.x > 0.02
 
 
-def test_excitation_bag_runs_an_unseen_arm_along_its_fourier_targets():
-    """The simulated arm is not the controller's (non-uniform, friction on); the targets are
-    the series q(t) = q(0) + sum a sin(2 pi f t + phi) of the scenario, computed here by hand,
-    and the arm follows them (the minimum-jerk smoothing delays it by a fraction of a second)."""
+def test_excitation_bag_runs_an_unseen_arm_along_its_fourier_trajectory():
+    """The simulated arm is not the controller's (non-uniform, friction on); the one
+    JointTrajectory holds the series q(t) = q(0) + e(t) (s(t) - s(0)), s = sum a sin(2 pi f t +
+    phi), e a quintic smoothstep in and out over 2 s, computed here by hand with its rate, and
+    the arm follows it (computed torque with the default model: within 5 mrad)."""
     import numpy as np
-    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
 
     path = _path('excitation')
     params = json.loads(_metadata(path)['parameters'])
@@ -195,20 +197,34 @@ def test_excitation_bag_runs_an_unseen_arm_along_its_fourier_targets():
     for name in ('m1', 'm2', 'r1', 'r2', 'I1', 'I2', 'b1', 'b2', 'fc1', 'fc2'):
         assert sim[name] != ctrl[name], name
     assert min(sim['fc1'], sim['fc2'], sim['r1'], sim['I1']) > 0.0
-    targets = _decoded(path, '/torque_controller/target_joints', JointState)
-    t = np.array([_stamp(m) for m in targets]) * 1e-9 - 0.1
-    f = np.array([0.13, 0.31, 0.53, 0.87])
-    a = np.array([[0.55, 0.35, 0.2, 0.08], [0.5, 0.4, 0.25, 0.1]])
-    phi = np.array([[0.0, 1.1, 2.3, 0.7], [0.4, 2.0, 4.1, 1.3]])
-    series = np.sum(a * np.sin(2 * np.pi * f * t[:, None, None] + phi), -1)
-    positions = np.array([m.position for m in targets])
-    assert np.allclose(positions - positions[0], series - series[0], atol=1e-12)
-    assert np.allclose(positions[0], sim['initial_positions'], atol=1e-12)
+    (msg,) = _decoded(path, '/torque_controller/joint_trajectory', JointTrajectory)
+    assert _stamp(msg) == 100_000_000 and list(msg.joint_names) == ['joint1', 'joint2']
+    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points])
+    assert len(t) == 600 and np.allclose(t, 0.1 * np.arange(1, 601), atol=1e-12)
+    f = 2 * np.pi * np.array([0.1, 0.2, 0.3, 0.4])
+    a = np.array([[0.27, 0.54, 0.49, 0.46], [0.96, 0.23, 0.54, 0.41]])
+    phi = np.array([[0.3, 3.17, 3.04, 2.22], [5.68, 0.83, 1.27, 2.04]])
+    s = np.sum(a * np.sin(f * t[:, None, None] + phi), -1) - np.sum(a * np.sin(phi), -1)
+    sd = np.sum(a * f * np.cos(f * t[:, None, None] + phi), -1)
+    x_in, x_out = np.clip(t / 2.0, 0, 1), np.clip((60.0 - t) / 2.0, 0, 1)
+    e = (10 * x_in ** 3 - 15 * x_in ** 4 + 6 * x_in ** 5) * (10 * x_out ** 3 - 15 * x_out ** 4
+                                                              + 6 * x_out ** 5)
+    ed = (30 * x_in ** 2 * (1 - x_in) ** 2 * (10 * x_out ** 3 - 15 * x_out ** 4 + 6 * x_out ** 5)
+          - 30 * x_out ** 2 * (1 - x_out) ** 2 * (10 * x_in ** 3 - 15 * x_in ** 4
+                                                  + 6 * x_in ** 5)) / 2.0
+    start = np.array([-0.49, 1.12])
+    positions = np.array([p.positions for p in msg.points])
+    velocities = np.array([p.velocities for p in msg.points])
+    assert np.allclose(positions, start + e[:, None] * s, atol=1e-11)
+    assert np.allclose(velocities, ed[:, None] * s + e[:, None] * sd, atol=1e-11)
+    assert np.allclose(sim['initial_positions'], start, atol=1e-12)
     states = _joint_states(path)
-    q = np.array([states[s][0] for s in sorted(states)])
-    effort = np.array([states[s][2] for s in sorted(states)])
+    due = [states[100_000_000 + round(1e9 * x)][0] for x in t]
+    assert np.abs(np.array(due) - positions).max() < 5e-3
+    q = np.array([states[k][0] for k in sorted(states)])
+    effort = np.array([states[k][2] for k in sorted(states)])
     assert np.all(np.abs(effort) < 0.8 * np.array([sim['tau1_max'], sim['tau2_max']]))
-    assert np.all(np.ptp(q, axis=0) > 0.9 * np.ptp(positions, axis=0))
+    assert np.all(np.ptp(q, axis=0) > 0.95 * np.ptp(positions, axis=0))
 
 
 def test_free_fall_starts_horizontal_at_rest_and_loses_energy():
