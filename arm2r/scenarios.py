@@ -64,7 +64,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from arm2r.ros.driver import ScenarioDriver
 from arm2r.scenario_steps import (
     COMMANDS,
     EE_POSE,
@@ -211,11 +210,12 @@ TRUE_ARM = {'m1': 1.4, 'm2': 0.9, 'r1': 0.42, 'r2': 0.33, 'I1': 0.15, 'I2': 0.03
             'b1': 0.3, 'b2': 0.15, 'fc1': 0.4, 'fc2': 0.2}
 #: Period 10 s (0.1 to 0.4 Hz), amplitudes and phases from a random search minimising the
 #: standard errors of b1, fc1, b2, fc2 per second (ordinary least squares with the true
-#: accelerations, effort noise 1 % of each joint's range): per second of data 2.4 times the
-#: information on b1 of the former 4-frequency series, mostly by a smaller torque range (17 N m
-#: instead of 36 on joint 1: the noise is 1 % of it). Peak efforts about a third of tau_max,
-#: q2 within +-1.6 rad (test_bag_identify, test_scenarios). 60 s: every base parameter within
-#: 5 % with the noise of issue 14 (standard errors of 1.2 % at most, test_bag_identify).
+#: accelerations, effort noise 1 % of each joint's range): per second of data a 3.1 times
+#: smaller standard error on b1 than the former 4-frequency series, mostly by a smaller torque
+#: range (18 N m instead of 37 on joint 1: the noise is 1 % of it). Peak efforts about a third
+#: of tau_max, q2 within +-1.6 rad (test_bag_identify, test_scenarios). 60 s: every base
+#: parameter within 5 % with the noise of issue 14 (standard errors of 1.2 % at most,
+#: test_bag_identify; docs/derivation.md section 8).
 EXCITATION_SERIES = FourierExcitation(
     offsets=(-0.49, 1.12), frequencies=(0.1, 0.2, 0.3, 0.4),
     amplitudes=((0.27, 0.54, 0.49, 0.46), (0.96, 0.23, 0.54, 0.41)),
@@ -374,6 +374,7 @@ def record_scenario(scenario: Scenario, path: str | Path, context=None) -> Recor
     from arm2r.bag import bag_summary
     from arm2r.bag.record import BagRecorder
     from arm2r.ros.common import make_executor
+    from arm2r.ros.driver import ScenarioDriver
 
     wall_start = time.monotonic()
     path = Path(path)
