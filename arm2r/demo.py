@@ -47,8 +47,6 @@ from pathlib import Path
 
 import numpy as np
 
-from arm2r.ros.arm_client import DriverError
-from arm2r.ros.driver import ScenarioDriver
 from arm2r.scenario_steps import (
     JOINT_STATES,
     SCENARIO_TOPICS,
@@ -370,9 +368,10 @@ def run_demo(output: Path, real_time: bool = False, context=None,
     """Run the demo scenario (an rclpy context must be initialised); return the report."""
     from arm2r.bag.plot import plot_bag
     from arm2r.bag.record import BagRecorder
-    from arm2r.ros.bringup import build_nodes
     from arm2r.kinematics import forward_kinematics
+    from arm2r.ros.bringup import build_nodes
     from arm2r.ros.common import make_executor
+    from arm2r.ros.driver import ScenarioDriver
 
     wall_start = time.monotonic()
     output.mkdir(parents=True, exist_ok=True)
@@ -458,6 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
 
+    from arm2r.ros.arm_client import DriverError
     from arm2r.ros.bringup import ros_arguments
     from arm2r.ros.common import parse_cli
 

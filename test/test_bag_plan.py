@@ -49,9 +49,9 @@ def test_doctests():
         assert doctest.testmod(module).failed == 0
 
 
-def test_importing_the_rules_does_not_import_rclpy():
+def test_importing_the_rules_and_the_scenarios_does_not_import_rclpy():
     code = ('import sys, arm2r.bag.plan, arm2r.bag.console, arm2r.bag.plot, '
-            'arm2r.scenario_steps; print("rclpy" in sys.modules)')
+            'arm2r.scenario_steps, arm2r.scenarios, arm2r.demo; print("rclpy" in sys.modules)')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == 'False'
