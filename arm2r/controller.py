@@ -573,7 +573,8 @@ class TorqueController:
     # ----------------------------------------------------------------- joint states
 
     def on_joint_state(self, now_ns: int, q: tuple[float, float], qd: tuple[float, float],
-                       single_source: bool = True) -> tuple[float, float] | str | None:
+                       single_source: bool | Callable[[], bool] = True
+                       ) -> tuple[float, float] | str | None:
         """The command (tau1, tau2) in N m answering the joint state stamped ``now_ns`` (ns).
 
         ``q`` (rad, relative angles) and ``qd`` (rad/s) are finite floats. The torque is
@@ -588,12 +589,15 @@ class TorqueController:
         str), answered by nothing and changing nothing (counted in ``foreign_states``). With
         one publisher, or once the followed source has gone quiet (:attr:`stale`: a killed
         simulator stays a matched publisher until its DDS lease ends), time going back is a
-        restarted simulator (the time base restarts, the arm holds).
+        restarted simulator (the time base restarts, the arm holds). ``single_source`` may be a
+        function returning that bool, called only for a state the rule would reject (the node's
+        publisher count is an rcl call, ~1-2 us, not needed for a state that follows the last).
         """
         now_before = self._now_ns
-        if not single_source and now_before is not None and not self._stale:
+        if now_before is not None and not self._stale:
             foreign = foreign_state_reason(now_ns, now_before)  # arm2r.stamps: the rule
-            if foreign is not None:
+            if foreign is not None and not (
+                    single_source() if callable(single_source) else single_source):
                 self.foreign_states += 1
                 return foreign
         if self._stale:

@@ -362,6 +362,29 @@ def test_state_not_after_the_last_one_is_another_sources_when_there_are_two():
                  statics(q, (1.0, 0.0)) + gravity(q), atol=1e-12)
 
 
+def test_the_source_count_is_asked_only_for_a_state_that_does_not_follow():
+    c = controller()
+    asked: list[int] = []
+    publishers = [2]
+
+    def single_source() -> bool:
+        asked.append(publishers[0])
+        return publishers[0] <= 1
+
+    c.on_joint_state(5 * S, (0.3, 0.9), REST, single_source)
+    for k in range(1, 4):  # each follows the last: the count is not needed
+        assert not isinstance(c.on_joint_state(5 * S + k * MS, (0.3, 0.9), REST,
+                                               single_source), str)
+    assert asked == []
+    reason = c.on_joint_state(1 * S, (-1.0, 0.2), REST, single_source)
+    assert asked == [2] and reason.startswith('joint state from another source')
+    assert c.foreign_states == 1 and c.now_ns == 5 * S + 3 * MS
+    publishers[0] = 1  # one publisher again: time going back is a restart
+    q = (-1.0, 0.2)
+    assert_close(c.on_joint_state(1 * S, q, REST, single_source), gravity(q), atol=1e-12)
+    assert asked == [2, 1] and c.time_jumps_back == 1 and c.foreign_states == 1
+
+
 def test_time_going_back_with_one_publisher_is_still_a_restart():
     c = controller()
     c.on_joint_state(5 * S, (0.3, 0.9), REST)

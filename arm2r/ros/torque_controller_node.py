@@ -141,6 +141,7 @@ class TorqueControllerNode(Node):
                                                   event_callbacks=NO_PUB_EVENTS)
         self._state_sub = self._subscribe(JointState, STATE_TOPIC, self._on_joint_state,
                                           reliable10)
+        self._single_source = lambda: self._state_sub.get_publisher_count() <= 1
         self._subscribe(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
         self._subscribe(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
         self._subscribe(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
@@ -207,10 +208,10 @@ class TorqueControllerNode(Node):
             return
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
-        # The matched publisher count (an rcl call, ~1.2 us), asked per state: a message cannot
-        # arrive from an unmatched publisher, so the first state of a second source is seen.
-        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2),
-                             self._state_sub.get_publisher_count() <= 1)
+        # The matched publisher count (an rcl call, ~1.2 us), asked when the state does not follow
+        # the last: a message cannot arrive from an unmatched publisher, so a second source's
+        # first state is seen.
+        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2), self._single_source)
         if tau.__class__ is str:  # another source's state: changes nothing, answered by none
             self.diagnostics.reject(STATE_TOPIC, tau)
             return
