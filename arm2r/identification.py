@@ -16,7 +16,9 @@ The estimate never forms qdd. It uses the momentum form ``tau = dp/dt - C^T qd +
 with the same low-pass ``F(s) = w^2 / (s + w)^2``: ``F[dp/dt] = w (L - L L)[p - p(t0)]`` with
 ``L = w / (s + w)``, all filters starting from zero at the first sample. ``L`` is discretised
 exactly for inputs linear between samples (or held, for an effort held over each step), so
-the samples need not be uniform. Weighted least squares then gives theta, per-joint noise
+the samples need not be uniform; the columns are evaluated at 4 points per interval (q on the
+cubic through the samples with slopes qd), not interpolated, so that they too are nearly
+linear over each filter step. Weighted least squares then gives theta, per-joint noise
 weights from the residuals, and standard errors that account for the filtered residuals being
 correlated in time (a white equation error carried through the filter, or the Newey-West
 estimate where larger). :func:`physical_parameters` maps theta to a consistent
@@ -59,6 +61,8 @@ ROUNDING = 1e-9
 #: Points per sample interval the filters run on (:func:`filtered_regression`): with 4 the
 #: noise-free estimate of the 100 Hz excitation bag moved from 0.7 % to 0.1 % off (b1).
 SUBSTEPS = 4
+#: Most points per interval accepted (memory is ~ CHUNK * substeps rows of 38 columns).
+MAX_SUBSTEPS = 64
 #: Sample intervals refined and filtered at a time: memory stays ~ CHUNK * SUBSTEPS rows.
 CHUNK = 20_000
 
@@ -270,9 +274,11 @@ def filtered_regression(p_known: ArmParams, t, q, qd, tau, bandwidth: float,
     samples rather than interpolated linearly, which biased the estimate by O(h^2)), in
     chunks of :data:`CHUNK` intervals (bounded memory). Shapes ``(N, 2, 9)`` and ``(N, 2)``.
     """
+    if (isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer))
+            or not 1 <= substeps <= MAX_SUBSTEPS):
+        raise ValueError(f'substeps must be an integer from 1 to {MAX_SUBSTEPS} '
+                         f'(got {substeps!r})')
     m = int(substeps)
-    if m < 1:
-        raise ValueError(f'substeps must be an integer >= 1 (got {substeps!r})')
     n = len(t)
     p0 = momentum_regressor(p_known, q[0], qd[0])[0]
     k = 2 * N_THETA

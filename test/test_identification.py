@@ -311,8 +311,10 @@ def test_bad_inputs_are_named():
         identify(KNOWN, t[:10], q[:10], q[:10], q[:10])
     with pytest.raises(ValueError, match='bandwidth must be > 0'):
         identify(KNOWN, t, q, q, q, bandwidth=0.0)
-    with pytest.raises(ValueError, match='substeps must be an integer >= 1'):
-        identify(KNOWN, t, q + np.arange(100)[:, None] * 0.01, q + 1.0, q, substeps=0)
+    moving = (t, q + np.arange(100)[:, None] * 0.01, q + 1.0, q)
+    for bad in (0, 65, 2.5, True, '4'):
+        with pytest.raises(ValueError, match='substeps must be an integer from 1 to 64'):
+            identify(KNOWN, *moving, substeps=bad)
     with pytest.raises(ValueError, match='masses must be > 0 kg'):
         physical_parameters(_by_hand(TRUE), KNOWN, masses=(0.0, 1.0))
     with pytest.raises(ValueError, match='masses.1. must be a real number'):
