@@ -45,7 +45,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from arm2r import dynamics_fast as fast
-from arm2r.inputs import as_batch, as_batches, as_count, as_number, as_pair
+from arm2r.inputs import as_batch, as_batches, as_count, as_number, as_pair, finite_pairs3
 from arm2r.model import ArmParams
 
 __all__ = [
@@ -448,11 +448,10 @@ def forward_dynamics(p: ArmParams, q, qd, tau):
         >>> bool(abs(forward_dynamics(p, (0.3, 0.5), (0.0, 0.0), tau)).max() < 1e-12)
         True
     """
-    k = _terms(p)
-    flat = _pairs(('q', 'qd', 'tau'), (q, qd, tau))
+    k = p.derived(Terms) if p.__class__ is ArmParams else _terms(p)
+    flat = finite_pairs3(q, qd, tau) or _pairs(('q', 'qd', 'tau'), (q, qd, tau))
     if flat is not None:
-        q1, q2, v1, v2, t1, t2 = flat
-        return np.array(k.qdd(q1, q2, v1, v2, t1, t2))
+        return np.array(k.qdd(*flat))
     shape, comps = _components(('q', 'qd', 'tau'), (q, qd, tau))
     q1, q2, v1, v2, t1, t2 = comps
     with np.errstate(over='ignore', invalid='ignore'):
@@ -471,9 +470,9 @@ def inverse_dynamics(p: ArmParams, q, qd, qdd):
         >>> inverse_dynamics(p, (0.0, math.pi / 2), (0.0, 0.0), (1.0, 0.0)).round(6).tolist()
         [1.304, 0.170667]
     """
-    k = _terms(p)
+    k = p.derived(Terms) if p.__class__ is ArmParams else _terms(p)
     names = ('q', 'qd', 'qdd')
-    flat = _pairs(names, (q, qd, qdd))
+    flat = finite_pairs3(q, qd, qdd) or _pairs(names, (q, qd, qdd))
     if flat is not None:
         return np.array(_inverse(k, FLOATS, *flat))
     shape, comps = _components(names, (q, qd, qdd))
@@ -937,9 +936,9 @@ def step(p: ArmParams, q, qd, tau, dt: float, method: str = 'rk4'):
     """
     _check_method(method)
     dt = _check_dt(dt)
-    k = _terms(p)
+    k = p.derived(Terms) if p.__class__ is ArmParams else _terms(p)
     names = ('q', 'qd', 'tau')
-    flat = _pairs(names, (q, qd, tau))
+    flat = finite_pairs3(q, qd, tau) or _pairs(names, (q, qd, tau))
     if flat is not None:
         state = (*flat, dt)
         out = _guarded(_free_step, (k, FLOATS, method, *state), state)

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 import numpy as np
 
 _F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
 #: ndarray kinds that hold numbers: signed / unsigned integers and floats (not bool, complex,
 #: strings or objects).
 _NUMERIC_KINDS = frozenset('iuf')
@@ -97,6 +98,33 @@ def as_pair(name: str, value: object) -> tuple[float, float] | None:
     return None
 
 
+def finite_pairs3(a: object, b: object, c: object) -> tuple[float, ...] | None:
+    """The fast path of ``as_pair`` for three arguments: the six plain floats when ``a, b, c``
+    are all float64 ndarrays of shape (2,) with finite entries, else None (then each is parsed
+    with :func:`as_pair`, which returns the same floats or raises its error). Pinned to
+    ``as_pair`` by test_dynamics.py.
+
+    Three attribute checks per array and one finiteness check of the sum (a NaN or infinity
+    makes it non-finite; a finite sum that overflows only sends the call to ``as_pair``): the
+    single-call array API's argument handling, ~3x less than three ``as_pair`` calls.
+    """
+    if (a.__class__ is _NDARRAY and b.__class__ is _NDARRAY and c.__class__ is _NDARRAY
+            and a.dtype is _F64 and b.dtype is _F64 and c.dtype is _F64  # type: ignore[attr-defined]
+            and a.size + b.size + c.size == 6):  # type: ignore[attr-defined]
+        try:
+            # (2,) arrays give two floats; other shapes of size 2 a nested list or one element,
+            # which the unpacking or the sum refuses. The sizes bound what tolist() builds.
+            a1, a2 = a.tolist()  # type: ignore[attr-defined]
+            b1, b2 = b.tolist()  # type: ignore[attr-defined]
+            c1, c2 = c.tolist()  # type: ignore[attr-defined]
+            x = a1 + a2 + b1 + b2 + c1 + c2
+            if x - x == 0.0:
+                return a1, a2, b1, b2, c1, c2
+        except (TypeError, ValueError):
+            pass
+    return None
+
+
 def as_batch(name: str, value: object) -> np.ndarray:
     """``value`` as a float64 array of shape (2,) or (..., 2) of finite numbers, or ValueError."""
     try:
@@ -145,4 +173,4 @@ def as_count(name: str, value: object, minimum: int = 0) -> int:
     return n
 
 
-__all__ = ['as_batch', 'as_batches', 'as_count', 'as_number', 'as_pair']
+__all__ = ['as_batch', 'as_batches', 'as_count', 'as_number', 'as_pair', 'finite_pairs3']

@@ -125,6 +125,10 @@ def scalar_rows(p: ArmParams, repeats: int = 15) -> list[Row]:
         ours=kernel, anchor=t['anchor'], anchor_name='pin aba',
         target=Target('ratio', '<=', 0.7, 'ratio <= 0.7'),
         note='' if kernel is not None else 'MISSING: arm2r.dynamics.forward_dynamics_scalar'))
+    rows.append(_over_kernel_row(
+        sec, 'forward dynamics: array API over its kernel, forward_dynamics(ndarray(2,) x 3) - '
+        'forward_dynamics_scalar', t.get('ours'), kernel, 'forward_dynamics_scalar',
+        Target('value', '<=', 0.3e-6, 'ours <= 0.3 us')))
 
     # One RK4 step vs MuJoCo mj_step (RK4 integrator, dt = 1 ms).
     stmts = {'anchor': 'mujoco.mj_step(mj_model, mj_data)',
@@ -142,7 +146,21 @@ def scalar_rows(p: ArmParams, repeats: int = 15) -> list[Row]:
         target=Target('ratio', '<=', 0.8, 'ratio <= 0.8'),
         note=_notes(t, dyn_err or ('' if 'ours' in t else 'arm2r.dynamics.step_scalar missing'),
                     arrays_label='step(p, q, qd, tau, dt) on ndarray(2,)')))
+    rows.append(_over_kernel_row(
+        sec, 'one RK4 step: array API over its kernel, step(ndarray(2,) x 3, dt) - step_scalar',
+        t.get('arrays'), t.get('ours'), 'step_scalar'))
     return rows
+
+
+def _over_kernel_row(sec: str, name: str, api: float | None, kernel: float | None,
+                     kernel_name: str, target: Target | None = None) -> Row:
+    """The argument handling of an array function: its per-call time minus its float kernel's,
+    both from the same interleaved measurement (the kernel is the anchor)."""
+    if api is None or kernel is None:
+        return Row(sec, name, 's', target=target, note='MISSING: a function of the pair')
+    return Row(sec, name, 's', ours=api - kernel, anchor=kernel,
+               anchor_name=f'{kernel_name} (the kernel, same run)', target=target,
+               note=f'array call {api * 1e6:.2f} us, kernel {kernel * 1e6:.2f} us')
 
 
 def _notes(t: dict[str, float], missing: str, arrays_label: str = '') -> str:

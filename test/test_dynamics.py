@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import doctest
 import math
+import re
 import warnings
 
 import numpy as np
@@ -683,3 +684,120 @@ def test_float_forms_equal_the_array_functions():
     m = dyn.mass_matrix(p, (0.0, 0.7))
     assert dyn.mass_matrix_scalar(p, 0.7) == (m[0, 0], m[0, 1], m[1, 1])
     assert dyn.saturate_effort_scalar(p, 80.0, -3.0) == (50.0, -3.0)
+
+
+# --------------------------------------------------------------------------- array API fast path
+
+_EDGE_FLOATS = st.sampled_from([0.0, -0.0, 1.5, -2.25, 1e308, -1e308, 5e-324, math.nan,
+                                math.inf, -math.inf])
+_FLOATS_ANY = st.one_of(st.floats(-10.0, 10.0), _EDGE_FLOATS)
+
+
+@st.composite
+def _array_args(draw):
+    """What a caller may pass as a pair: float64 (2,) arrays (the fast path's), other dtypes,
+    other shapes of size 2 and more, 0-d arrays, subclasses, tuples and lists."""
+    a, b = draw(_FLOATS_ANY), draw(_FLOATS_ANY)
+    kind = draw(st.sampled_from(['f64', 'f64', 'f64', 'f32', 'int', 'col', 'row', 'square',
+                                 'scalar', 'matrix', 'strided', 'tuple', 'list']))
+    if kind == 'f64':
+        return np.array([a, b])
+    if kind == 'f32':
+        with np.errstate(over='ignore'):
+            return np.array([a, b], dtype=np.float32)
+    if kind == 'int':
+        return np.array([3, -4])
+    if kind == 'col':
+        return np.array([[a], [b]])
+    if kind == 'row':
+        return np.array([[a, b]])
+    if kind == 'square':
+        return np.array([[a, b], [b, a]])
+    if kind == 'scalar':
+        return np.array(a)
+    if kind == 'matrix':
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', PendingDeprecationWarning)
+            return np.matrix([a, b])
+    if kind == 'strided':
+        return np.array([a, 0.0, b])[::2]  # shape (2,), not contiguous
+    return (a, b) if kind == 'tuple' else [a, b]
+
+
+def _reference_parse(values):
+    """as_pair of each value: the six floats, None (batch-shaped), or the error's text."""
+    from arm2r.inputs import as_pair
+
+    flat = []
+    for name, value in zip(('a', 'b', 'c'), values, strict=True):
+        try:
+            pair = as_pair(name, value)
+        except ValueError as err:
+            return f'ValueError: {err}'
+        if pair is None:
+            return None
+        flat += pair
+    return tuple(flat)
+
+
+@settings(max_examples=600)
+@given(_array_args(), _array_args(), _array_args())
+def test_the_fast_pair_path_returns_what_as_pair_returns_or_defers(a, b, c):
+    # inputs.finite_pairs3 (the single-call fast path of forward/inverse dynamics and step)
+    # against the reference parse: the same six floats when it answers, else it defers to
+    # as_pair; it answers for every float64 (2,) triple with a finite sum
+    from arm2r.inputs import finite_pairs3
+
+    fast_flat = finite_pairs3(a, b, c)
+    reference = _reference_parse((a, b, c))
+    if fast_flat is not None:
+        assert fast_flat == reference and all(type(x) is float for x in fast_flat)
+    values = (a, b, c)
+    if all(type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (2,) for v in values):
+        total = sum(float(x) for v in values for x in v)
+        if math.isfinite(total):
+            assert fast_flat == reference
+
+
+def test_the_fast_pair_path_never_expands_a_large_array():
+    # a (2, N) float64 array: tolist() of it would build 2 N floats; the size check defers first
+    from arm2r.inputs import finite_pairs3
+
+    big = np.zeros((2, 10**7))
+    pair = np.zeros(2)
+    assert finite_pairs3(big, pair, pair) is None and finite_pairs3(pair, pair, big) is None
+
+
+@settings(max_examples=300)
+@given(arms(friction=True), pairs, rates, torques)
+def test_the_array_api_on_float64_pairs_is_the_float_kernel_bit_for_bit(p, q, qd, tau):
+    # forward_dynamics / inverse_dynamics / step on ndarray(2,) inputs (the fast path) give
+    # the bits of the reference forms on the same plain floats, and of the tuple inputs
+    k = p.derived(dyn.Terms)
+    args = (*q, *qd, *tau)
+    qa, va, ta = np.array(q), np.array(qd), np.array(tau)
+    out = dyn.forward_dynamics(p, qa, va, ta)
+    assert type(out) is np.ndarray and out.shape == (2,) and out.dtype == np.float64
+    assert tuple(out.tolist()) == dyn.qdd_reference(k, dyn.FLOATS, *args)
+    assert out.tolist() == dyn.forward_dynamics(p, q, qd, tau).tolist()
+    inv = dyn.inverse_dynamics(p, qa, va, ta)
+    assert inv.tolist() == dyn.inverse_dynamics(p, q, qd, tau).tolist()
+    assert_close(dyn.forward_dynamics(p, qa, va, inv), ta, atol=1e-9 * (1.0 + abs(inv).max()))
+    (q1, v1), (q2, v2) = dyn.step(p, qa, va, ta, 1e-3), dyn.step(p, q, qd, tau, 1e-3)
+    assert q1.tolist() == q2.tolist() and v1.tolist() == v2.tolist()
+    assert tuple(q1.tolist() + v1.tolist()) == dyn.step_scalar(p, *args, 1e-3)
+
+
+@pytest.mark.parametrize('value, message', [
+    (np.array([math.nan, 0.0]), 'qd[0] must be finite (got nan)'),
+    (np.array([0.0, -math.inf]), 'qd[1] must be finite (got -inf)'),
+    (np.array([[0.0], [1.0]]), 'qd must have shape (2,) or (..., 2) (got shape (2, 1))'),
+    (np.array(['a', 'b']), 'qd must be numbers, not an array of <U1'),
+])
+def test_bad_ndarray_pairs_get_the_reference_errors(value, message):
+    pair = np.zeros(2)
+    for call in (lambda: dyn.forward_dynamics(FREE, pair, value, pair),
+                 lambda: dyn.inverse_dynamics(FREE, pair, value, pair),
+                 lambda: dyn.step(FREE, pair, value, pair, 1e-3)):
+        with pytest.raises(ValueError, match=f'^{re.escape(message)}'):
+            call()

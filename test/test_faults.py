@@ -38,6 +38,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
+from arm2r.simulator import MAX_CATCH_UP_WALL_S
+
 REPO = Path(__file__).resolve().parents[1]
 S = 1_000_000_000
 PERIOD_NS = 10_000_000          # default publish_rate 100 Hz
@@ -403,8 +405,11 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
         assert len(observer.states) == frozen, 'joint states while paused'
         pause(executor, observer, False)
         wait(executor, lambda f=frozen: len(observer.states) > f + 5, 10.0, 'states again')
-        resumed = observer.states[frozen][0]
-        assert resumed == paused_stamps[-1] + PERIOD_NS, 'sim time jumped over the pause'
+        # The first period after the resume (its slot, or a later one if that tick ran late:
+        # the catch-up rule, at most MAX_CATCH_UP_WALL_S of sim time), not ~1 s of pause.
+        jump = observer.states[frozen][0] - paused_stamps[-1]
+        assert jump % PERIOD_NS == 0 and 0 < jump <= S * MAX_CATCH_UP_WALL_S + PERIOD_NS, \
+            f'sim time jumped {jump / S} s over the pause'
     final = targets[(pauses + 499) % len(targets)]  # the last of the last burst
 
     def arrived() -> bool:
@@ -414,12 +419,15 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     wait(executor, arrived, 30.0, f'the arm at the last target {final}')
     stamps = [s[0] for s in observer.states]
     steps = {b - a for a, b in zip(stamps[:-1], stamps[1:], strict=True)}
-    assert steps == {PERIOD_NS}, f'sim time steps {sorted(steps)[:5]} (gap or jump)'
+    # On the publish grid; a step of several periods is a tick that ran late under the load
+    # (its missed slots are not published: the catch-up rule), never more than the bound.
+    assert all(step % PERIOD_NS == 0 and 0 < step <= S * MAX_CATCH_UP_WALL_S + PERIOD_NS
+               for step in steps), f'sim time steps {sorted(steps)[-5:]} (off the grid or a jump)'
     zero = [s[0] / S for s in observer.states[start:] if s[3] == (0.0, 0.0)]
     assert not zero, f'the watchdog fired: zero torque at sim {zero[:5]} s'
     assert 'applying zero torque' not in sim.output()[sim_mark:]
     print(f'{pauses} pauses of ~0.9 s with 500 targets each: {len(observer.states)} states, '
-          f'stamps step exactly {PERIOD_NS / 1e6:.0f} ms throughout, arm at {final}')
+          f'stamps on the {PERIOD_NS / 1e6:.0f} ms grid throughout, arm at {final}')
     log = controller.output()[controller_mark:]
     assert log.count('not commanding until joint states resume') == pauses
     assert log.count('joint states resumed') == pauses
