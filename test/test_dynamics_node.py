@@ -189,6 +189,35 @@ def test_clock_equals_stamps_and_time_is_monotonic_across_reset(executor, ros_co
     assert all(b > a for a, b in itertools.pairwise(probe.clock))
 
 
+def test_clock_is_published_only_while_someone_subscribes(executor, ros_context):
+    # /clock is volatile: a message nobody has matched reaches nobody, so none is made.
+    namespace = f'/dyn_test_{os.getpid()}_{next(_ns_counter)}'
+    node = DynamicsNode(context=ros_context, namespace=namespace, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=0.002)])
+    executor.add_node(node)
+    clock_pub = next(p for p in node.publishers if p.topic_name == '/clock')
+    published: list[int] = []
+    publish = clock_pub.publish
+
+    def recorded(msg: Clock) -> None:
+        published.append(msg.clock.sec * NS + msg.clock.nanosec)
+        publish(msg)
+    clock_pub.publish = recorded
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() == 0)
+    start = node.sim_time_ns
+    assert spin_until(executor, lambda: node.sim_time_ns >= start + 20 * 10**7)
+    assert published == []
+    probe = Probe(ros_context, namespace)  # subscribes /clock and joint_states
+    executor.add_node(probe)
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() > 0)
+    assert spin_until(executor, lambda: len(probe.clock) >= 10)
+    assert published and set(probe.clock) <= set(published)
+    # From then on one /clock with each state, stamped as the state.
+    assert spin_until(executor, lambda: probe.states and probe.states[-1][0] > published[0])
+    later = [s[0] for s in probe.states if s[0] > published[0]]
+    assert later and set(later) <= set(published)
+
+
 def test_pause_step_and_resume_free_running(executor, ros_context):
     node, probe = setup(executor, ros_context, real_time_factor=5.0)
     refused = call(executor, probe.srv['step'], Trigger.Request())

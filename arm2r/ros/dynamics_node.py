@@ -168,7 +168,9 @@ class DynamicsNode(Node):
         """Publish the simulator's current state (and /clock) at its sim time."""
         sim = self.simulator
         sec, nanosec = divmod(sim.t_ns, NS_PER_S)
-        if self._clock_pub is not None:
+        # Only while someone subscribes: /clock is volatile, so a message nobody has matched
+        # reaches nobody, and the count (~1 us) is cheaper than the publish (~5 us, measured).
+        if self._clock_pub is not None and self._clock_pub.get_subscription_count():
             clock_stamp = self._clock_msg.clock
             clock_stamp.sec, clock_stamp.nanosec = sec, nanosec
             self._clock_pub.publish(self._clock_msg)
