@@ -142,8 +142,11 @@ class JointSample(NamedTuple):
     qd: tuple[float, float] | None  # None: the joint state had no velocities
 
 
+_isfinite = math.isfinite
+
+
 def _all_finite(values) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(_isfinite, values))
 
 
 def parse_joint_state(names, position, velocity, effort, expected: tuple[str, str]
@@ -164,6 +167,16 @@ def parse_joint_state(names, position, velocity, effort, expected: tuple[str, st
         'too many entries: 100000 names, 1 positions, 0 velocities, 0 efforts (at most 64 each)'
     """
     sizes = (len(names), len(position), len(velocity), len(effort))
+    if sizes[0] == 2 and sizes[1] == 2 and sizes[2] in (0, 2) and sizes[3] in (0, 2):
+        # The arm's own state (a joint state per simulator step): the same checks, in brief.
+        a, b = names
+        order = (0, 1) if (a, b) == expected else (1, 0) if (b, a) == expected else None
+        if order is not None and a != b and len(a) <= MAX_JOINT_NAME_CHARS and \
+                len(b) <= MAX_JOINT_NAME_CHARS and all(map(_isfinite, position)) and \
+                all(map(_isfinite, velocity)) and all(map(_isfinite, effort)):
+            i, j = order
+            q = (float(position[i]), float(position[j]))
+            return JointSample(q, (float(velocity[i]), float(velocity[j])) if sizes[2] else None)
     if max(sizes) > MAX_JOINT_ENTRIES:
         return (f'too many entries: {sizes[0]} names, {sizes[1]} positions, {sizes[2]} '
                 f'velocities, {sizes[3]} efforts (at most {MAX_JOINT_ENTRIES} each)')

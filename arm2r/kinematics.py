@@ -13,10 +13,11 @@ Every function takes one configuration (tuple, list or ndarray of shape ``(2,)``
 floats) or a batch (ndarray of shape ``(..., 2)``, targets as arrays) and returns the matching
 leading shape. Each formula is written once over an array namespace ``xp``: one configuration
 runs it on plain floats (``math``, several times faster than numpy for two numbers), a batch on
-numpy arrays (no Python loop over its entries). Two scalar fast paths exist because they are
+numpy arrays (no Python loop over its entries). Three scalar fast paths exist because they are
 benchmarked and a call costs ~10 % there: IK (``_ik_floats``; batch IK is its vectorised twin
-``_ik_block``, through cache-sized blocks of 8192 targets) and forward kinematics (inline float
-form), each pinned to its other form by tests. The ``*_scalar`` kernels take and return plain
+``_ik_block``, through cache-sized blocks of 8192 targets), forward kinematics (inline float
+form) and the joint-limit equivalent of an IK answer (``equivalent_within_limits_scalar``), each
+pinned to its other form by tests. The ``*_scalar`` kernels take and return plain
 floats for hot loops. Derived constants live on the ArmParams (``p.derived``).
 
 Inputs are parsed once, by :mod:`arm2r.inputs`: bad ones raise ``ValueError`` naming the
@@ -992,15 +993,25 @@ def equivalent_within_limits(angle, reference, lower, upper):
 def equivalent_within_limits_scalar(angle: float, reference: float, lower: float,
                                     upper: float) -> float:
     """Plain-float kernel of :func:`equivalent_within_limits` (rad), for hot loops that hold
-    floats already: no parsing (the public function's ``np.ndim`` and number checks are ~2/3 of
-    its cost), the same written form (``_equivalent`` on ``math``). ``angle`` and ``reference``
+    floats already (IK answers: four per request): no parsing, ``_equivalent``'s formula written
+    inline on ``math`` (~4x faster than through ``_MathNs``; one of the module's scalar fast
+    paths, pinned to the public function bit for bit by test_ik). ``angle`` and ``reference``
     finite, ``lower`` and ``upper`` may be infinite; NaN where no representative is inside.
 
     Example:
         >>> round(equivalent_within_limits_scalar(-3.0, 3.0, -6.3, 6.3), 6)
         3.283185
     """
-    return _equivalent(angle, reference, lower, upper, _MathNs)
+    # as _MathNs: ceil/floor/round of a finite quotient, an infinite one unchanged
+    d = (lower - LIMIT_TOLERANCE - angle) / _TWO_PI
+    first = angle + _TWO_PI * (float(math.ceil(d)) if d - d == 0.0 else d)
+    d = (upper + LIMIT_TOLERANCE - angle) / _TWO_PI
+    last = angle + _TWO_PI * (float(math.floor(d)) if d - d == 0.0 else d)
+    d = (reference - angle) / _TWO_PI
+    nearest = angle + _TWO_PI * (float(round(d)) if d - d == 0.0 else d)
+    if not first <= last:
+        return math.nan
+    return min(max(min(max(nearest, first), last), lower), upper)
 
 
 def _equivalent(a, ref, lo, hi, xp):

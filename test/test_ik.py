@@ -236,11 +236,16 @@ def test_the_float_path_is_the_array_api_composition(l1, l2, equal, x, y, q_now,
 
 def test_the_scalar_equivalent_kernel_is_the_public_function():
     rng = np.random.default_rng(7)
-    for a, ref, lo, width in rng.uniform((-20, -20, -10, 0), (20, 20, 10, 15), (2000, 4)):
-        for hi in (lo + width, math.inf):
-            one = kin.equivalent_within_limits_scalar(float(a), float(ref), float(lo), hi)
-            expected = equivalent_within_limits(float(a), float(ref), float(lo), hi)
-            assert one == expected or (math.isnan(one) and math.isnan(expected))
+    cases = [(float(a), float(ref), float(lo), hi) for a, ref, lo, width in rng.uniform(
+        (-20, -20, -10, 0), (20, 20, 10, 15), (2000, 4)) for hi in (lo + width, math.inf)]
+    cases += [(0.5, 0.0, -math.inf, math.inf), (1e300, -1e300, -math.inf, math.inf),
+              (1.7e308, -1.7e308, -math.inf, math.inf), (-0.0, 0.0, -math.pi, math.pi),
+              (math.pi, -math.pi, -math.pi, math.pi), (math.pi + 1e-10, 3.0, -math.pi, math.pi),
+              (0.5, 0.0, 1.0, 2.0), (3 * math.pi, 0.0, -math.pi, math.pi)]
+    for a, ref, lo, hi in cases:
+        one = kin.equivalent_within_limits_scalar(a, ref, lo, hi)
+        expected = equivalent_within_limits(a, ref, lo, hi)
+        assert repr(one) == repr(expected)  # bit for bit, -0.0 and nan included
 
 
 def test_docstring_examples():
@@ -502,3 +507,25 @@ def test_after_half_a_second_without_a_state_the_next_one_is_a_restart_even_with
     assert clock.accept(NS, 100.0 + RESTART_QUIET_S - 0.01, two) is not None
     assert clock.accept(NS, 100.0 + RESTART_QUIET_S, two) is None
     assert (clock.now_ns, clock.jumped_from, clock.jumps_back) == (NS, 10 * NS, 1)
+
+
+values = st.sampled_from([0.25, -1.5, 0.0, math.nan, math.inf, -math.inf, 1e308])
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.sampled_from(['joint1', 'joint2', 'joint3', 'j' * 300]), max_size=3),
+       st.lists(values, max_size=3), st.lists(values, max_size=3), st.lists(values, max_size=3))
+def test_a_joint_state_is_taken_exactly_when_valid(names, position, velocity, effort):
+    """Short states go through a brief path: it must accept exactly the valid ones (the rule
+    written here by hand) and reorder them, and leave every other one its reason."""
+    sample = parse_joint_state(names, position, velocity, effort, NAMES)
+    n = len(names)
+    valid = (sorted(names) == sorted(NAMES) and len(position) == n
+             and len(velocity) in (0, n) and len(effort) in (0, n)
+             and all(math.isfinite(v) for v in position + velocity + effort))
+    if not valid:
+        assert isinstance(sample, str) and sample
+        return
+    i, j = names.index('joint1'), names.index('joint2')
+    assert sample == JointSample((position[i], position[j]),
+                                 (velocity[i], velocity[j]) if velocity else None)

@@ -64,7 +64,7 @@ __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode',
 
 
 def _all_finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 class KinematicsNode(Node):
