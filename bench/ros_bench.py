@@ -32,7 +32,9 @@ another) and reads the JSON line the case prints last. Cases:
   BareController, the same layout and messages. Achieved rate and sim/wall from this process's
   receive times; p50/p99/max period from the sim's publish times (child side, as below) and
   ``recv_*`` from the receive times; the controller's answer latency (command publish after
-  its state's publish, child side) p50/p99 and commands per state.
+  its state's publish, child side) p50/p99 and commands per state. ``realtime-bare-rearm``:
+  the anchor with its timer re-armed at each tick for the next slot (period set + reset)
+  instead of periodic: what that timer path costs.
 * ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped stamped with the
   stamp of the JointState it publishes next, so it is due at that state) and then that JointState,
   and waits for the answer on ``kinematics/ik_solution`` (the answer copies the request's
@@ -214,12 +216,15 @@ class BareTimerSim(Node):
     slot (k ms after the first), and subscribing the commands (no work): the anchor of
     ``realtime-1khz``, what a bare rclpy node with a 1 kHz timer costs on the same executor."""
 
-    def __init__(self, context: Context) -> None:
+    def __init__(self, context: Context, rearm: bool = False) -> None:
         from rclpy.clock import Clock, ClockType
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
         super().__init__('bare_timer_sim', context=context)
+        #: re-arm the timer at each tick for the next slot (period set + reset) instead of a
+        #: periodic timer: the alternative the periodic design is measured against
+        self._rearm = rearm
         self._t_ns = 0
         self._js = JointState()
         self._js.name = list(JOINTS)
@@ -229,8 +234,9 @@ class BareTimerSim(Node):
         self._pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
         self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                  self._on_command, 10)
-        self.create_timer(REALTIME_PERIOD_S, self._on_tick,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self.create_timer(REALTIME_PERIOD_S, self._on_tick,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._start = time.monotonic()
 
     def _on_command(self, msg) -> None:
         pass
@@ -240,6 +246,12 @@ class BareTimerSim(Node):
         stamp = self._js.header.stamp
         stamp.sec, stamp.nanosec = divmod(self._t_ns, 1_000_000_000)
         self._pub.publish(self._js)
+        if self._rearm:
+            # the next slot on the absolute schedule, armed from now
+            slot = self._start + (math.floor((time.monotonic() - self._start)
+                                             / REALTIME_PERIOD_S) + 1) * REALTIME_PERIOD_S
+            self._timer.timer_period_ns = max(1, round((slot - time.monotonic()) * 1e9))
+            self._timer.reset()
 
 
 class BareFK(Node):
@@ -373,8 +385,8 @@ def serve(kind: str, names: list[str], overrides: dict[str, dict[str, Any]],
             nodes.append(BareIK(context))
         elif name == 'bare-fk':
             nodes.append(BareFK(context))
-        elif name == 'bare-timer':
-            nodes.append(BareTimerSim(context))
+        elif name in ('bare-timer', 'bare-timer-rearm'):
+            nodes.append(BareTimerSim(context, rearm=name.endswith('rearm')))
         elif name.startswith('flood-'):
             nodes.append(Flood(context, int(name.split('-', 1)[1])))
         elif name == 'raw-counter':
@@ -591,7 +603,8 @@ class JointStateProbe(Node):
         self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
 
-def case_realtime(kind: str, duration: float, bare: bool = False) -> dict[str, Any]:
+def case_realtime(kind: str, duration: float, bare: bool = False,
+                  rearm: bool = False) -> dict[str, Any]:
     """A 1 kHz free-running sim and a controller answering each state, in one child process;
     ``bare``: BareTimerSim + BareController (the anchor), else DynamicsNode + TorqueController
     (joint mode, holding). Periods from the sim's publish times (child side, as the loop
@@ -601,7 +614,8 @@ def case_realtime(kind: str, duration: float, bare: bool = False) -> dict[str, A
     rclpy.init(context=context)
     probe = JointStateProbe(context)
     spinner = Spinner(kind, [probe], context)
-    sim, ctrl = ('bare-timer', 'bare-controller') if bare else ('dynamics', 'controller')
+    sim, ctrl = ('bare-timer-rearm' if rearm else 'bare-timer', 'bare-controller') if bare \
+        else ('dynamics', 'controller')
     with Children() as children:
         children.start(kind, [sim, ctrl], {} if bare else {'dynamics': REALTIME},
                        timed=[sim, f'{ctrl}:commands'])
@@ -944,6 +958,8 @@ CASES = {
         k, d, ['kinematics', 'dynamics', 'controller']),
     'realtime-1khz': case_realtime,
     'realtime-bare': lambda k, d: case_realtime(k, d, bare=True),
+    # Diagnostic variant: the bare timer re-armed per tick (period set + reset) for its next slot.
+    'realtime-bare-rearm': lambda k, d: case_realtime(k, d, bare=True, rearm=True),
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
     'ik-bare': lambda k, d: case_ik(k, d, bare=True),
     'bag-record': lambda k, d: case_bag_record(k, int(d)),
