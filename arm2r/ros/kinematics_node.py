@@ -49,6 +49,8 @@ from arm2r.ik import (
     parse_joint_state,
 )
 from arm2r.ros.common import (
+    NO_PUB_EVENTS,
+    NO_SUB_EVENTS,
     NodeDiagnostics,
     ParameterBinding,
     StampClock,
@@ -84,24 +86,28 @@ class KinematicsNode(Node):
         self._last_markers_wall: float | None = None
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', reliable)
-        self._twist_pub = self.create_publisher(TwistStamped, '~/end_effector_twist', reliable)
-        self._ik_pub = self.create_publisher(JointState, '~/ik_solution', reliable)
-        self._marker_pub = self.create_publisher(MarkerArray, '~/markers', reliable)
-        # Reused, filled in place per message (publish converts at once): no per-message
-        # construction of the nested message objects.
+
+        def publisher(msg_type: type, topic: str) -> Any:  # no QoS event handlers (common)
+            return self.create_publisher(msg_type, topic, reliable, event_callbacks=NO_PUB_EVENTS)
+
+        def subscribe(msg_type: type, topic: str, callback: Any, qos: QoSProfile = reliable):
+            return self.create_subscription(msg_type, topic, callback, qos,
+                                            event_callbacks=NO_SUB_EVENTS)
+        self._pose_pub = publisher(PoseStamped, '~/end_effector_pose')
+        self._twist_pub = publisher(TwistStamped, '~/end_effector_twist')
+        self._ik_pub = publisher(JointState, '~/ik_solution')
+        self._marker_pub = publisher(MarkerArray, '~/markers')
+        # Reused, filled in place (publish converts at once): no nested messages built per state.
         self._pose, self._twist = PoseStamped(), TwistStamped()
         self._answer = JointState(name=list(self._binding.config.joint_names))
         self.diagnostics = NodeDiagnostics(self, self._status)
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
         # subscription order, so a request sent just before a state is due at that state.
-        self.create_subscription(PoseStamped, '~/ik_request', self._on_ik_request,
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        self._states_sub = self.create_subscription(JointState, 'joint_states',
-                                                    self._on_joint_state, reliable)
-        self.create_subscription(WrenchStamped, 'torque_controller/target_wrench',
-                                 self._on_wrench, reliable)
+        subscribe(PoseStamped, '~/ik_request', self._on_ik_request,
+                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._states_sub = subscribe(JointState, 'joint_states', self._on_joint_state)
+        subscribe(WrenchStamped, 'torque_controller/target_wrench', self._on_wrench)
         description = follow_robot_description(self, self._model, self._binding,
                                                self.diagnostics.reject)
         self.diagnostics.watch_graph(inputs=[self._states_sub.topic_name,
@@ -150,11 +156,8 @@ class KinematicsNode(Node):
     pending_requests = property(lambda self: len(self._requests),
                                 doc='IK requests accepted and waiting for their joint state.')
 
-    @property
-    def ik_unsolved(self) -> dict[str, int]:
-        """Valid IK requests answered empty, by reason (:data:`arm2r.ik.REASONS`). Invalid
-        requests are counted as rejections in ``diagnostics``."""
-        return self._requests.unsolved
+    ik_unsolved = property(lambda self: self._requests.unsolved, doc='Valid IK requests answered '
+                           'empty, by reason (arm2r.ik.REASONS); invalid ones are rejections.')
 
     # ------------------------------------------------------------------ joint states
 
@@ -190,8 +193,7 @@ class KinematicsNode(Node):
             self._publish_ik(request, answer)
 
     def _publish_forward_kinematics(self, stamp: Time, sample: JointSample) -> None:
-        """Pose and twist of the state stamped ``stamp``, each while it has a subscriber (the
-        matched count is the writer's: a reader it has not matched would not get it anyway)."""
+        """Pose and twist of the state stamped ``stamp``, each while it has a subscriber."""
         p, q, qd = self.config.arm, sample.q, sample.qd
         if self._pose_pub.get_subscription_count():
             x, y = kin.forward_kinematics_scalar(p, q[0], q[1])
