@@ -21,8 +21,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from arm2r.bag.console import Console, progress_text
 from arm2r.bag.mcap_io import BagError, BagReader, BagSummary, bag_summary
-from arm2r.bag.plan import ReplayTiming, check_positive, name_listing, plan_play, \
-    playback_policies
+from arm2r.bag.plan import (
+    ReplayTiming,
+    check_positive,
+    name_listing,
+    plan_play,
+    playback_policies,
+)
 from arm2r.ros.common import ns_to_stamp
 
 PLAY_DEPTH = 10
