@@ -506,13 +506,21 @@ def answer_tag(dims: Sequence[Any]) -> tuple[int, str] | str | None:
     if not label.startswith(ANSWER_LABEL):
         return None
     digits, at, source = label[len(ANSWER_LABEL):200].partition('@')
-    if not (digits.isdigit() and digits.isascii() and len(digits) <= 20) or (at and not (
-            0 < len(source) <= MAX_SOURCE_CHARS and _SOURCE_CHARS.issuperset(source))) \
+    # The source repeats command after command: the last valid one is not checked again.
+    if not (digits.isdigit() and digits.isascii() and len(digits) <= 20) or (
+            at and source != _valid_source[0] and not (
+                0 < len(source) <= MAX_SOURCE_CHARS and _SOURCE_CHARS.issuperset(source))) \
             or len(label) > 200:
         return (f'malformed answer tag: layout.dim[0].label {label[:60]!r} must be '
                 f'{ANSWER_LABEL!r} followed by a joint state stamp in ns (and optionally '
                 f"'@' and a source name of at most {MAX_SOURCE_CHARS} characters)")
+    if at:
+        _valid_source[0] = source
     return int(digits), source
+
+
+#: The last source name answer_tag found valid ('' none yet: an empty source is not valid).
+_valid_source = ['\0']
 
 
 def answered_stamp(dims: Sequence[Any]) -> int | str | None:
@@ -546,7 +554,9 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
     Start-up errors (bad ``--ros-args``, a missing or malformed ``--params-file``, an unknown
     or invalid parameter) are one line on stderr and exit code 1, no traceback. A stop signal
     (:class:`arm2r.ros.process.StopSignals`) ends the spin loop between callbacks; the shutdown
-    is bounded by SHUTDOWN_BOUND_S, and the exit code is 0.
+    is bounded by SHUTDOWN_BOUND_S, and the process then ends with exit code 0 without the
+    interpreter's teardown (stdout / stderr flushed; atexit handlers do not run). Freed blocks
+    of 128 KiB or more go back to the OS (:func:`arm2r.ros.process.return_large_blocks`).
     """
     from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
@@ -558,6 +568,7 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
     except ValueError as err:
         print(f'error: {err}', file=sys.stderr)
         return 1
+    process.return_large_blocks()  # before any DDS thread allocates
     with process.EARLY_STOP or process.StopSignals() as stop:
         stop.exit_at_once = False  # from here on there is ROS to shut down
         try:
@@ -566,6 +577,7 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
             print(f'error: {_one_line(err)}', file=sys.stderr)
             return 1
         nodes: list[Node] = []
+        stopped = False
         try:
             try:
                 made = make_nodes()
@@ -580,6 +592,7 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
             # EventsExecutor.spin() does not return when the context shuts down, rclpy 7.1.6).
             while not stop.is_set and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
+            stopped = stop.is_set
             return 0
         finally:
             bound = process.hard_exit_after(SHUTDOWN_BOUND_S, 0 if stop.is_set else 1)
@@ -587,3 +600,7 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
                 node.destroy_node()
             rclpy.try_shutdown()
             bound.cancel()
+            # Stopped by a signal: nothing is left to do, and the interpreter's own teardown
+            # (module and middleware finalizers, 250-500 ms at load 11) is not bounded.
+            if stopped:
+                process.flush_and_exit(0)
