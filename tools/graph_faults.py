@@ -13,9 +13,11 @@ Attacks:
   simulator: joint_states >= 90 % of its rate, resident memory < +20 MiB, /diagnostics never
   silent for more than 2 s.
 * ``huge``: a 10^5-element message and a 10 MB string on every input of the three nodes:
-  rejected, resident memory < +20 MiB, no output message longer than ~1 kB carries it.
-* ``sigint``: SIGINT to a process group of the three nodes, ``--rounds`` times: every process
-  exits 0 within 2 s, no traceback, no abort.
+  rejected, resident memory < +20 MiB, no output message longer than ~1 kB carries it; each
+  node next to a bare rclpy process on the same inputs (the middleware's floor).
+* ``sigint``: SIGINT to a process group of the three nodes, ``--rounds`` times, 0-2.8 s after
+  each runs arm2r's code: every process exits 0 within 2 s, no traceback, no abort; and the
+  width of the interpreter's start-up before that (where the signal is Python's own).
 * ``sources``: a second publisher of joint_states (a replay), a second simulator, a second
   controller next to the live lockstep arm holding a target: ERROR naming the sources within
   1 s, the live arm within 1 mm of its target.
@@ -232,58 +234,140 @@ print('sent', flush=True)
 """
 
 
+BARE_ANCHOR = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+TOPICS = {
+    'dynamics': [('effort_controller/commands', Float64MultiArray, 10)],
+    'kinematics': [('kinematics/ik_request', PoseStamped, 100)],
+    'torque_controller': [('torque_controller/target_pose', PoseStamped, 1000),
+                          ('torque_controller/target_joints', JointState, 1000)],
+}[sys.argv[1]]
+rclpy.init()
+node = Node('bare_' + sys.argv[1])
+for topic, kind, depth in TOPICS:
+    node.create_subscription(kind, topic, lambda msg: None,
+                             QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
+rclpy.spin(node)
+"""
+
+
+def memory_status(pid: int) -> dict[str, float]:
+    """VmRSS and VmHWM (peak since the last :func:`reset_peak`) of ``pid``, MiB."""
+    out = {}
+    with open(f'/proc/{pid}/status') as status:
+        for line in status:
+            name, _, value = line.partition(':')
+            if name in ('VmRSS', 'VmHWM'):
+                out[name] = int(value.split()[0]) / 1024
+    return out
+
+
+def reset_peak(pid: int) -> None:
+    """VmHWM := VmRSS (proc(5): clear_refs 5), so VmHWM is the true peak from now on."""
+    with open(f'/proc/{pid}/clear_refs', 'w') as refs:
+        refs.write('5')
+
+
 def attack_huge(executor: str, rounds: int) -> str:
+    """Each node next to a bare rclpy process subscribed to the same inputs with the same QoS
+    and no-op callbacks (the middleware's own floor), both measured the same way: resident
+    memory sampled every 0.3 s, the true peak (VmHWM), and what is kept 2 s after the last."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.msg import Log
     from sensor_msgs.msg import JointState
 
+    names = ['dynamics', 'kinematics', 'torque_controller']
     nodes = [start('arm2r.ros.dynamics_node', ['-p', 'lockstep:=true'], executor),
              start('arm2r.ros.kinematics_node', ['-p', 'use_sim_time:=true'], executor),
              start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'], executor)]
+    bare = [subprocess.Popen([PY, '-c', BARE_ANCHOR, name], cwd=REPO, env=node_env(executor))
+            for name in names]
     observer = Observer()
     for topic, kind in (('/diagnostics', DiagnosticArray), ('/rosout', Log),
                         ('/kinematics/ik_solution', JointState)):
         observer.measure_bytes(topic, kind)
+    procs = nodes + bare
     try:
         observer.spin_for(20.0, lambda: len(observer.states) > 50)
-        base = [rss_mib(p.pid) for p in nodes]
+        observer.spin_for(1.0)
+        base = [rss_mib(p.pid) for p in procs]
+        for p in procs:
+            reset_peak(p.pid)
         sender = subprocess.Popen([PY, '-c', HUGE_SENDER, str(rounds)], cwd=REPO,
                                   stdout=subprocess.PIPE, text=True)
-        peak = list(base)
+        sampled = list(base)
         while sender.poll() is None:
             observer.spin_for(0.3)
-            peak = [max(a, rss_mib(p.pid)) for a, p in zip(peak, nodes, strict=True)]
+            sampled = [max(a, rss_mib(p.pid)) for a, p in zip(sampled, procs, strict=True)]
         observer.spin_for(2.0)
+        after = [memory_status(p.pid) for p in procs]
         n_before = len(observer.states)
         observer.spin_for(1.0)
         alive = len(observer.states) > n_before
     finally:
         codes = [stop(p)[0] for p in nodes]
+        for p in bare:
+            p.kill()
+            p.wait()
         observer.close()
-    growth = max(b - a for a, b in zip(base, peak, strict=True))
+
+    def growth(i: int) -> str:
+        return (f'{sampled[i] - base[i]:+.1f} / {after[i]["VmHWM"] - base[i]:+.1f} / '
+                f'{after[i]["VmRSS"] - base[i]:+.1f}')
+
+    worst = max(max(sampled[i], after[i]['VmRSS']) - base[i] for i in range(3))
     longest = max(observer.longest.values(), default=0)
-    held = growth < 20.0 and longest < 4096 and alive and codes == [0, 0, 0]
+    held = worst < 20.0 and longest < 4096 and alive and codes == [0, 0, 0]
+    memory = '; '.join(f'{name} {growth(i)} (bare rclpy {growth(i + 3)})'
+                       for i, name in enumerate(names))
     return row('huge: 10^5 elements and 10 MB strings on every input', executor, held,
-               f'{rounds} rounds; RSS +{growth:.1f} MiB (worst node); longest output message '
-               f'{longest} B ({", ".join(f"{k} {v}" for k, v in observer.longest.items())}); '
+               f'{rounds} rounds; RSS MiB sampled peak / true peak (VmHWM) / kept 2 s after: '
+               f'{memory}; longest output message {longest} B '
+               f'({", ".join(f"{k} {v}" for k, v in observer.longest.items())}); '
                f'loop alive after: {alive}; exits {codes}')
 
 
+def running_arm2r(pid: int) -> bool:
+    """True once ``pid`` runs arm2r's code: numpy's core is mapped, which ``arm2r/__init__``
+    imports right after it installed the stop-signal handler (arm2r.ros.process)."""
+    try:
+        with open(f'/proc/{pid}/maps') as maps:
+            return '_multiarray_umath' in maps.read()
+    except OSError:  # ended
+        return True
+
+
 def attack_sigint(executor: str, rounds: int) -> str:
-    bad, worst = [], 0.0
+    """SIGINT to a process group of the three nodes at any moment of their life as arm2r
+    executables: from their first arm2r import (start-up imports, rclpy init, node creation)
+    into the spin loop. Before that the interpreter itself starts (no arm2r code can run
+    there): that window's width is measured (spawn -> numpy mapped) and reported."""
+    bad, worst, windows = [], 0.0, []
     for k in range(rounds):
         leader = subprocess.Popen(['sleep', '1000'], process_group=0)
         group = leader.pid
-        procs = [start('arm2r.ros.dynamics_node', ['-p', 'real_time_factor:=5.0'], executor,
-                       group),
-                 start('arm2r.ros.kinematics_node', ['-p', 'use_sim_time:=true'], executor,
-                       group),
-                 start('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'],
-                       executor, group)]
-        # Running nodes (2.5-4.7 s after the start, whatever the load); a signal in the first
-        # tens of ms of the interpreter, before any arm2r code runs, is Python's own
-        # KeyboardInterrupt and not what this measures.
-        time.sleep(2.5 + (k % 7) * 0.37)
+        procs, spawned = [], []
+        for module, args in (('arm2r.ros.dynamics_node', ['-p', 'real_time_factor:=5.0']),
+                             ('arm2r.ros.kinematics_node', ['-p', 'use_sim_time:=true']),
+                             ('arm2r.ros.torque_controller_node', ['-p', 'use_sim_time:=true'])):
+            spawned.append(time.monotonic())
+            procs.append(start(module, args, executor, group))
+        waiting = set(range(3))
+        deadline = time.monotonic() + 30.0
+        while waiting and time.monotonic() < deadline:
+            for i in sorted(waiting):
+                if running_arm2r(procs[i].pid):
+                    windows.append(time.monotonic() - spawned[i])
+                    waiting.discard(i)
+            time.sleep(0.002)
+        # 0 to 2.8 s after the last one runs arm2r code: imports, init, nodes, spinning.
+        time.sleep((k % 8) * 0.4)
         t0 = time.monotonic()
         os.killpg(group, signal.SIGINT)
         for process in procs:
@@ -304,9 +388,13 @@ def attack_sigint(executor: str, rounds: int) -> str:
         leader.wait()
     for line in bad[:5]:
         print('   ', line, file=sys.stderr)
+    windows.sort()
+    window = (f'start-up before any arm2r code (spawn -> numpy mapped, {len(windows)} starts): '
+              f'median {1e3 * windows[len(windows) // 2]:.0f} ms, max {1e3 * windows[-1]:.0f} '
+              f'ms' if windows else 'no start measured')
     return row(f'sigint: SIGINT to a process group of the three nodes, {rounds} times',
                executor, not bad, f'{3 * rounds - len(bad)} of {3 * rounds} clean exits 0; '
-               f'slowest exit {worst:.2f} s after the signal')
+               f'slowest exit {worst:.2f} s after the signal; {window}')
 
 
 def stamp_ns(msg) -> int:

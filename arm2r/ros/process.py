@@ -11,6 +11,8 @@
 * :func:`hard_exit_after` bounds the shutdown: if destroying the nodes and the context (DDS
   participant teardown) does not finish in time, the process flushes its output and exits with
   the code it was going to return (Fast DDS can hang in ``destroy_participant``).
+* :func:`return_large_blocks` keeps glibc's mmap threshold fixed, so the memory of a huge
+  message (a peer's 10 MB string) goes back to the OS once it is rejected.
 
 Example:
     >>> check_ros_args(['prog', '--ros-args', '-p', 'dt:=0.002', '-r', '__ns:=/left'])
@@ -240,7 +242,37 @@ def hard_exit_after(seconds: float, code: int) -> _ExitBound:
 
 _DEVNULL = None
 
+#: Bytes from which glibc serves an allocation with its own mmap (and unmaps it when freed):
+#: glibc's own initial value, kept fixed (:func:`return_large_blocks`).
+MMAP_THRESHOLD = 128 * 1024
+#: The environment variables that set these thresholds from outside (glibc's own names).
+MALLOC_ENV = ('MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_', 'GLIBC_TUNABLES')
 
-__all__ = ['EARLY_STOP', 'EXECUTABLES', 'StopSignals', 'catch_signals_from_start',
-           'check_params_file', 'started_as_executable', 'check_ros_args', 'flush_and_exit',
-           'hard_exit_after']
+
+def return_large_blocks(threshold: int = MMAP_THRESHOLD) -> bool:
+    """Fix glibc's mmap threshold at ``threshold`` bytes, so every freed block of that size or
+    more goes back to the OS; True when set, False where there is nothing to set (not glibc)
+    or the user set the thresholds in the environment (:data:`MALLOC_ENV`, left as they are).
+
+    Why: glibc raises the threshold to the size of each mmapped block freed (up to 32 MiB), so
+    after one 10 MB message (Fast DDS's reassembly, rclpy's C copy, the Python object) every
+    later one is served from the heap, whose freed top is kept: measured +10 MiB more resident
+    memory per huge message size seen (docs/reliability.md). A node's own messages are < 1 kB,
+    far below the threshold: nothing in its loop pays an mmap.
+    """
+    import ctypes
+
+    if any(name in os.environ for name in MALLOC_ENV):
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+    return mallopt(m_mmap_threshold, threshold) == 1 and \
+        mallopt(m_trim_threshold, 2 * threshold) == 1
+
+
+__all__ = ['EARLY_STOP', 'EXECUTABLES', 'MALLOC_ENV', 'MMAP_THRESHOLD', 'StopSignals',
+           'catch_signals_from_start', 'check_params_file', 'started_as_executable',
+           'check_ros_args', 'flush_and_exit', 'hard_exit_after', 'return_large_blocks']
