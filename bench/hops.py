@@ -1,12 +1,19 @@
 """Where the closed loop's time goes: a per-hop breakdown, per process, arm2r vs the bare anchor.
 
-``hops.py PAIR --executor single|events --duration 3 --rounds 2`` runs the bare rclpy
+``hops.py PAIR --executor single|events|both --duration 3 --rounds 2`` runs the bare rclpy
 ping-pong (ros_bench.py's BareSim / BareController / BareFK) and the arm2r loop (DynamicsNode in
-lockstep, TorqueControllerNode, KinematicsNode) back to back, ``rounds`` times interleaved, and
-prints one table per executor: per process and per cycle (one joint state -> command round),
-the mean wall time in each hop. PAIR is ``1proc`` (every node in this process), ``2proc`` (the
-controller in a child) or ``3proc`` (controller and kinematics / bare fk in children); the sim
-is always in this process. ``--json`` prints the raw result.
+lockstep, TorqueControllerNode, KinematicsNode) back to back, ``rounds`` times interleaved, each
+in a fresh process and private ROS_DOMAIN_ID, and prints one table per executor: per process
+and per cycle (one joint state -> command round), the mean time in each hop. PAIR is ``1proc``
+(every node in this process), ``2proc`` (the controller in a child) or ``3proc`` (controller
+and kinematics / bare fk in children); the sim is always in the first process. ``--tree DIR``
+(DIR/bench/hops.py a copy of this file) also runs DIR's arm2r loop in each round (column
+``before``). ``--clock cpu`` times the hops in thread CPU time instead of wall time (a loaded
+machine's preemption then does not count; each wrapper costs ~2 us more). ``--json`` prints the
+raw result.
+
+``hops.py waitset`` measures what one more entity of each kind (timer, subscription,
+publisher, service) costs every wait of the SingleThreadedExecutor (us per wait).
 
 The hops (each the mean per cycle over the window; a callback's parts are measured inside it):
 
@@ -48,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -369,11 +377,12 @@ def run_loop(kind: str, loop: str, pair: str, duration: float, env: dict[str, st
             proc.wait()
 
 
-def run_isolated(kind: str, loop: str, pair: str, duration: float, clock: str
-                 ) -> dict[str, Any]:
-    """run_loop in a fresh process (fresh rclpy state and ledger) and a private domain."""
+def run_isolated(kind: str, loop: str, pair: str, duration: float, clock: str,
+                 script: str | None = None) -> dict[str, Any]:
+    """run_loop in a fresh process (fresh rclpy state and ledger) and a private domain;
+    ``script``: this file in another checkout (its arm2r code)."""
     with private_domain() as env:
-        cmd = [sys.executable, os.path.abspath(__file__), 'loop', '--executor', kind,
+        cmd = [sys.executable, script or os.path.abspath(__file__), 'loop', '--executor', kind,
                '--loop', loop, '--pair', pair, '--duration', str(duration), '--clock', clock]
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith('{')]
@@ -427,8 +436,9 @@ def _fmt(v: float | None, row: str) -> str:
 def table(results: dict[str, list[dict[str, Any]]], pair: str) -> str:
     """Markdown: one column per (loop, process), means over the rounds; the cycle time and
     transport rows first."""
+    loops = [loop for loop in ('bare', 'before', 'arm2r') if results.get(loop)]
     columns: list[tuple[str, str]] = []
-    for loop in ('bare', 'arm2r'):
+    for loop in loops:
         for proc in results[loop][0]:
             columns.append((loop, proc))
 
@@ -439,9 +449,10 @@ def table(results: dict[str, list[dict[str, Any]]], pair: str) -> str:
     cells: dict[tuple[str, str], dict[str, float | None]] = {}
     cycle: dict[str, float] = {}
     transport: dict[str, float | None] = {}
-    for loop in ('bare', 'arm2r'):
+    for loop in loops:
         rounds = [r for r in results[loop] if 'error' not in r]
-        sim_name = LOOPS[loop][pair][0]
+        layout = LOOPS['bare' if loop == 'bare' else 'arm2r']
+        sim_name = layout[pair][0]
         sim_key = ','.join(sim_name)
         cycle[loop] = mean([r[sim_key]['wall_us'] for r in rounds])
         for proc in results[loop][0]:
@@ -450,28 +461,81 @@ def table(results: dict[str, list[dict[str, Any]]], pair: str) -> str:
         if pair == '1proc':
             transport[loop] = None
         else:
-            ctrl = ','.join(LOOPS[loop][pair][1][-1])
+            ctrl = ','.join(layout[pair][1][-1])
             transport[loop] = mean([r[sim_key]['wall_us'] - r[sim_key]['thread_cpu_us']
                                     - r[ctrl]['thread_cpu_us'] for r in rounds])
     head = '| hop (us per cycle) | ' + ' | '.join(f'{loop}: {p}' for loop, p in columns) + ' |'
     lines = [head, '|' + '---|' * (len(columns) + 1)]
+    def first(loop: str, proc: str) -> bool:
+        return proc == columns[[c[0] for c in columns].index(loop)][1]
+
     lines.append('| **cycle time** | ' + ' | '.join(
-        f'**{cycle[loop]:.1f}**' if p == ','.join(LOOPS[loop][pair][0]) else ''
-        for loop, p in columns) + ' |')
+        f'**{cycle[loop]:.1f}**' if first(loop, p) else '' for loop, p in columns) + ' |')
     if pair != '1proc':
         lines.append('| transport + scheduling (cycle - sim and controller main thread CPU) | '
-                     + ' | '.join(
-            f'{transport[loop]:.1f}' if p == ','.join(LOOPS[loop][pair][0]) else ''
-            for loop, p in columns) + ' |')
+                     + ' | '.join(f'{transport[loop]:.1f}' if first(loop, p) else ''
+                                  for loop, p in columns) + ' |')
     for row in ROWS:
         lines.append(f'| {row} | ' + ' | '.join(_fmt(cells[c][row], row) for c in columns)
                      + ' |')
     return '\n'.join(lines)
 
 
+def waitset_costs(k: int = 10) -> dict[str, float]:
+    """us per SingleThreadedExecutor wait of each kind of entity: ``spin_once(0)`` (one wait-set
+    build, a zero wait, nothing ready) of a node with ``k`` more of that kind, minus a bare node's,
+    over ``k``; best of 5 x 2000 waits."""
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+
+    context = Context()
+    rclpy.init(context=context)
+
+    def cost(node: Node) -> float:
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        for _ in range(200):
+            executor.spin_once(timeout_sec=0)
+        best = math.inf
+        for _ in range(5):
+            t0 = _clock()
+            for _ in range(2000):
+                executor.spin_once(timeout_sec=0)
+            best = min(best, (_clock() - t0) / 2000)
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+        return best * 1e6
+
+    quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
+    quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
+    kinds = {
+        'timer': lambda n, i: n.create_timer(100.0, lambda: None),
+        'subscription (rclpy default QoS event handlers)': lambda n, i: n.create_subscription(
+            Float64MultiArray, f's{i}', lambda m: None, 10),
+        'subscription (no event handlers)': lambda n, i: n.create_subscription(
+            Float64MultiArray, f'q{i}', lambda m: None, 10, event_callbacks=quiet_sub),
+        'publisher (rclpy default QoS event handlers)': lambda n, i: n.create_publisher(
+            Float64MultiArray, f'p{i}', 10),
+        'publisher (no event handlers)': lambda n, i: n.create_publisher(
+            Float64MultiArray, f'r{i}', 10, event_callbacks=quiet_pub),
+        'service': lambda n, i: n.create_service(Trigger, f'v{i}', lambda a, b: b),
+    }
+    out = {'node (7 parameter services, /parameter_events)': cost(Node('base', context=context))}
+    for j, (kind, make) in enumerate(kinds.items()):
+        node = Node(f'n{j}', context=context)
+        for i in range(k):
+            make(node, i)
+        out[kind] = (cost(node) - out['node (7 parameter services, /parameter_events)']) / k
+    rclpy.try_shutdown(context=context)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description='per-hop breakdown (see module docstring)')
-    parser.add_argument('pair', choices=('1proc', '2proc', '3proc', 'serve', 'loop'))
+    parser.add_argument('pair', choices=('1proc', '2proc', '3proc', 'serve', 'loop', 'waitset'))
     parser.add_argument('--executor', choices=('single', 'events', 'both'), default='both')
     parser.add_argument('--duration', type=float, default=3.0)
     parser.add_argument('--rounds', type=int, default=2)
@@ -480,10 +544,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--pair', dest='loop_pair', default='1proc', help='loop: the pair')
     parser.add_argument('--clock', choices=tuple(CLOCKS), default='wall',
                         help='clock of the hops (cycle time is always wall)')
+    parser.add_argument('--tree', help='another checkout with this file copied to its bench/: '
+                        'its arm2r loop runs in the same rounds (column "before")')
     parser.add_argument('--json', action='store_true', help='print the raw results too')
     args = parser.parse_args(argv)
     if args.pair == 'serve':
         return serve(args.executor, args.nodes.split(','), args.clock)
+    if args.pair == 'waitset':
+        print(f'load {os.getloadavg()[0]:.2f}')
+        for kind, us in waitset_costs().items():
+            print(f'| {kind} | {us:.1f} |')
+        return 0
     if args.pair == 'loop':
         try:
             result = run_loop(args.executor, args.loop, args.loop_pair, args.duration,
@@ -494,17 +565,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     kinds = ('single', 'events') if args.executor == 'both' else (args.executor,)
     for kind in kinds:
-        results: dict[str, list[dict[str, Any]]] = {'bare': [], 'arm2r': []}
+        results: dict[str, list[dict[str, Any]]] = {'bare': [], 'before': [], 'arm2r': []}
+        other = os.path.join(args.tree, 'bench', 'hops.py') if args.tree else None
         for _ in range(args.rounds):
-            for loop in ('bare', 'arm2r'):
-                results[loop].append(run_isolated(kind, loop, args.pair, args.duration,
-                                                  args.clock))
+            for loop in ('bare', 'before', 'arm2r'):
+                if loop == 'before' and other is None:
+                    continue
+                results[loop].append(run_isolated(
+                    kind, 'arm2r' if loop == 'before' else loop, args.pair, args.duration,
+                    args.clock, other if loop == 'before' else None))
         load = os.getloadavg()[0]
         errors = [r['error'] for rs in results.values() for r in rs if 'error' in r]
         print(f'\n{args.pair}, {kind}, {args.rounds} rounds interleaved, {args.duration} s '
               f'each, hops in {args.clock} time, load {load:.2f} at the end'
               + (f'; errors: {errors}' if errors else ''))
-        if all(any('error' not in r for r in results[loop]) for loop in results):
+        if all(any('error' not in r for r in results[loop]) for loop in results
+               if results[loop]):
             print(table({k: [r for r in v if 'error' not in r] for k, v in results.items()},
                         args.pair))
         if args.json:

@@ -15,8 +15,9 @@ another) and reads the JSON line the case prints last. Cases:
   bare node does not): the anchor of ``lockstep-3proc``.
 * ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
   and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
-* ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false (it then
-  has no /clock subscription: one message delivery less per cycle), to show that cost.
+* ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false. The
+  controller's sim time comes from the joint states' stamps, with no /clock subscription either
+  way (common.StampClock), so this should equal ``lockstep-1proc``: a check of that.
 * ``lockstep-2proc``: the same two nodes, each in its own child process; cycles/s from
   DynamicsNode's /diagnostics (publish_periods over the receive times of two reports).
 * ``lockstep-3proc``: the three bringup nodes (DynamicsNode in lockstep as above,
@@ -950,7 +951,7 @@ CASES = {
     'pingpong-2proc': lambda k, d: case_pingpong(k, d, processes=2),
     'pingpong-3proc': lambda k, d: case_pingpong(k, d, processes=3),
     'lockstep-1proc': case_lockstep_1proc,
-    # Diagnostic variant: the controller without use_sim_time (no /clock subscription).
+    # Diagnostic variant: the controller without use_sim_time (the same cost since StampClock).
     'lockstep-1proc-wallclock': lambda k, d: case_lockstep_1proc(k, d, {'use_sim_time': False}),
     'lockstep-2proc': lambda k, d: case_lockstep_procs(k, d, ['dynamics', 'controller']),
     # Kinematics first, so it has matched joint_states before the loop starts.
