@@ -571,12 +571,24 @@ def end_effector_velocity(p: ArmParams, q, qd):
         >>> end_effector_velocity(p, (0.0, math.pi / 2), (1.0, 1.0)).round(12).tolist()
         [-1.6, 1.0]
     """
+    return _jacobian_times(p, q, qd, 'qd', transpose=False)
+
+
+def _jacobian_times(p: ArmParams, q, v, name: str, transpose: bool):
+    """``J(q) v``, or ``J(q)^T v`` with ``transpose``, over floats or arrays (``v`` is called
+    ``name`` in errors): the product of :func:`end_effector_velocity` and
+    :func:`joint_torque_from_force`. ``J^T`` swaps J12 and J21, so both are
+    ``[J11 v1 + J12 v2, J21 v1 + J22 v2]`` with the same operations in the same order."""
     k = _constants(p)
-    a, v = _two_args(q, qd, 'q', 'qd')
+    a, v = _two_args(q, v, 'q', name)
     if type(a) is tuple:
         j11, j12, j21, j22 = _jacobian_entries(k, a[0], a[1], math)
+        if transpose:
+            j12, j21 = j21, j12
         return _array((j11 * v[0] + j12 * v[1], j21 * v[0] + j22 * v[1]))
     j11, j12, j21, j22 = _jacobian_entries(k, a[..., 0], a[..., 1], np)
+    if transpose:
+        j12, j21 = j21, j12
     v1 = v[..., 0]
     v2 = v[..., 1]
     with np.errstate(over='ignore', invalid='ignore'):
@@ -655,16 +667,7 @@ def joint_torque_from_force(p: ArmParams, q, force):
         >>> joint_torque_from_force(p, (0.0, 0.0), (0.0, 10.0)).round(12).tolist()
         [18.0, 8.0]
     """
-    k = _constants(p)
-    a, f = _two_args(q, force, 'q', 'force')
-    if type(a) is tuple:
-        j11, j12, j21, j22 = _jacobian_entries(k, a[0], a[1], math)
-        return _array((j11 * f[0] + j21 * f[1], j12 * f[0] + j22 * f[1]))
-    j11, j12, j21, j22 = _jacobian_entries(k, a[..., 0], a[..., 1], np)
-    fx = f[..., 0]
-    fy = f[..., 1]
-    with np.errstate(over='ignore', invalid='ignore'):
-        return _stack2(j11 * fx + j21 * fy, j12 * fx + j22 * fy, a.shape[:-1])
+    return _jacobian_times(p, q, force, 'force', transpose=True)
 
 
 # --------------------------------------------------------------------------- inverse kinematics
