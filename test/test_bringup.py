@@ -330,12 +330,15 @@ def test_bringup_process_driven_from_another_process(executor, ros_context):
         _move_and_measure(executor, operator, TARGET)
 
         reset = operator.create_client(Trigger, '/dynamics/reset')
+        pause = operator.create_client(SetBool, '/dynamics/pause')
+        # Paused, so the reset state is the last one published: the lockstep loop runs
+        # thousands of states a second, and a loaded reader can lose one among them (depth 10).
+        assert _call(executor, pause, SetBool.Request(data=True)).success
         seen = len(operator.states)
         before = operator.sim_now()
         assert _call(executor, reset, Trigger.Request()).success
 
-        # The reset publishes the initial state itself (the controller, still holding TARGET,
-        # moves the arm away again within a few periods): look for it among every state since.
+        # The reset publishes the initial state itself, also while paused.
         def reset_state_seen():
             for state in operator.states[seen:]:
                 q = dict(zip(state.name, state.position, strict=True))
@@ -347,6 +350,7 @@ def test_bringup_process_driven_from_another_process(executor, ros_context):
             return False
 
         _wait(executor, reset_state_seen, 10.0, 'the reset state')
+        assert _call(executor, pause, SetBool.Request(data=False)).success
         assert operator.clock == sorted(operator.clock)  # reset never turns time back
 
         set_params = operator.create_client(SetParameters, '/kinematics/set_parameters')

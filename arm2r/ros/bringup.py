@@ -5,7 +5,8 @@ them in one executor (:func:`arm2r.ros.common.make_executor`) and wires them lik
 relative, so ``--ros-args -r __ns:=/left_arm`` moves the whole arm):
 
 * ``dynamics`` publishes ``joint_states`` and ``/clock`` and never runs on sim time (it is the
-  clock); ``kinematics`` and ``torque_controller`` run with ``use_sim_time: true``.
+  clock); ``kinematics`` and ``torque_controller`` run with ``use_sim_time: true``, their ROS
+  clock set from the joint states they accept (``common.StampClock``, no /clock subscription).
 * The controller's joint target ``~/target_joints`` is remapped to ``kinematics/ik_solution``,
   so a pose requested on ``kinematics/ik_request`` moves the simulated arm there (an unsolvable
   request is answered with an empty position, which the controller ignores).
