@@ -183,7 +183,9 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
     spent: collections.Counter[str] = collections.Counter()
 
     def timed(obj: Any, name: str, label: str) -> None:
-        inner = getattr(obj, name)
+        inner = getattr(obj, name, None)
+        if inner is None:  # an older node without that piece (a before/after run)
+            return
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             t = _clock()
@@ -196,7 +198,7 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
     timed(kn, 'parse_joint_state', 'parse_joint_state')
     timed(kn, 'check_ik_request', 'check_ik_request')
     timed(arm2r.ik, 'solve_ik_request', 'solve_ik_request')
-    timed(node._followed, 'accept', 'followed clock (one-source rule)')
+    timed(getattr(node, '_followed', None), 'accept', 'followed clock (one-source rule)')
     timed(node, '_advance_clock', 'ROS clock set (StampClock.advance)')
     timed(node._requests, 'offer', 'schedule offer')
     timed(node._requests, 'answer_due', 'schedule due + solve')
