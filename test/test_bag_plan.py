@@ -1,6 +1,6 @@
 """The ROS-free rules of ``bag record`` / ``bag play`` (arm2r.bag.plan) and their text output
 (arm2r.bag.console), without DDS and without importing rclpy (the nodes that use them are
-tested in test_bag_tool.py)."""
+tested in test_bag_record.py and test_bag_play.py)."""
 
 from __future__ import annotations
 
