@@ -36,6 +36,8 @@ another) and reads the JSON line the case prints last. Cases:
   its state's publish, child side) p50/p99 and commands per state. ``realtime-bare-rearm``:
   the anchor with its timer re-armed at each tick for the next slot (period set + reset)
   instead of periodic: what that timer path costs.
+* ``callback-costs``: CPU time of the 1 kHz loop's two callbacks in process (the pace tick,
+  the controller's joint-state callback), nothing spinning.
 * ``ik-roundtrip`` / ``ik-bare``: a client publishes an IK request (PoseStamped stamped with the
   stamp of the JointState it publishes next, so it is due at that state) and then that JointState,
   and waits for the answer on ``kinematics/ik_solution`` (the answer copies the request's
@@ -661,6 +663,48 @@ def answer_stats(states: list[float], commands: list[float]) -> dict[str, float]
             'answered': len(inside) / max(1, len(states) - 1)}
 
 
+def case_callback_costs(kind: str, duration: float) -> dict[str, Any]:
+    """CPU time of the two callbacks of the 1 kHz loop, in this process, nothing spinning:
+    DynamicsNode's pace tick (free-running 1 kHz; its timer callback called once per ms, the
+    calls that integrated one period kept: RK4 period + joint_states and /clock published)
+    and TorqueControllerNode's joint-state callback (joint mode, holding: compute + command
+    published). Best / median / p99 of ``duration`` s worth of calls each (``kind`` unused)."""
+    from sensor_msgs.msg import JointState
+
+    context = Context()
+    rclpy.init(context=context)
+    dyn = arm2r_node('dynamics', context, REALTIME)
+    ctrl = arm2r_node('controller', context, {})
+    (tick,) = [t for t in dyn.timers if t.timer_period_ns == 1_000_000]
+    (state_sub,) = [s for s in ctrl.subscriptions if s.topic_name.endswith('/joint_states')]
+    cpu = time.thread_time
+    ticks: list[float] = []
+    end = time.perf_counter() + duration
+    while time.perf_counter() < end:
+        time.sleep(0.001)
+        t_ns, c0 = dyn.sim_time_ns, cpu()
+        tick.callback()
+        if dyn.sim_time_ns - t_ns == 1_000_000:
+            ticks.append(cpu() - c0)
+    msg = JointState(name=list(JOINTS), position=[0.3, 0.9], velocity=[0.0, 0.0],
+                     effort=[0.0, 0.0])
+    answers: list[float] = []
+    for k in range(1, int(duration * 1000) + 1):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+        c0 = cpu()
+        state_sub.callback(msg)
+        answers.append(cpu() - c0)
+    for node in (dyn, ctrl):
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+    def stats(xs: list[float]) -> dict[str, float]:
+        xs = sorted(xs)
+        return {'best_s': xs[0], 'p50_s': timing.percentile(xs, 0.5),
+                'p99_s': timing.percentile(xs, 0.99), 'calls': len(xs)}
+    return {'pace_tick': stats(ticks), 'controller_state': stats(answers)}
+
+
 class IKClient(Node):
     """Sends request + joint state, waits for the answer, repeats from the answer callback."""
 
@@ -961,6 +1005,7 @@ CASES = {
     'realtime-bare': lambda k, d: case_realtime(k, d, bare=True),
     # Diagnostic variant: the bare timer re-armed per tick (period set + reset) for its next slot.
     'realtime-bare-rearm': lambda k, d: case_realtime(k, d, bare=True, rearm=True),
+    'callback-costs': case_callback_costs,
     'ik-roundtrip': lambda k, d: case_ik(k, d, bare=False),
     'ik-bare': lambda k, d: case_ik(k, d, bare=True),
     'bag-record': lambda k, d: case_bag_record(k, int(d)),
