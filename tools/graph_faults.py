@@ -7,6 +7,7 @@ bars are the issue's (issue 11); a row says ``held`` only when every bar of it h
 
     .venv/bin/python tools/graph_faults.py                 # every attack, both executors
     .venv/bin/python tools/graph_faults.py flood --executor single --seconds 5
+    .venv/bin/python tools/graph_faults.py huge --dynamic-history   # with a Fast DDS profile
 
 Attacks:
 * ``flood``: 50k/s invalid commands (3 efforts) for ``--seconds`` onto a free-running
@@ -496,6 +497,36 @@ def attack_sources(executor: str, seconds: float) -> str:
                '; '.join(figures))
 
 
+DYNAMIC_HISTORY = """<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_reader profile_name="arm2r reader" is_default_profile="true">
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_reader>
+    <data_writer profile_name="arm2r writer" is_default_profile="true">
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+      <qos><publishMode><kind>ASYNCHRONOUS</kind></publishMode></qos>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+
+
+def use_dynamic_history() -> None:
+    """This process and every one it starts: Fast DDS's DYNAMIC history memory policy (each
+    sample's payload freed once taken) instead of rmw_fastrtps's PREALLOCATED_WITH_REALLOC
+    (payload buffers grown to the largest sample and kept, one per sample held at once); the
+    publish mode stays rmw's ASYNCHRONOUS (RMW_FASTRTPS_USE_QOS_FROM_XML takes both from XML).
+    """
+    import tempfile
+
+    with tempfile.NamedTemporaryFile('w', suffix='.xml', prefix='arm2r-fastdds-',
+                                     delete=False) as profile:
+        profile.write(DYNAMIC_HISTORY)
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile.name
+    os.environ['RMW_FASTRTPS_USE_QOS_FROM_XML'] = '1'
+
+
 ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint,
            'sources': attack_sources}
 
@@ -507,12 +538,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--executor', choices=('single', 'events', 'both'), default='both')
     parser.add_argument('--seconds', type=float, default=20.0, help='flood duration')
     parser.add_argument('--rounds', type=int, default=50, help='sigint rounds')
+    parser.add_argument('--dynamic-history', action='store_true',
+                        help="every process with Fast DDS's DYNAMIC history memory policy (an "
+                             'XML profile, as a user would set it; rmw_fastrtps preallocates '
+                             'and keeps the largest samples otherwise)')
     args = parser.parse_args(argv)
     unknown = sorted(set(args.attacks) - set(ATTACKS))
     if unknown:
         parser.error(f'unknown attack(s) {", ".join(unknown)}: choose from {", ".join(ATTACKS)}')
     os.environ['ROS_DOMAIN_ID'] = str(claim_domain())
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    if args.dynamic_history:
+        use_dynamic_history()
     executors = ('single', 'events') if args.executor == 'both' else (args.executor,)
     print('| attack | executor | result | figures |\n|---|---|---|---|', flush=True)
     rows = []
