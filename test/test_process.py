@@ -134,3 +134,39 @@ def test_run_node_gives_freed_huge_blocks_back():
     result = _python(_NODE)  # in this session's ROS_DOMAIN_ID (conftest)
     assert result.returncode == 0, result.stderr[-2000:]
     assert float(result.stdout.split()[-1]) == pytest.approx(0.0, abs=2.0)
+
+
+_STOPPED = """
+import atexit, sys
+from rclpy.node import Node
+from arm2r.ros.common import run_node
+atexit.register(print, 'interpreter teardown ran', flush=True)
+class Ticking(Node):
+    def __init__(self):
+        super().__init__('ticking')
+        self.create_timer(0.01, self.tick)
+        self.said = False
+    def tick(self):
+        if not self.said:
+            print('spinning', flush=True)
+            self.said = True
+        print('tick')  # stays in the pipe's buffer until the exit flushes it
+sys.exit(run_node(Ticking, sys.argv))
+"""
+
+
+def test_a_signalled_node_ends_after_its_bounded_shutdown_without_the_teardown():
+    """After SIGINT the nodes and the context are destroyed (bounded), stdout is flushed and
+    the process ends with exit 0 there: the interpreter's teardown, which no bound covers
+    (250-500 ms on a loaded machine), and its atexit handlers do not run."""
+    process = subprocess.Popen([sys.executable, '-c', _STOPPED], cwd=REPO, text=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert process.stdout.readline().strip() == 'spinning'
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=20)
+    finally:
+        process.kill()
+    assert process.returncode == 0, err[-2000:]
+    assert 'tick' in out and 'interpreter teardown ran' not in out
+    assert 'Traceback' not in err
