@@ -442,9 +442,11 @@ def make_executor(context=None, kind: str | None = None):
     (docs/reliability.md#floods): the EventsExecutor queues incoming events without bound, so a
     flood of 32k invalid commands/s starved the simulator's timers (joint_states 100 -> 0 Hz,
     /diagnostics silent, memory growing), while the SingleThreadedExecutor, whose wait set takes
-    at most the subscription's history depth, kept 98-100 Hz with flat memory. The
-    EventsExecutor remains the faster closed loop (docs/benchmarks.md): choose it with
-    ``ARM2R_EXECUTOR=events`` on a graph you trust. It must be spun from the main thread.
+    at most the subscription's history depth, kept 98-100 Hz with flat memory. A cheaper
+    rejection does not change the choice: at 35-40k/s with a 8 us callback the EventsExecutor
+    still fell to 18-27 Hz (each message is an event rclpy takes and converts ahead of the
+    timers). The EventsExecutor remains the faster closed loop (docs/benchmarks.md): choose it
+    with ``ARM2R_EXECUTOR=events`` on a graph you trust. It must be spun from the main thread.
     """
     import os
 
