@@ -502,9 +502,11 @@ def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, 
         live_ns[0] += NS // 100
         probe.state((0.3, 0.9), stamp_ns=live_ns[0])
         replay_pub.publish(msg)
-        return node.diagnostics.rejected_total
+        # Paced (a tight loop sent ~1000 live states before the replay was taken: 20 s of sim
+        # time, when the pending request is due), the live states well within 0.5 s.
+        return spin_until(executor, lambda: node.diagnostics.rejected_total > 0, 0.1)
 
-    _spin_for(executor, live_then_replay)
+    assert any(live_then_replay() for _ in range(50)), 'the replayed state never arrived'
     assert 'joint state from another source: stamp 1 s is not after 10.' in \
         ' '.join(node.diagnostics.last_reason.values())
     assert all(stamp_to_ns(pose.header.stamp) > 10 * NS for pose in probe.poses[1:])
