@@ -591,7 +591,7 @@ def test_a_request_sent_just_before_a_state_is_answered_at_that_state(rig, execu
     for k in range(2, 6):
         probe.request(*TARGET)  # stamp 0: at the next joint state
         probe.state((0.3, 0.9), stamp_ns=k * NS)
-        time.sleep(0.05)  # both delivered before the executor waits (no assertion on time)
+        time.sleep(0.2)  # both delivered before the executor waits (no assertion on time)
         _spin_for(executor, lambda k=k: len(probe.answers) == k - 1)
         assert node.pending_requests == 0
     assert all(fk(*a.position) == pytest.approx(TARGET, abs=1e-9) for a in probe.answers)
