@@ -170,3 +170,28 @@ def test_a_signalled_node_ends_after_its_bounded_shutdown_without_the_teardown()
     assert process.returncode == 0, err[-2000:]
     assert 'tick' in out and 'interpreter teardown ran' not in out
     assert 'Traceback' not in err
+
+
+_EARLIEST = """
+import os, signal, sys
+class SignalOnImport:
+    # Sends SIGINT the moment arm2r.ros.process imports `threading` (a fresh interpreter has not
+    # loaded it yet): inside the executable's own first import, before StopSignals exists.
+    def find_spec(self, name, path=None, target=None):
+        if name == 'threading':
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+sys.meta_path.insert(0, SignalOnImport())
+sys.argv[0] = 'dynamics_node'
+import arm2r
+print('not reached')
+"""
+
+
+def test_a_signal_during_the_executables_first_import_is_a_quiet_exit_0():
+    """The first handler is in place before arm2r.ros.process imports anything but os, sys and
+    signal's C half: a signal while it imports the rest ends the process, exit 0, silently
+    (it was a KeyboardInterrupt traceback, exit -2, in a window of ~8 ms at load 5-7)."""
+    assert 'threading' not in _python('import sys; print(sorted(sys.modules))').stdout
+    result = _python(_EARLIEST, timeout=20)
+    assert (result.returncode, result.stdout, result.stderr) == (0, '', '')

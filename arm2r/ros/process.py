@@ -24,13 +24,44 @@ Example:
 
 from __future__ import annotations
 
-# Only what catch_signals_from_start needs at import time: this module loads first in every
-# executable, and a signal before its handler is installed is still a KeyboardInterrupt.
+# This module loads first in every executable, and until a handler is in place a signal is
+# Python's KeyboardInterrupt: the first one is installed before anything else is imported.
 import os
-import signal
 import sys
-import threading
-from collections.abc import Sequence
+
+import _signal  # signal's C half, loaded by every interpreter (`signal` costs ~3 ms of enums)
+
+#: The console scripts of setup.py that run :func:`arm2r.ros.common.run_node` (``ros2 run arm2r
+#: <name>``, ``.venv/bin/<name>``); ``bag`` and ``demo`` handle their signals themselves.
+EXECUTABLES = ('dynamics_node', 'kinematics_node', 'torque_controller_node', 'bringup')
+
+
+def started_as_executable() -> bool:
+    """True when this process is one of :data:`EXECUTABLES`: its console script, or ``python -m
+    arm2r.ros.<module>``."""
+    argv = getattr(sys, 'orig_argv', sys.argv)
+    if '-m' in argv[1:-1]:
+        return argv[argv.index('-m') + 1].removeprefix('arm2r.ros.') in EXECUTABLES
+    return os.path.basename(sys.argv[0]) in EXECUTABLES
+
+
+def _exit_at_once(signum: int, frame: object) -> None:
+    os._exit(0)  # still importing: nothing to shut down or flush
+
+
+#: Python's own handlers, which the early one stands in for until StopSignals is installed.
+_PYTHON_HANDLERS = {_signal.SIGINT: _signal.getsignal(_signal.SIGINT),
+                    _signal.SIGTERM: _signal.getsignal(_signal.SIGTERM)}
+if started_as_executable() and _PYTHON_HANDLERS[_signal.SIGINT] is _signal.default_int_handler:
+    try:  # until catch_signals_from_start (below) replaces them with StopSignals
+        _signal.signal(_signal.SIGINT, _exit_at_once)
+        _signal.signal(_signal.SIGTERM, _exit_at_once)
+    except ValueError:  # not the main thread: catch_signals_from_start skips it too
+        pass
+
+import signal  # noqa: E402
+import threading  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
 
 #: ROS argument flags that take a value (rcl's arguments.c, Jazzy).
 _WITH_VALUE = {
@@ -166,20 +197,8 @@ class StopSignals:
         self._previous.clear()
 
 
-#: The console scripts of setup.py that run :func:`arm2r.ros.common.run_node` (``ros2 run arm2r
-#: <name>``, ``.venv/bin/<name>``); ``bag`` and ``demo`` handle their signals themselves.
-EXECUTABLES = ('dynamics_node', 'kinematics_node', 'torque_controller_node', 'bringup')
 #: The stop flag of this process once :func:`catch_signals_from_start` installed it.
 EARLY_STOP: StopSignals | None = None
-
-
-def started_as_executable() -> bool:
-    """True when this process is one of :data:`EXECUTABLES`: its console script, or ``python -m
-    arm2r.ros.<module>``."""
-    argv = getattr(sys, 'orig_argv', sys.argv)
-    if '-m' in argv[1:-1]:
-        return argv[argv.index('-m') + 1].removeprefix('arm2r.ros.') in EXECUTABLES
-    return os.path.basename(sys.argv[0]) in EXECUTABLES
 
 
 def catch_signals_from_start() -> None:
@@ -195,6 +214,9 @@ def catch_signals_from_start() -> None:
     if EARLY_STOP is None and threading.current_thread() is threading.main_thread() \
             and started_as_executable():
         EARLY_STOP = StopSignals(exit_at_once=True).__enter__()
+        for signum, previous in EARLY_STOP._previous.items():
+            if previous is _exit_at_once:  # what leaving StopSignals restores: Python's own
+                EARLY_STOP._previous[signum] = _PYTHON_HANDLERS[signum]
 
 
 def flush_and_exit(code: int) -> None:
