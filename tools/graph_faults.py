@@ -19,6 +19,8 @@ Attacks:
 * ``sigint``: SIGINT to a process group of the three nodes, ``--rounds`` times, 0-2.8 s after
   each runs arm2r's code: every process exits 0 within 2 s, no traceback, no abort; and the
   width of the interpreter's start-up before that (where the signal is Python's own).
+* ``startup``: SIGINT to a starting simulator at fixed delays after its spawn: which of the
+  four documented outcomes each moment of the start-up gives (NODES.md, Process).
 * ``sources``: a second publisher of joint_states (a replay), a second simulator, a second
   controller next to the live lockstep arm holding a target: ERROR naming the sources within
   1 s, the live arm within 1 mm of its target.
@@ -398,6 +400,38 @@ def attack_sigint(executor: str, rounds: int) -> str:
                f'slowest exit {worst:.2f} s after the signal; {window}')
 
 
+def attack_startup(executor: str, rounds: int) -> str:
+    """SIGINT to one starting simulator at fixed delays after its spawn (0-400 ms, 20 ms
+    apart, ``rounds // 10`` times each): what each moment of the start-up does. Held when
+    every outcome is one of NODES.md's four: killed by the signal with no output (before
+    Python's handler), Python's ``Fatal Python error: init_import_site`` (site's .pth
+    imports), a KeyboardInterrupt traceback from runpy or the import system before arm2r's
+    first line (no arm2r frame in it), or exit 0 with no traceback (arm2r's handler)."""
+    outcomes: dict[str, list[int]] = {}
+    for _ in range(max(1, rounds // 10)):
+        for delay_ms in range(0, 401, 20):
+            process = start('arm2r.ros.dynamics_node', [], executor)
+            time.sleep(delay_ms / 1000)
+            process.send_signal(signal.SIGINT)
+            code, out = stop(process)
+            if code == -signal.SIGINT and not out.strip():
+                kind = 'killed by the signal, no output'
+            elif 'Fatal Python error: init_import_site' in out and code == 1:
+                kind = 'Fatal Python error: init_import_site, exit 1'
+            elif code == -signal.SIGINT and out.rstrip().endswith('KeyboardInterrupt') and \
+                    f'{os.sep}arm2r{os.sep}' not in out:
+                kind = 'KeyboardInterrupt in runpy / the import of arm2r, exit -2'
+            elif code == 0 and 'Traceback' not in out:
+                kind = 'exit 0'
+            else:
+                kind = f'OTHER: exit {code} {out[-120:]!r}'
+            outcomes.setdefault(kind, []).append(delay_ms)
+    held = not any(kind.startswith('OTHER') for kind in outcomes)
+    return row('startup: SIGINT to a starting simulator 0-400 ms after its spawn', executor,
+               held, '; '.join(f'{kind}: {len(ms)} ({min(ms)}-{max(ms)} ms)'
+                               for kind, ms in outcomes.items()))
+
+
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
@@ -528,7 +562,7 @@ def use_dynamic_history() -> None:
 
 
 ATTACKS = {'flood': attack_flood, 'huge': attack_huge, 'sigint': attack_sigint,
-           'sources': attack_sources}
+           'startup': attack_startup, 'sources': attack_sources}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -556,7 +590,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.attacks or list(ATTACKS):
         for executor in executors:
             extra = {'flood': args.seconds, 'huge': 5, 'sigint': args.rounds,
-                     'sources': 5.0}[name]
+                     'startup': args.rounds, 'sources': 5.0}[name]
             rows.append(ATTACKS[name](executor, extra))
     return 0 if all('| held |' in r for r in rows) else 1
 
