@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import fcntl
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -418,9 +419,13 @@ def attack_startup(executor: str, rounds: int) -> str:
                 kind = 'killed by the signal, no output'
             elif 'Fatal Python error: init_import_site' in out and code == 1:
                 kind = 'Fatal Python error: init_import_site, exit 1'
-            elif code == -signal.SIGINT and out.rstrip().endswith('KeyboardInterrupt') and \
-                    f'{os.sep}arm2r{os.sep}' not in out:
-                kind = 'KeyboardInterrupt in runpy / the import of arm2r, exit -2'
+            elif code == -signal.SIGINT and out.rstrip().endswith('KeyboardInterrupt') and all(
+                    frame.endswith(f'{os.sep}arm2r{os.sep}__init__.py')
+                    for frame in re.findall(r'File "([^"]+)"', out)
+                    if f'{os.sep}arm2r{os.sep}' in frame):
+                # runpy, or the import system loading arm2r.ros.process (arm2r/__init__'s
+                # first statement), before a line of it runs
+                kind = 'KeyboardInterrupt in runpy / the import system, exit -2'
             elif code == 0 and 'Traceback' not in out:
                 kind = 'exit 0'
             else:
