@@ -7,7 +7,8 @@
   raised from the handler, so a signal that lands inside an executor callback (in C++ on the
   EventsExecutor) can neither abort the process (``terminate called ... KeyboardInterrupt``)
   nor shut the context down under a callback that is publishing. rclpy's own handlers are
-  therefore not installed (``SignalHandlerOptions.NO``).
+  therefore not installed (``SignalHandlerOptions.NO``). Before it exists (this module's own
+  imports), a first handler ends a starting executable at once, exit code 0.
 * :func:`hard_exit_after` bounds the shutdown: if destroying the nodes and the context (DDS
   participant teardown) does not finish in time, the process flushes its output and exits with
   the code it was going to return (Fast DDS can hang in ``destroy_participant``).
