@@ -25,10 +25,11 @@ The hops (each the mean per cycle over the window; a callback's parts are measur
 * ``take``: ``Executor._take_subscription`` (rcl_take: DDS read and CDR deserialisation into
   the C struct, then conversion to the Python message; SingleThreadedExecutor only).
 * ``convert``: the callback's own Python (checks, field reads, the node's bookkeeping) =
-  callback - tag - compute - build - publish.
+  callback - tag - compute - clock - build - publish.
 * ``tag``: the answer tag, built (controller, ``answer_label``) or parsed (simulator,
   ``answer_tag``).
 * ``compute``: ``TorqueController.on_joint_state`` / ``Simulator.command`` (the physics).
+* ``clock``: the controller's ROS clock set from the state's stamp (``StampClock.advance``).
 * ``build``: the simulator's joint state and /clock message fill (``_publish`` minus its
   publishes).
 * ``publish``: ``Publisher.publish`` per topic (conversion to C, CDR serialisation, DDS write).
@@ -242,6 +243,8 @@ def instrument_node(node: Node, role: str, cycles: bool) -> None:
             from arm2r.ros import torque_controller_node as tcn
 
             node._on_state = LEDGER.wrap('compute', node._on_state)
+            if hasattr(node, '_advance_clock'):  # StampClock.advance, since ec92a3d
+                node._advance_clock = LEDGER.wrap('clock', node._advance_clock)
             tcn.answer_label = LEDGER.wrap('tag', tcn.answer_label)
     elif role == 'fk':
         for pub in node.publishers:
@@ -393,7 +396,7 @@ def run_isolated(kind: str, loop: str, pair: str, duration: float, clock: str,
 
 # --------------------------------------------------------------------------- the table
 
-ROWS = ['blocked', 'executor', 'take', 'convert', 'tag', 'compute', 'build', 'publish',
+ROWS = ['blocked', 'executor', 'take', 'convert', 'tag', 'compute', 'clock', 'build', 'publish',
         'other callbacks', 'busy', 'main thread CPU', 'process CPU', 'wait-set entities',
         'waits per cycle']
 
@@ -409,15 +412,15 @@ def breakdown(w: dict[str, Any]) -> dict[str, float | None]:
     build_all = h.get('build', 0.0)
     build_own = build_all - sum(v for k, v in h.items() if k in (
         'publish /joint_states', 'publish /clock')) if 'build' in h else 0.0
-    compute, tag = h.get('compute', 0.0), h.get('tag', 0.0)
+    compute, tag, clock = h.get('compute', 0.0), h.get('tag', 0.0), h.get('clock', 0.0)
     spin, blocked = h.get('spin', 0.0), h.get('blocked', 0.0)
     # Every publish of the loop is made inside its input's callback (the sim's inside build).
-    convert = callbacks - tag - compute - build_own - publish
+    convert = callbacks - tag - compute - clock - build_own - publish
     return {
         'blocked': blocked if 'blocked' in h else None,
         'executor': spin - blocked - take - callbacks - other,
         'take': take if take else None,
-        'convert': convert, 'tag': tag, 'compute': compute, 'build': build_own,
+        'convert': convert, 'tag': tag, 'compute': compute, 'clock': clock, 'build': build_own,
         'publish': publish, 'other callbacks': other,
         'busy': spin - blocked if 'blocked' in h else None,
         'main thread CPU': w['thread_cpu_us'], 'process CPU': w['process_cpu_us'],
@@ -481,7 +484,7 @@ def table(results: dict[str, list[dict[str, Any]]], pair: str) -> str:
     return '\n'.join(lines)
 
 
-def waitset_costs(k: int = 10) -> dict[str, float]:
+def waitset_costs(k: int = 40) -> dict[str, float]:
     """us per SingleThreadedExecutor wait of each kind of entity: ``spin_once(0)`` (one wait-set
     build, a zero wait, nothing ready) of a node with ``k`` more of that kind, minus a bare node's,
     over ``k``; best of 5 x 2000 waits."""

@@ -162,8 +162,8 @@ class ParameterBinding(Generic[ConfigT]):
 #: Event callbacks of arm2r's subscriptions and publishers: none. rclpy's defaults (a log line
 #: on incompatible QoS, one on an incompatible type) are two waitables per endpoint, and the
 #: SingleThreadedExecutor rebuilds every waitable into its wait set at every wait, in Python
-#: (~5-10 us each a wait, docs/benchmarks.md#issue-13-the-lockstep-loop-hop-by-hop): for the
-#: controller's nine endpoints that was more than the bare loop's whole wait. The graph watch
+#: (~6 us each a wait, docs/benchmarks.md#the-lockstep-loop-hop-by-hop): ~110 us a wait for the
+#: controller's nine endpoints, about what a bare node's whole wait costs. The graph watch
 #: (:class:`arm2r.ros.graph.GraphWatch`) reports both problems on /diagnostics instead.
 NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
@@ -235,7 +235,7 @@ class NodeDiagnostics:
 
     The node's periodic housekeeping shares this object's one steady timer (:meth:`every`: the
     graph survey, the controller's stale-state check): each timer is one more entity in every
-    wait set the SingleThreadedExecutor builds, ~5-15 us a wait (docs/benchmarks.md).
+    wait set the SingleThreadedExecutor builds, ~3 us a wait (docs/benchmarks.md).
     """
 
     def __init__(self, node: Node, status: Callable[[], dict[str, Any]] | None = None,
