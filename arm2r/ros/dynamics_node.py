@@ -232,10 +232,7 @@ class DynamicsNode(Node):
         self._published_or_stopped(advanced)
 
     def _on_timer(self) -> None:
-        if self._lockstep:
-            self._on_lockstep_timeout()
-        else:
-            self._on_pace_timer()
+        (self._on_lockstep_timeout if self._lockstep else self._on_pace_timer)()
 
     def _on_lockstep_timeout(self) -> None:
         sim = self.simulator
