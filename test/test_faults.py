@@ -793,9 +793,10 @@ def test_an_exception_in_a_callback_is_still_a_crash(tmp_path):
 
 def test_a_shutdown_hung_while_holding_the_gil_is_bounded(tmp_path):
     """A teardown stuck in C code that holds the GIL (a pybind11 call into a hung middleware)
-    stops every Python thread, the hard-exit timer too: faulthandler's C watchdog still ends
-    the process, 0.5 s after SHUTDOWN_BOUND_S (exit code 1: it is not a clean exit, but it is
-    one; a catastrophic regex stands in for the hung C call)."""
+    stops every Python thread, the hard-exit timer too: the C timer of process.hard_exit_after
+    still ends the process, 0.5 s after SHUTDOWN_BOUND_S, with the exit code of a stop, 0
+    (faulthandler's watchdog, before it, exited 1: one of 150 signalled EventsExecutor nodes
+    did; a catastrophic regex stands in for the hung C call)."""
     from arm2r.ros.common import SHUTDOWN_BOUND_S
 
     hang = ('    def destroy_node(self):\n'
@@ -805,5 +806,5 @@ def test_a_shutdown_hung_while_holding_the_gil_is_bounded(tmp_path):
     code, seconds, out = _signal_script(tmp_path, _BUSY_NODE.format(destroy=hang),
                                         signal.SIGINT, 'single', 0.2)
     assert 'destroying' in out and 'Traceback' not in out, out[-2000:]
-    assert code == 1
+    assert code == 0
     assert SHUTDOWN_BOUND_S + 0.5 <= seconds < SHUTDOWN_BOUND_S + 3.0

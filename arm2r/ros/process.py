@@ -233,34 +233,92 @@ def flush_and_exit(code: int) -> None:
 class _ExitBound:
     """The two clocks of :func:`hard_exit_after`; ``cancel()`` stops both."""
 
-    def __init__(self, timer: threading.Timer) -> None:
+    def __init__(self, timer: threading.Timer, c_timer: object | None) -> None:
         self._timer = timer
+        self._c_timer = c_timer
 
     def cancel(self) -> None:
-        import faulthandler
-
         self._timer.cancel()
-        faulthandler.cancel_dump_traceback_later()
+        if self._c_timer is not None:
+            _cancel_c_exit_timer(self._c_timer)
+        else:
+            import faulthandler
+
+            faulthandler.cancel_dump_traceback_later()
 
 
 def hard_exit_after(seconds: float, code: int) -> _ExitBound:
     """End the process with ``code`` after ``seconds`` unless cancelled (call ``cancel()`` on
     the result when the shutdown finished).
 
-    A daemon timer thread does it, which needs the GIL; a teardown hung in C while holding the
-    GIL would stop it too, so faulthandler's C watchdog thread ends the process 0.5 s later
-    whatever Python does (exit code 1 then, its traceback dump sent to /dev/null).
+    A daemon timer thread does it, flushing stdout and stderr first; it needs the GIL, and a
+    teardown hung in C while holding the GIL would stop it too. So a second clock, 0.5 s later,
+    needs no Python at all: a POSIX timer whose expiry starts a thread in C that calls
+    ``_exit(code)`` (:func:`_c_exit_timer`). Where there is none (not glibc), faulthandler's C
+    watchdog ends the process instead, with exit code 1.
     """
-    import faulthandler
-
     timer = threading.Timer(seconds, flush_and_exit, args=(code,))
     timer.daemon = True
     timer.start()
-    global _DEVNULL
-    if _DEVNULL is None:
-        _DEVNULL = open(os.devnull, 'w')  # noqa: SIM115 - kept for the process's life
-    faulthandler.dump_traceback_later(seconds + 0.5, exit=True, file=_DEVNULL)
-    return _ExitBound(timer)
+    c_timer = _c_exit_timer(seconds + 0.5, code)
+    if c_timer is None:
+        import faulthandler
+
+        global _DEVNULL
+        if _DEVNULL is None:
+            _DEVNULL = open(os.devnull, 'w')  # noqa: SIM115 - kept for the process's life
+        faulthandler.dump_traceback_later(seconds + 0.5, exit=True, file=_DEVNULL)
+    return _ExitBound(timer, c_timer)
+
+
+def _c_exit_timer(seconds: float, code: int) -> object | None:
+    """A timer_create(2) timer on CLOCK_MONOTONIC with SIGEV_THREAD notification whose function
+    is libc's ``_exit`` and whose value is ``code``: after ``seconds`` glibc calls
+    ``_exit(code)`` from a new thread, whatever holds the GIL. None where that cannot be set
+    up. The struct layouts are glibc's on 64-bit Linux (``struct sigevent``: 64 bytes)."""
+    import ctypes
+
+    class SigevThread(ctypes.Structure):
+        _fields_ = [('function', ctypes.c_void_p), ('attribute', ctypes.c_void_p)]
+
+    class SigevUnion(ctypes.Union):
+        _fields_ = [('pad', ctypes.c_int * 12), ('thread', SigevThread)]
+
+    class Sigevent(ctypes.Structure):
+        _fields_ = [('value', ctypes.c_void_p), ('signo', ctypes.c_int),
+                    ('notify', ctypes.c_int), ('un', SigevUnion)]
+
+    class Timespec(ctypes.Structure):
+        _fields_ = [('sec', ctypes.c_long), ('nsec', ctypes.c_long)]
+
+    class Itimerspec(ctypes.Structure):
+        _fields_ = [('interval', Timespec), ('value', Timespec)]
+
+    sigev_thread, clock_monotonic = 2, 1  # glibc's signal.h, time.h
+    if not sys.platform.startswith('linux') or ctypes.sizeof(Sigevent) != 64 or \
+            ctypes.sizeof(ctypes.c_void_p) != 8:
+        return None
+    try:
+        libc = ctypes.CDLL(None)
+        event = Sigevent(value=code or None, notify=sigev_thread)
+        event.un.thread.function = ctypes.cast(libc._exit, ctypes.c_void_p).value
+        timer_id = ctypes.c_void_p()
+        if libc.timer_create(clock_monotonic, ctypes.byref(event), ctypes.byref(timer_id)):
+            return None
+        whole = int(seconds)
+        when = Itimerspec(value=Timespec(whole, int((seconds - whole) * 1e9)))
+        if libc.timer_settime(timer_id, 0, ctypes.byref(when), None):
+            libc.timer_delete(timer_id)
+            return None
+    except (OSError, AttributeError):
+        return None
+    return timer_id
+
+
+def _cancel_c_exit_timer(timer_id: object) -> None:
+    import ctypes
+
+    ctypes.CDLL(None).timer_delete(timer_id)
 
 
 _DEVNULL = None
