@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
 import re
 import difflib
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
@@ -196,6 +198,52 @@ MAX_REASON_KEYS = 32
 #: Longest rejection reason kept or logged (a reason may quote the input: a 10 MB frame_id
 #: must not become a 10 MB log line or diagnostics value).
 MAX_REASON_CHARS = 200
+#: A node logs at most one rejection warning per this many seconds (wall time); the counts in
+#: /diagnostics keep every one.
+REJECT_LOG_PERIOD_S = 1.0
+_monotonic = time.monotonic
+
+
+class ThrottledLogger:
+    """An rclpy logger whose ``throttle_duration_sec`` is applied here, per call site, before
+    rclpy sees the call.
+
+    rclpy's own throttle filter inspects the caller's frame (source line included) on every
+    call, logged or not: ~0.5 ms a call measured under a flood of invalid commands, 80 % of the
+    simulator's time per rejected message (docs/reliability.md#floods). Here a throttled call
+    costs a frame lookup and a dict read; a call that is logged goes to rclpy without the filter.
+    The call sites are the code's, so the table stays bounded.
+    """
+
+    def __init__(self, logger: Any) -> None:
+        self._logger = logger
+        self._last: dict[tuple[Any, int], float] = {}  # (code, line) -> monotonic s logged
+
+    def _due(self, throttle_duration_sec: float | None = None) -> bool:
+        """Whether the caller of debug/info/warning/error logs now."""
+        if throttle_duration_sec is None:
+            return True
+        caller = sys._getframe(2)
+        site = (caller.f_code, caller.f_lineno)
+        now = _monotonic()
+        if now - self._last.get(site, -math.inf) < throttle_duration_sec:
+            return False
+        self._last[site] = now
+        return True
+
+    # One line per severity: rclpy keys its per-caller state by the calling line and refuses a
+    # second severity from the same one.
+    def debug(self, message: str, **kwargs: Any) -> bool:
+        return self._due(**kwargs) and self._logger.debug(message)
+
+    def info(self, message: str, **kwargs: Any) -> bool:
+        return self._due(**kwargs) and self._logger.info(message)
+
+    def warning(self, message: str, **kwargs: Any) -> bool:
+        return self._due(**kwargs) and self._logger.warning(message)
+
+    def error(self, message: str, **kwargs: Any) -> bool:
+        return self._due(**kwargs) and self._logger.error(message)
 
 
 def truncate(text: str, limit: int = MAX_REASON_CHARS) -> str:
@@ -246,6 +294,8 @@ class NodeDiagnostics:
         self.rejections: collections.Counter[str] = collections.Counter()
         #: the latest full reason text per count key (the example a human wants to see)
         self.last_reason: dict[str, str] = {}
+        #: the node's logger, ``throttle_duration_sec`` applied here (:class:`ThrottledLogger`)
+        self.log = ThrottledLogger(node.get_logger())
         self.level = DiagnosticStatus.OK
         self.message = 'ok'
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10,
@@ -309,9 +359,9 @@ class NodeDiagnostics:
             key = f'{topic}: other'
         self.rejections[key] += 1
         self.last_reason[key] = reason
-        self._node.get_logger().warning(
+        self.log.warning(
             f'rejected message on {topic}: {reason} (rejected so far: {self.rejected_total})',
-            throttle_duration_sec=1.0)
+            throttle_duration_sec=REJECT_LOG_PERIOD_S)
 
     def publish(self) -> None:
         extra = self._status() if self._status is not None else {}

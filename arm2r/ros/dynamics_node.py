@@ -68,11 +68,8 @@ class DynamicsNode(Node):
         self.simulator = sim = Simulator(cfg, log=self.get_logger(), source=COMMAND_TOPIC)
         self._sim_command = sim.command  # bound once: the per-cycle path
 
-        self._js = JointState()
-        self._js.name = list(cfg.joint_names)
-        self._js.position = [sim.q1, sim.q2]
-        self._js.velocity = [sim.qd1, sim.qd2]
-        self._js.effort = [0.0, 0.0]
+        self._js = JointState(name=list(cfg.joint_names), position=[sim.q1, sim.q2],
+                              velocity=[sim.qd1, sim.qd2], effort=[0.0, 0.0])
         self._clock_msg = ClockMsg()
 
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -220,7 +220,7 @@ class KinematicsNode(Node):
 
     def _internal_error(self, text: str) -> None:
         self._internal_errors += 1
-        self.get_logger().error(f'{text}: not published', throttle_duration_sec=1.0)
+        self.diagnostics.log.error(f'{text}: not published', throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ IK
 
@@ -252,12 +252,12 @@ class KinematicsNode(Node):
     def _publish_ik(self, request: PoseStamped, answer: IKAnswer) -> None:
         p = request.pose.position
         if answer.clamped_to is not None:
-            self.get_logger().info(
+            self.diagnostics.log.info(
                 f'IK target ({p.x:.4f}, {p.y:.4f}) out of reach; clamped to the workspace '
                 f'boundary ({answer.clamped_to[0]:.4f}, {answer.clamped_to[1]:.4f})',
                 throttle_duration_sec=1.0)
         if answer.q is None:
-            self.get_logger().warning(
+            self.diagnostics.log.warning(
                 f'IK request ({p.x:.4f}, {p.y:.4f}) not solved ({answer.reason}): {answer.text}',
                 throttle_duration_sec=1.0)
         self._publish_answer(request.header, answer.q)

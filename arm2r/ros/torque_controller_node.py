@@ -45,8 +45,7 @@ from arm2r.controller import (
     match_joint_names,
     sizes_reason,
 )
-from arm2r.description import PARAMETERS as MODEL_PARAMETERS
-from arm2r.description import ModelSource, prefixed_frame
+from arm2r.description import PARAMETERS as MODEL_PARAMETERS, ModelSource, prefixed_frame
 from arm2r.ik import check_frame
 from arm2r.ros.common import (
     follow_robot_description,
@@ -56,6 +55,7 @@ from arm2r.ros.common import (
     NodeDiagnostics,
     ParameterBinding,
     StampClock,
+    ThrottledLogger,
     answer_label,
     parse_cli,
     run_node,
@@ -112,7 +112,8 @@ class TorqueControllerNode(Node):
         self._frame_reason = (lambda f: check_frame(f, self.frame)) if prefix else frame_reason
         self._joint_names = list(cfg.joint_names)
         #: The ROS-free controller this node feeds (counters and state are read from it).
-        self.controller = TorqueController(cfg, log=self.get_logger(), reject=self._reject_late)
+        self.controller = TorqueController(cfg, log=ThrottledLogger(self.get_logger()),
+                                           reject=self._reject_late)
         self._on_state = self.controller.on_joint_state
         self.commands_published = 0
         self.empty_joint_targets = 0
@@ -251,7 +252,7 @@ class TorqueControllerNode(Node):
     def _on_target_joints(self, msg: JointState) -> None:
         if len(msg.position) == 0:
             self.empty_joint_targets += 1
-            self.get_logger().info(
+            self.controller.log.info(
                 f'ignoring a joint target with no positions on {JOINTS_TOPIC} (an unsolvable '
                 'IK request?)', throttle_duration_sec=1.0)
             return
@@ -323,9 +324,7 @@ class TorqueControllerNode(Node):
             status['__level__'] = (DiagnosticStatus.WARN, truncate(aborted))
         return status
 
-    # ----------------------------------------------------------------- inspection
-
-    # The controller's own state and counters (documented there), read through the node.
+    # ------------------------------------------ inspection: the controller's, through the node
     mode = property(lambda self: self.controller.mode)
     stale = property(lambda self: self.controller.stale)
     states_processed = property(lambda self: self.controller.states_processed)
