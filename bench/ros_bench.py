@@ -113,6 +113,19 @@ def make_executor(kind: str, context: Context):
     raise ValueError(f'unknown executor {kind!r} (single | events)')
 
 
+def bare_sim_endpoints(node: Node, on_command) -> tuple[Any, Any]:
+    """The bare sims' reused JointState, its joint_states publisher and the command
+    subscription (the message types and QoS of the arm loop)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    js = JointState(name=list(JOINTS), position=[0.3, 0.9], velocity=[0.0, 0.0],
+                    effort=[0.0, 0.0])
+    pub = node.create_publisher(JointState, 'joint_states', RELIABLE10)
+    node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_command, 10)
+    return js, pub
+
+
 class Spinner:
     """An executor spinning its nodes in THIS thread, for a while or until a condition.
 
@@ -156,20 +169,11 @@ class BareSim(Node):
     """Publishes a JointState per received command (the lockstep pattern, no physics)."""
 
     def __init__(self, context: Context) -> None:
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
 
         super().__init__('bare_sim', context=context)
         self.cycles = 0
         self._t_ns = 0
-        self._js = JointState()
-        self._js.name = list(JOINTS)
-        self._js.position = [0.3, 0.9]
-        self._js.velocity = [0.0, 0.0]
-        self._js.effort = [0.0, 0.0]
-        self._pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
-        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                 self._on_command, 10)
+        self._js, self._pub = bare_sim_endpoints(self, self._on_command)
         from rclpy.clock import Clock, ClockType
         # A periodic check, not a timer reset per publish (a reset costs ~20 us per cycle on the
         # EventsExecutor): the same mechanism as DynamicsNode's lockstep timeout.
@@ -221,22 +225,13 @@ class BareTimerSim(Node):
 
     def __init__(self, context: Context, rearm: bool = False) -> None:
         from rclpy.clock import Clock, ClockType
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
 
         super().__init__('bare_timer_sim', context=context)
         #: re-arm the timer at each tick for the next slot (period set + reset) instead of a
         #: periodic timer: the alternative the periodic design is measured against
         self._rearm = rearm
         self._t_ns = 0
-        self._js = JointState()
-        self._js.name = list(JOINTS)
-        self._js.position = [0.3, 0.9]
-        self._js.velocity = [0.0, 0.0]
-        self._js.effort = [0.0, 0.0]
-        self._pub = self.create_publisher(JointState, 'joint_states', RELIABLE10)
-        self.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                 self._on_command, 10)
+        self._js, self._pub = bare_sim_endpoints(self, self._on_command)
         self._timer = self.create_timer(REALTIME_PERIOD_S, self._on_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._start = time.monotonic()
