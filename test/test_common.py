@@ -50,13 +50,13 @@ class _Node:
         return self.logger
 
 
-def test_a_flood_of_rejections_is_counted_whole_and_logged_once_a_period(monkeypatch):
+def test_a_flood_of_rejections_is_counted_whole_and_logged_once_a_period():
     import arm2r.ros.common as common
 
     now = [100.0]
-    monkeypatch.setattr(common, '_monotonic', lambda: now[0])
     node = _Node()
     diagnostics = common.NodeDiagnostics(node)
+    diagnostics.log = common.ThrottledLogger(node.logger, clock=lambda: now[0])
     for k in range(1000):
         diagnostics.reject('cmd', f'wrong length: expected 2, got {k}')
     assert diagnostics.rejected_total == 1000
@@ -71,14 +71,14 @@ def test_a_flood_of_rejections_is_counted_whole_and_logged_once_a_period(monkeyp
     assert node.logger.warnings[1].endswith('(rejected so far: 1002)')
 
 
-def test_the_throttled_logger_takes_every_severity_and_throttles_per_call_site(monkeypatch):
+def test_the_throttled_logger_takes_every_severity_and_throttles_per_call_site():
     import rclpy.logging
 
     import arm2r.ros.common as common
 
     now = [5.0]
-    monkeypatch.setattr(common, '_monotonic', lambda: now[0])
-    log = common.ThrottledLogger(rclpy.logging.get_logger('arm2r_test_throttle'))
+    log = common.ThrottledLogger(rclpy.logging.get_logger('arm2r_test_throttle'),
+                                 clock=lambda: now[0])
     # rclpy refuses a second severity from one calling line: each severity is its own line.
     assert log.info('a', throttle_duration_sec=1.0) is True
     assert log.warning('b', throttle_duration_sec=1.0) is True

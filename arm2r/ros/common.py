@@ -201,7 +201,6 @@ MAX_REASON_CHARS = 200
 #: A node logs at most one rejection warning per this many seconds (wall time); the counts in
 #: /diagnostics keep every one.
 REJECT_LOG_PERIOD_S = 1.0
-_monotonic = time.monotonic
 
 
 class ThrottledLogger:
@@ -215,9 +214,10 @@ class ThrottledLogger:
     The call sites are the code's, so the table stays bounded.
     """
 
-    def __init__(self, logger: Any) -> None:
+    def __init__(self, logger: Any, clock: Callable[[], float] = time.monotonic) -> None:
         self._logger = logger
-        self._last: dict[tuple[Any, int], float] = {}  # (code, line) -> monotonic s logged
+        self._clock = clock  # wall seconds
+        self._last: dict[tuple[Any, int], float] = {}  # (code, line) -> clock() when logged
 
     def _due(self, throttle_duration_sec: float | None = None) -> bool:
         """Whether the caller of debug/info/warning/error logs now."""
@@ -225,7 +225,7 @@ class ThrottledLogger:
             return True
         caller = sys._getframe(2)
         site = (caller.f_code, caller.f_lineno)
-        now = _monotonic()
+        now = self._clock()
         if now - self._last.get(site, -math.inf) < throttle_duration_sec:
             return False
         self._last[site] = now
