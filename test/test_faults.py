@@ -128,8 +128,11 @@ def level(value) -> int:
     return value[0] if isinstance(value, bytes) else int(value)
 
 
-def wait(executor, predicate, timeout: float, what: str) -> None:
-    assert spin_until(executor, predicate, timeout), f'timed out waiting for {what}'
+def wait(executor, predicate, timeout: float, what) -> None:
+    """Spin until ``predicate()``; ``what`` names the event (or is a callable giving the name
+    and what was seen instead, called only on a timeout)."""
+    if not spin_until(executor, predicate, timeout):
+        raise AssertionError(f'timed out waiting for {what() if callable(what) else what}')
 
 
 def pause(executor, observer: Observer, paused: bool) -> None:
@@ -770,6 +773,11 @@ def _run_script(tmp_path, body: str) -> subprocess.CompletedProcess:
                           text=True, timeout=60, env=env)
 
 
+def _seen(result: subprocess.CompletedProcess) -> str:
+    return f'exit {result.returncode}, stderr {result.stderr[-2000:]!r}, ' \
+        f'stdout {result.stdout[-500:]!r}'
+
+
 _RAISING_NODE = (
     'import sys\n'
     'from rclpy.node import Node\n'
@@ -787,8 +795,27 @@ def test_an_exception_in_a_callback_is_still_a_crash(tmp_path):
     """The clean exit on a signal must not hide real errors: an exception out of a callback is
     reported with its traceback and a non-zero exit."""
     result = _run_script(tmp_path, _RAISING_NODE)
-    assert 'Unable to convert call argument' in result.stderr, result.stderr[-2000:]
+    assert 'Unable to convert call argument' in result.stderr, \
+        _seen(result)
     assert result.returncode != 0
+
+
+def test_an_exception_in_a_callback_is_told_even_when_the_teardown_outlasts_its_bound(
+        tmp_path):
+    """The teardown after the exception is bounded (SHUTDOWN_BOUND_S, then exit 1); under load
+    it can take longer, and the traceback, printed only once the exception had left run_node,
+    was lost (exit 1, empty stderr: seen in CI at load 3-6). A destroy_node sleeping past the
+    bound stands in for the slow teardown."""
+    from arm2r.ros.common import SHUTDOWN_BOUND_S
+
+    slow = ('    def destroy_node(self):\n'
+            '        import time\n'
+            f'        time.sleep({SHUTDOWN_BOUND_S + 2.0})\n'
+            '        super().destroy_node()\n')
+    result = _run_script(tmp_path, _RAISING_NODE.replace('sys.exit(', slow + 'sys.exit(', 1))
+    assert 'RuntimeError: Unable to convert call argument' in result.stderr, \
+        _seen(result)
+    assert result.returncode == 1
 
 
 def test_a_shutdown_hung_while_holding_the_gil_is_bounded(tmp_path):

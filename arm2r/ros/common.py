@@ -23,6 +23,7 @@ import re
 import difflib
 import sys
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
@@ -607,8 +608,10 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
     or invalid parameter) are one line on stderr and exit code 1, no traceback. A stop signal
     (:class:`arm2r.ros.process.StopSignals`) ends the spin loop between callbacks; the shutdown
     is bounded by SHUTDOWN_BOUND_S, and the process then ends with exit code 0 without the
-    interpreter's teardown (stdout / stderr flushed; atexit handlers do not run). Freed blocks
-    of 128 KiB or more go back to the OS (:func:`arm2r.ros.process.return_large_blocks`).
+    interpreter's teardown (stdout / stderr flushed; atexit handlers do not run). An exception
+    out of a callback: its traceback on stderr before the (bounded) teardown, exit code 1.
+    Freed blocks of 128 KiB or more go back to the OS
+    (:func:`arm2r.ros.process.return_large_blocks`).
     """
     from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
@@ -646,6 +649,12 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
                 executor.spin_once(timeout_sec=0.1)
             stopped = stop.is_set
             return 0
+        except Exception:
+            # Told before the teardown: when that outlasts its bound, the bound ends the
+            # process (exit 1) before an exception left to propagate would be printed.
+            traceback.print_exc()
+            sys.stderr.flush()
+            return 1
         finally:
             bound = process.hard_exit_after(SHUTDOWN_BOUND_S, 0 if stop.is_set else 1)
             for node in nodes:
