@@ -94,6 +94,17 @@ class Arm:
     def diagnostic(self) -> dict | None:
         return self.observer.last_diagnostic('torque_controller')
 
+    def seen(self, mark: int = 0) -> str:
+        """For a failure message: the controller's /diagnostics statuses from index ``mark``
+        (level and message of each, the values of the last) and the last joint state."""
+        mine = [s for s in self.observer.diagnostics[mark:]
+                if s.name == f'{self.ns}/torque_controller']
+        told = [(level(s.level), s.message) for s in mine][-10:]
+        last = {kv.key: kv.value for kv in mine[-1].values} if mine else None
+        states = self.observer.states
+        return f'{len(mine)} statuses, the last ones {told}, the last values {last}; ' \
+            f'last joint state {states[-1][:3] if states else None}'
+
 
 @pytest.mark.parametrize('kind', ['single', 'events'])
 def test_a_5_point_trajectory_is_tracked_to_2_mrad_and_bad_ones_are_rejected(
@@ -158,18 +169,23 @@ def test_a_trajectory_the_arm_cannot_follow_is_aborted_to_a_hold_with_a_warn(
         executor, ros_context, processes):
     arm = Arm(executor, ros_context, processes, '/jt_abort', 'path_tolerance:=[0.05, 0.05]')
     observer = arm.observer
+    mark = len(observer.diagnostics)
     # 1.5 rad in 0.1 s: far beyond max_effort, so the arm falls behind the reference.
     arm.pub.publish(trajectory([(0.1, (1.8, 0.9), (0.0, 0.0))]))
 
-    def warned() -> bool:
-        d = arm.diagnostic()
-        return d is not None and d['__level__'] == level(DiagnosticStatus.WARN) \
-            and d['trajectory'].startswith('aborted at')
+    def warnings() -> list[tuple[DiagnosticStatus, dict[str, str]]]:
+        # Every status since the publish, not only the latest: the WARN is what the contract
+        # promises, not that no other status (a graph ERROR, say) is the newest when we look.
+        mine = [(s, {kv.key: kv.value for kv in s.values}) for s in observer.diagnostics[mark:]
+                if s.name == f'{arm.ns}/torque_controller']
+        return [(s, v) for s, v in mine if level(s.level) == level(DiagnosticStatus.WARN)
+                and v['trajectory'].startswith('aborted at')]
 
-    wait(arm.executor, warned, 20.0, 'the abort WARN')
-    status = [s for s in observer.diagnostics if s.name.endswith('/torque_controller')][-1]
-    assert 'path tolerance exceeded: joint1 error' in status.message
-    assert arm.diagnostic()['trajectory_aborts'] == '1'
+    wait(arm.executor, warnings, 20.0,
+         lambda: f'the abort WARN; statuses since the publish: {arm.seen(mark)}')
+    status, values = warnings()[0]
+    assert 'path tolerance exceeded: joint1 error' in status.message, status.message
+    assert values['trajectory_aborts'] == '1', values
     # The defined stop: the arm holds where it was when the bound was crossed, short of 1.8.
     wait(arm.executor, lambda: resting(observer.states), 30.0, 'the arm at rest')
     q_rest = observer.states[-1][1]
