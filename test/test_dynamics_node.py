@@ -203,10 +203,16 @@ def test_clock_is_published_only_while_someone_subscribes(executor, ros_context)
         published.append(msg.clock.sec * NS + msg.clock.nanosec)
         publish(msg)
     clock_pub.publish = recorded
-    assert spin_until(executor, lambda: clock_pub.get_subscription_count() == 0)
+    # /clock is one topic for the whole domain: a process killed by an earlier test (or by a
+    # session that held this domain before) stays a subscriber until its DDS lease ends (20 s
+    # for Fast DDS), so wait for that, naming who subscribes if it does not end.
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() == 0, 30.0), \
+        'subscribers on /clock: ' + ', '.join(
+            f'{i.node_namespace}/{i.node_name}'
+            for i in node.get_subscriptions_info_by_topic('/clock'))
     start = node.sim_time_ns
     assert spin_until(executor, lambda: node.sim_time_ns >= start + 20 * 10**7)
-    assert published == []
+    assert published == [], f'{len(published)} /clock messages with no subscriber'
     probe = Probe(ros_context, namespace)  # subscribes /clock and joint_states
     executor.add_node(probe)
     assert spin_until(executor, lambda: clock_pub.get_subscription_count() > 0)
