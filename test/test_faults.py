@@ -390,21 +390,29 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     targets = [(0.9, -0.6), (-0.4, 1.3), (1.2, 0.4), (0.2, -1.5)]
     pauses = 4
     paused_stamps = []
+
+    def stale_lines() -> list[str]:
+        return [line for line in controller.output()[controller_mark:].splitlines()
+                if 'not commanding until joint states resume' in line]
+
     for k in range(pauses):
         observer.target(*targets[k % len(targets)])
         spin_until(executor, lambda: False, 0.3)  # moving
         pause(executor, observer, True)
         quiet(executor, observer)  # the states already in flight, however far behind this is
         frozen = len(observer.states)
+        # A loaded machine can starve the loop past state_timeout outside a pause too (one
+        # more warning then, as the contract says): count this pause's warning from here.
+        stale_before = len(stale_lines())
         paused_stamps.append(observer.states[-1][0])
         # Load while paused: a burst of 500 targets, the last one wins at the next state.
         for j in range(500):
             observer.target(*targets[(k + 1 + j) % len(targets)])
         # Paused until the controller has noticed (its 0.5 s state_timeout; under load its
         # check can come later than that, so wait for the warning, not a fixed time).
-        wait(executor, lambda n=k + 1: controller.output()[controller_mark:].count(
-            'not commanding until joint states resume') == n, 15.0,
-            f'the controller warning of stale joint states in pause {k + 1}')
+        wait(executor, lambda n=stale_before: len(stale_lines()) > n, 15.0,
+             lambda n=k: f'the controller warning of stale joint states in pause {n + 1}; '
+             f'its stale warnings so far: {stale_lines()}')
         assert len(observer.states) == frozen, 'joint states while paused'
         pause(executor, observer, False)
         wait(executor, lambda f=frozen: len(observer.states) > f + 5, 10.0, 'states again')
@@ -431,9 +439,14 @@ def test_pause_and_resume_under_load_keeps_time_continuous(executor, ros_context
     assert 'applying zero torque' not in sim.output()[sim_mark:]
     print(f'{pauses} pauses of ~0.9 s with 500 targets each: {len(observer.states)} states, '
           f'stamps on the {PERIOD_NS / 1e6:.0f} ms grid throughout, arm at {final}')
-    log = controller.output()[controller_mark:]
-    assert log.count('not commanding until joint states resume') == pauses
-    assert log.count('joint states resumed') == pauses
+    # Each pause warned (above); every stale episode, in a pause or not, ends (its 'resumed'
+    # line is logged at the controller's next state: wait for it).
+    def resumed() -> int:
+        return controller.output()[controller_mark:].count('joint states resumed')
+
+    assert len(stale_lines()) >= pauses
+    wait(executor, lambda: resumed() == len(stale_lines()), 10.0,
+         lambda: f'one resume per stale warning: {stale_lines()}, resumed {resumed()} times')
     assert all(all_finite(s) for s in observer.states)
     for process in (controller, sim):
         code = process.stop()
