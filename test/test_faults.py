@@ -341,7 +341,7 @@ def test_a_replay_next_to_the_live_nodes_cannot_move_the_arm(executor, ros_conte
     observer = Observer(ros_context, ns)
     executor.add_node(observer)
     start_sim(processes, ns)
-    start_controller(processes, ns)
+    controller = start_controller(processes, ns)
     wait(executor, lambda: resting(observer.states, 50), STARTUP_S, 'the arm held at rest')
     held = observer.states[-1][1]
     replayer = Node(f'replayer_{next(_namespaces)}', namespace=ns, context=ros_context)
@@ -364,11 +364,14 @@ def test_a_replay_next_to_the_live_nodes_cannot_move_the_arm(executor, ros_conte
 
     wait(executor, error_names_both, 5.0, 'the controller ERROR naming both publishers')
     d = observer.last_diagnostic('torque_controller')
-    assert int(d['foreign_joint_states']) > 0 and int(d['time_jumps_back']) == 0
+    told = [line for line in controller.output().splitlines()
+            if 'went back' in line or 'joint state for' in line or 'resumed' in line]
+    assert int(d['foreign_joint_states']) > 0 and int(d['time_jumps_back']) == 0, \
+        f"foreign {d['foreign_joint_states']}, time jumps back {d['time_jumps_back']}: {told}"
     live = [s[1] for s in observer.states[mark:] if s[2] != REPLAY_QD]
     assert len(live) > 100
     far = max(math.dist(end_effector(q), end_effector(held)) for q in live)
-    assert far < 1e-3, f'the live arm moved {far:.4f} m'
+    assert far < 1e-3, f'the live arm moved {far:.4f} m; the controller said {told}'
 
 
 # --------------------------------------------------------------------------- pause / resume
