@@ -100,12 +100,44 @@ def test_real_time_mode_runs_a_short_scenario(ros_context, tmp_path):
     report = run_demo(tmp_path, real_time=True, context=ros_context,
                       steps=[ReachTarget('near', 1.1, 1.0, timeout=3.0)])
     assert [r.name for r in report.results] == ['near']
-    assert report.results[0].ok, report.results[0].result
+    assert report.results[0].ok, f'{report.results[0].result}; {_timeline(report.bag_path)}'
     assert report.results[0].error_mm < 1.0
     # Paced at real time: never faster than the wall clock (lockstep runs several times faster
     # here; a loaded machine can only make the factor smaller, so this bound cannot flake).
     assert report.real_time_factor < 1.2
     assert (tmp_path / 'demo.mcap').is_file()
+
+
+def _timeline(bag: Path) -> str:
+    """For a failure message: at which sim time (the latest recorded joint state's, s) the IK
+    request and its answer were recorded, the first non-zero effort, the largest stamp gap."""
+    import importlib
+
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+
+    def seconds(ns: int | None) -> str:
+        return '-' if ns is None else f'{ns / 1e9:.3f}'
+
+    now, gap, told = None, 0, []
+    with open(bag, 'rb') as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if not (channel.topic.endswith('/joint_states') or '/ik_' in channel.topic):
+                continue
+            package, _, name = schema.name.partition('/msg/')
+            msg = deserialize_message(
+                message.data, getattr(importlib.import_module(f'{package}.msg'), name))
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            if channel.topic.endswith('/joint_states'):
+                if now is not None:
+                    gap = max(gap, stamp - now)
+                    if any(msg.effort) and not any(t.startswith('effort') for t in told):
+                        told.append(f'effort from {seconds(stamp)}')
+                now = stamp
+            elif '/ik_' in channel.topic:
+                answer = f' {list(msg.position)}' if channel.topic.endswith('solution') else ''
+                told.append(f'{channel.topic} stamped {seconds(stamp)} at {seconds(now)}{answer}')
+    return f'{told}; the last state at {seconds(now)}, the largest stamp step {gap / 1e6} ms'
 
 
 def test_settle_tracker_measures_when_the_error_stays_below_tolerance():
