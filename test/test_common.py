@@ -93,3 +93,32 @@ def test_the_throttled_logger_takes_every_severity_and_throttles_per_call_site()
     assert site_x() is False
     now[0] += 0.001
     assert [site_x(), site_x()] == [True, False]
+
+
+class _CountingLabel(str):
+    """A label that counts the parser's first look at it."""
+
+    looks = 0
+
+    def startswith(self, *args: object) -> bool:
+        type(self).looks += 1
+        return super().startswith(*args)
+
+
+def test_the_expected_answer_is_its_tag_without_parsing_and_the_same_as_parsed():
+    from arm2r.ros.common import answer_label, expected_answer
+
+    assert expected_answer(5, '/never#seen') is None, 'a source not yet found valid'
+    assert expected_answer(5, '') is None and expected_answer(5, None) is None
+    assert answer_tag(_dims(ANSWER_LABEL + '7@/c#9')) == (7, '/c#9')  # now found valid
+    expected = expected_answer(10**18, '/c#9')
+    assert expected == (ANSWER_LABEL + '1000000000000000000@/c#9', (10**18, '/c#9'))
+    label = _CountingLabel(ANSWER_LABEL + '1000000000000000000@/c#9')
+    assert answer_tag([types.SimpleNamespace(label=label)], expected) == (10**18, '/c#9')
+    assert _CountingLabel.looks == 0, 'the expected label is not parsed'
+    # Any other label is parsed, with the parser's result.
+    for other in (answer_label(10**18 - 1, '/c#9'), answer_label(10**18, '/c#8'),
+                  answer_label(10**18), ANSWER_LABEL + '1x@/c#9', 'joints',
+                  ANSWER_LABEL + '1000000000000000000@/c#9 '):
+        assert answer_tag(_dims(other), expected) == answer_tag(_dims(other)), other
+    assert answer_tag([], expected) is None

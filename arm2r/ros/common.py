@@ -540,11 +540,15 @@ def answer_label(stamp_ns: int, source: str = '') -> str:
     return f'{ANSWER_LABEL}{stamp_ns}@{source}' if source else f'{ANSWER_LABEL}{stamp_ns}'
 
 
-def answer_tag(dims: Sequence[Any]) -> tuple[int, str] | str | None:
+def answer_tag(dims: Sequence[Any], expected: tuple[str, tuple[int, str]] | None = None
+               ) -> tuple[int, str] | str | None:
     """(stamp ns, source) of a command's answer tag (source '' when not given); None when
     untagged (no dims, or a first label without :data:`ANSWER_LABEL`); an error text (short,
     the label truncated) when the tag is malformed. Reads ``dims[0]`` only, whatever the number
     of dims, and at most 200 characters of its label.
+
+    ``expected``: :func:`expected_answer` of the answer the caller expects next; a label that is
+    exactly its label is its tag without parsing (~0.2 us instead of ~0.9, the same result).
 
     Example:
         >>> from std_msgs.msg import MultiArrayDimension
@@ -556,6 +560,8 @@ def answer_tag(dims: Sequence[Any]) -> tuple[int, str] | str | None:
     if not dims:
         return None
     label = dims[0].label
+    if expected is not None and label == expected[0]:
+        return expected[1]
     if not label.startswith(ANSWER_LABEL):
         return None
     digits, at, source = label[len(ANSWER_LABEL):200].partition('@')
@@ -574,6 +580,23 @@ def answer_tag(dims: Sequence[Any]) -> tuple[int, str] | str | None:
 
 #: The last source name answer_tag found valid ('' none yet: an empty source is not valid).
 _valid_source = ['\0']
+
+
+def expected_answer(stamp_ns: int, source: str | None) -> tuple[str, tuple[int, str]] | None:
+    """(label, tag) of the answer to the state stamped ``stamp_ns`` (integer ns >= 0) from
+    ``source``, for :func:`answer_tag`'s ``expected``; None unless ``source`` is the last
+    source :func:`answer_tag` found valid (so the label can only mean that tag).
+
+    Example:
+        >>> from std_msgs.msg import MultiArrayDimension
+        >>> answer_tag([MultiArrayDimension(label=answer_label(7, '/c#2'))])
+        (7, '/c#2')
+        >>> expected_answer(42, '/c#2')
+        ('answers_joint_state_ns:42@/c#2', (42, '/c#2'))
+    """
+    if not source or source != _valid_source[0]:
+        return None
+    return f'{ANSWER_LABEL}{stamp_ns}@{source}', (stamp_ns, source)
 
 
 def answered_stamp(dims: Sequence[Any]) -> int | str | None:

@@ -34,16 +34,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from arm2r.ros.common import (
-    DESCRIPTION_QOS,
-    NO_PUB_EVENTS,
-    NO_SUB_EVENTS,
-    NodeDiagnostics,
-    ParameterBinding,
-    answer_tag,
-    parse_cli,
-    run_node,
-)
+from arm2r.ros.common import (DESCRIPTION_QOS, NO_PUB_EVENTS, NO_SUB_EVENTS, NodeDiagnostics,
+                              ParameterBinding, answer_tag, expected_answer, parse_cli, run_node)
 from arm2r.simulator import (ALL_PARAMETERS, MAX_TICK_WALL_S, RATE_WARN_FRACTION,
                              CommandRefusedError, DynamicsConfig, Pacer, RateMeter, Simulator)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
@@ -67,6 +59,7 @@ class DynamicsNode(Node):
         #: the simulation this node publishes (state, counters, watchdog)
         self.simulator = sim = Simulator(cfg, log=self.get_logger(), source=COMMAND_TOPIC)
         self._sim_command = sim.command  # bound once: the per-cycle path
+        self._expected = None  # common.expected_answer of the state last published
 
         self._js = JointState(name=list(cfg.joint_names), position=[sim.q1, sim.q2],
                               velocity=[sim.qd1, sim.qd2], effort=[0.0, 0.0])
@@ -179,6 +172,7 @@ class DynamicsNode(Node):
         position[0], position[1] = sim.q1, sim.q2
         velocity[0], velocity[1] = sim.qd1, sim.qd2
         effort[0], effort[1] = sim.tau1, sim.tau2
+        self._expected = expected_answer(sim.t_ns, sim.commanding_source)
         self._js_pub.publish(js)
         if self._lockstep and not sim.paused:
             # The lockstep timeout runs from here, but the timer is not reset per cycle: a
@@ -209,9 +203,8 @@ class DynamicsNode(Node):
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
-        # Only dims[0] is read (answer_tag), however many dims the message has.
-        dims = msg.layout.dim
-        tag = answer_tag(dims) if dims else None
+        dims = msg.layout.dim  # only dims[0] is read, however many dims
+        tag = answer_tag(dims, self._expected) if dims else None
         if tag is None:
             answers, source = None, ''
         elif tag.__class__ is str:
