@@ -371,6 +371,9 @@ class TorqueController:
             mode: TargetSchedule(seconds_to_ns(config.target_timeout),
                                  seconds_to_ns(config.max_target_lead), MAX_PENDING)
             for mode in MODES}
+        # False: every schedule is empty (none offered to since they were seen empty), so a
+        # joint state skips their scan (~0.6 us of its ~3.4 us in the core).
+        self._targets_pending = False
         self._config = config
         self._load(config)
         # Time base and control state.
@@ -568,6 +571,7 @@ class TorqueController:
         return None
 
     def _offer(self, mode: str, stamp_ns: int, values: tuple[float, float]) -> str | None:
+        self._targets_pending = True
         return self._schedules[mode].offer(stamp_ns, (stamp_ns, values), self._now_ns)
 
     # ----------------------------------------------------------------- joint states
@@ -621,7 +625,8 @@ class TorqueController:
                 reason = self._start_trajectory(waiting[0], waiting[1], now_ns)
                 if reason is not None:
                     self._reject('trajectory', reason)
-        self._take_due_targets(now_ns)
+        if self._targets_pending:
+            self._take_due_targets(now_ns)
         tau1, tau2 = self._control_law(q, qd, now_ns, t)
         max1, max2 = self._max_effort
         tau1 = clamp_float(tau1, max1)
@@ -680,6 +685,14 @@ class TorqueController:
         self._active = 'hold'
 
     def _take_due_targets(self, now_ns: int) -> None:
+        """Apply the targets due at ``now_ns``, reject the expired ones (called only while
+        ``_targets_pending``, which it clears once every schedule is empty)."""
+        try:
+            self._take_due_scheduled(now_ns)
+        finally:
+            self._targets_pending = any(self._schedules.values())
+
+    def _take_due_scheduled(self, now_ns: int) -> None:
         for mode, schedule in self._schedules.items():
             if not len(schedule):
                 continue

@@ -247,6 +247,40 @@ def test_stamp_zero_is_the_next_joint_state_and_a_future_stamp_waits_for_it():
                  atol=1e-12)
 
 
+def test_the_target_queues_are_scanned_only_while_something_was_offered(monkeypatch):
+    from arm2r.schedule import TargetSchedule
+
+    looks = [0]
+    size = TargetSchedule.__len__
+
+    def counted(self: TargetSchedule) -> int:
+        looks[0] += 1
+        return size(self)
+    monkeypatch.setattr(TargetSchedule, '__len__', counted)
+
+    def state(t_ns: int) -> tuple[tuple[float, float] | str | None, int]:
+        """The command and how many times a queue was looked at for it."""
+        looks[0] = 0
+        return c.on_joint_state(t_ns, q, REST), looks[0]
+
+    c = controller(mode='wrench', target_timeout=2.0)
+    q = (0.3, 0.9)
+    assert [state(S + k * MS)[1] for k in range(3)] == [0, 0, 0], 'nothing offered'
+    assert c.offer_wrench(S + 10 * MS, (4.0, 0.0)) is None
+    assert state(S + 5 * MS)[1] > 0  # not yet due: still queued, looked at again
+    tau, seen = state(S + 10 * MS)
+    assert seen > 0
+    assert_close(tau, statics(q, (4.0, 0.0)) + gravity(q), atol=1e-12)
+    assert state(S + 11 * MS)[1] == 0, 'the queues were seen empty'
+    # A refused offer (too far ahead) leaves them empty: at most one more look.
+    assert c.offer_wrench(100 * S, (1.0, 0.0)) is not None
+    state(S + 12 * MS)
+    assert state(S + 13 * MS)[1] == 0
+    assert c.offer_wrench(0, (0.0, 1.0)) is None  # and the next offer is taken
+    assert_close(state(S + 14 * MS)[0], statics(q, (0.0, 1.0)) + gravity(q), atol=1e-12)
+    assert state(S + 15 * MS)[1] == 0
+
+
 def test_stale_and_far_future_stamps_are_rejected_with_the_reason():
     c = controller(mode='wrench', target_timeout=0.5, max_target_lead=10.0)
     c.on_joint_state(20 * S, (0.3, 0.9), REST)
