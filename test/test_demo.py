@@ -110,7 +110,9 @@ def test_real_time_mode_runs_a_short_scenario(ros_context, tmp_path):
 
 def _timeline(bag: Path) -> str:
     """For a failure message: at which sim time (the latest recorded joint state's, s) the IK
-    request and its answer were recorded, the first non-zero effort, the largest stamp gap."""
+    request and its answer were recorded, the first non-zero effort, and how often the loop
+    lost its 10 ms pace (late ticks: stamp steps over one period, each skipped slot run on
+    the last torque)."""
     import importlib
 
     from mcap.reader import make_reader
@@ -119,7 +121,7 @@ def _timeline(bag: Path) -> str:
     def seconds(ns: int | None) -> str:
         return '-' if ns is None else f'{ns / 1e9:.3f}'
 
-    now, gap, told = None, 0, []
+    now, gap, late, told = None, 0, 0, []
     with open(bag, 'rb') as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
             if not (channel.topic.endswith('/joint_states') or '/ik_' in channel.topic):
@@ -131,13 +133,15 @@ def _timeline(bag: Path) -> str:
             if channel.topic.endswith('/joint_states'):
                 if now is not None:
                     gap = max(gap, stamp - now)
+                    late += stamp - now > 10**7  # slots the free-running pacer skipped
                     if any(msg.effort) and not any(t.startswith('effort') for t in told):
                         told.append(f'effort from {seconds(stamp)}')
                 now = stamp
             elif '/ik_' in channel.topic:
                 answer = f' {list(msg.position)}' if channel.topic.endswith('solution') else ''
                 told.append(f'{channel.topic} stamped {seconds(stamp)} at {seconds(now)}{answer}')
-    return f'{told}; the last state at {seconds(now)}, the largest stamp step {gap / 1e6} ms'
+    return (f'{told}; the last state at {seconds(now)}; {late} stamp steps over 10 ms, the '
+            f'largest {gap / 1e6} ms')
 
 
 def test_settle_tracker_measures_when_the_error_stays_below_tolerance():
