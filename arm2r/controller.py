@@ -48,7 +48,7 @@ One simulator: while joint_states has more than one publisher (the caller says s
 (a bag replay, a second simulator) and is rejected without changing anything, and so is one
 more than MAX_FOLLOWED_STEP_NS after it (a stray publisher with wall-clock stamps; the rule is
 :func:`arm2r.stamps.foreign_state_reason`, the kinematics node follows it too), unless the
-followed source went quiet (stale: then it is a restart).
+followed source went quiet (stale) and every publisher is one node (then it is a restart).
 
 Message checks (:func:`sizes_reason`, :func:`match_joint_names`, :func:`frame_reason`): sizes
 before any per-element work, O(n) passes, inputs quoted short (:func:`quote`).
@@ -577,7 +577,8 @@ class TorqueController:
     # ----------------------------------------------------------------- joint states
 
     def on_joint_state(self, now_ns: int, q: tuple[float, float], qd: tuple[float, float],
-                       single_source: bool | Callable[[], bool] = True
+                       single_source: bool | Callable[[], bool] = True,
+                       one_simulator: bool | Callable[[], bool] = True,
                        ) -> tuple[float, float] | str | None:
         """The command (tau1, tau2) in N m answering the joint state stamped ``now_ns`` (ns).
 
@@ -591,17 +592,20 @@ class TorqueController:
         before the last accepted one, or further ahead (a node publishing wall-clock stamps
         next to a simulation), is from another source and returns the rejection reason (a
         str), answered by nothing and changing nothing (counted in ``foreign_states``). With
-        one publisher, or once the followed source has gone quiet (:attr:`stale`: a killed
-        simulator stays a matched publisher until its DDS lease ends), time going back is a
-        restarted simulator (the time base restarts, the arm holds). ``single_source`` may be a
-        function returning that bool, called only for a state the rule would reject (the node's
-        publisher count is an rcl call, ~1-2 us, not needed for a state that follows the last).
+        one publisher, time going back is a restarted simulator (the time base restarts, the
+        arm holds). Once the followed source has gone quiet (:attr:`stale`) the question is
+        ``one_simulator`` instead: whether every joint_states publisher is one node (a killed
+        simulator stays a matched publisher until its DDS lease ends, next to its restarted
+        self of the same name); a replay or another simulator next to a starved one is still
+        another source. Each may be a function returning that bool, called only for a state the
+        rule would reject (the node's graph queries are rcl calls, not needed for a state that
+        follows the last).
         """
         now_before = self._now_ns
-        if now_before is not None and not self._stale:
+        if now_before is not None:
             foreign = foreign_state_reason(now_ns, now_before)  # arm2r.stamps: the rule
-            if foreign is not None and not (
-                    single_source() if callable(single_source) else single_source):
+            ask = one_simulator if self._stale else single_source
+            if foreign is not None and not (ask() if callable(ask) else ask):
                 self.foreign_states += 1
                 return foreign
         if self._stale:

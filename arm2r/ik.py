@@ -474,17 +474,22 @@ class FollowedClock:
         self.jumps_back = 0
         self._last_wall = -math.inf
 
-    def accept(self, stamp_ns: int, wall_s: float, publishers) -> str | None:
+    def accept(self, stamp_ns: int, wall_s: float, publishers, nodes=None) -> str | None:
         """None if the state stamped ``stamp_ns`` is accepted (now = ``stamp_ns``), else why it
         is another source's. ``publishers()`` (the matched count) is asked only when the stamp
-        breaks the rule."""
+        breaks the rule, ``nodes()`` (how many nodes publish: a killed simulator and its
+        restarted self are one) instead once the followed source is quiet; without ``nodes`` a
+        quiet source's successor is always accepted."""
         now = self.now_ns
         self.jumped_from = None
         if now is not None:
             foreign = foreign_state_reason(stamp_ns, now)
-            if foreign is not None and wall_s - self._last_wall < RESTART_QUIET_S and \
-                    publishers() > 1:
-                return foreign
+            if foreign is not None:
+                if wall_s - self._last_wall < RESTART_QUIET_S:
+                    if publishers() > 1:
+                        return foreign
+                elif nodes is not None and nodes() > 1:
+                    return foreign
             if stamp_ns < now:
                 self.jumped_from = now
                 self.jumps_back += 1

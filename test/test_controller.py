@@ -443,6 +443,29 @@ def test_once_the_followed_source_is_quiet_time_going_back_is_a_restart():
     assert c.foreign_states == 2
 
 
+def test_a_replay_next_to_a_quiet_simulator_is_still_another_source():
+    """Quiet is not alone: a starved simulator next to a bag replay (two nodes publishing) is
+    not restarted by the replay's earlier stamps; its own next state is followed again."""
+    c = controller()
+    q_live = (0.3, 0.9)
+    c.on_joint_state(5 * S, q_live, REST)
+    assert c.check_stale(0.6)
+    asked = []
+
+    def one_simulator() -> bool:
+        asked.append(True)
+        return False  # the live simulator and the bag player
+
+    reason = c.on_joint_state(1 * S, (-1.0, 0.2), REST, single_source=False,
+                              one_simulator=one_simulator)
+    assert isinstance(reason, str) and reason.startswith('joint state from another source')
+    assert asked and c.foreign_states == 1 and c.time_jumps_back == 0 and c.stale
+    assert c.now_ns == 5 * S
+    assert_close(c.on_joint_state(5 * S + 10 * MS, q_live, REST, single_source=False,
+                                  one_simulator=one_simulator), gravity(q_live), atol=1e-12)
+    assert not c.stale and c.time_jumps_back == 0 and len(asked) == 1
+
+
 # --------------------------------------------------------------------------- message checks
 
 def test_a_huge_or_duplicated_name_list_is_refused_in_short():

@@ -509,6 +509,20 @@ def test_after_half_a_second_without_a_state_the_next_one_is_a_restart_even_with
     assert (clock.now_ns, clock.jumped_from, clock.jumps_back) == (NS, 10 * NS, 1)
 
 
+def test_a_quiet_source_is_restarted_only_when_one_node_publishes():
+    # A killed simulator and its restarted self are one node (one name); a replay next to a
+    # starved simulator is two, and its earlier stamps stay another source's.
+    clock, two, nodes = FollowedClock(), Publishers(2), Publishers(2)
+    clock.accept(10 * NS, 100.0, two, nodes)
+    reason = clock.accept(NS, 100.0 + RESTART_QUIET_S, two, nodes)
+    assert reason is not None and reason.startswith('joint state from another source')
+    assert (clock.now_ns, clock.jumps_back, nodes.asked) == (10 * NS, 0, 1)
+    assert clock.accept(10 * NS + MS, 100.0 + 2 * RESTART_QUIET_S, two, nodes) is None
+    one_node = Publishers(1)
+    assert clock.accept(NS, 100.0 + 3 * RESTART_QUIET_S, two, one_node) is None
+    assert (clock.now_ns, clock.jumped_from, clock.jumps_back) == (NS, 10 * NS + MS, 1)
+
+
 values = st.sampled_from([0.25, -1.5, 0.0, math.nan, math.inf, -math.inf, 1e308])
 
 

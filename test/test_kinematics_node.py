@@ -512,17 +512,30 @@ def test_a_second_joint_states_publisher_is_an_error_naming_both(rig, executor, 
     assert all(stamp_to_ns(pose.header.stamp) > 10 * NS for pose in probe.poses[1:])
     assert probe.answers == [] and node.pending_requests == 1
     assert node.ik_unsolved.get('clock_jumped_back', 0) == 0
-    # after half a second without joint states an old stamp is a restarted simulator (a killed
-    # one stays matched until its lease ends), even with two publishers
+    # after half a second without joint states the replay's old stamp is still another
+    # source's: the simulator it follows is starved, not restarted (two nodes publish)
     spin_until(executor, lambda: False, 0.6)
     rejected = node.diagnostics.rejected_total
     msg.header.stamp = ns_to_stamp(2 * NS)
     replay_pub.publish(msg)
+    _spin_for(executor, lambda: node.diagnostics.rejected_total > rejected)
+    assert probe.answers == [] and node.ik_unsolved.get('clock_jumped_back', 0) == 0
+    # a restarted simulator next to its killed self (one name, matched until its DDS lease
+    # ends): once quiet, its old stamp is a restart, with two publishers
+    replay.destroy_publisher(replay_pub)
+    restarted = Node('probe', context=ros_context, namespace=ns)
+    restarted_pub = restarted.create_publisher(JointState, 'joint_states', RELIABLE)
+    executor.add_node(restarted)
+    _spin_for(executor, lambda: node.count_publishers(f'{ns}/joint_states') == 2)
+    spin_until(executor, lambda: False, 0.6)
+    rejected = node.diagnostics.rejected_total
+    restarted_pub.publish(msg)
     _spin_for(executor, lambda: probe.answers)
     assert node.ik_unsolved['clock_jumped_back'] == 1
     assert node.diagnostics.rejected_total == rejected
-    # the replay gone, the graph is clean again and a stamp going back is a clock reset
-    replay.destroy_publisher(replay_pub)
+    # the others gone, the graph is clean again and a stamp going back is a clock reset
+    executor.remove_node(restarted)
+    restarted.destroy_node()
     replay.destroy_publisher(stray)
     _spin_for(executor, lambda: not node.diagnostics.graph.problems, timeout=10.0)
     send_request(executor, node, probe, *TARGET, stamp_ns=20 * NS)

@@ -436,6 +436,14 @@ class StampClock:
             self._override(RosTime(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME))
 
 
+def publishing_nodes(node: Node, topic: str) -> int:
+    """How many nodes (fully qualified names) publish on ``topic`` (a resolved name): a killed
+    process stays a publisher until its DDS lease ends, so a restarted node and its dead self
+    count once."""
+    return len({(i.node_namespace, i.node_name)
+                for i in node.get_publishers_info_by_topic(topic)})
+
+
 def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

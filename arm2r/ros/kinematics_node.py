@@ -24,8 +24,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, TwistStamped
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -56,6 +55,7 @@ from arm2r.ros.common import (
     StampClock,
     follow_robot_description,
     parse_cli,
+    publishing_nodes,
     run_node,
     stamp_to_ns,
 )
@@ -107,6 +107,7 @@ class KinematicsNode(Node):
         subscribe(PoseStamped, '~/ik_request', self._on_ik_request,
                   QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self._states_sub = subscribe(JointState, 'joint_states', self._on_joint_state)
+        self._state_nodes = lambda: publishing_nodes(self, self._states_sub.topic_name)
         subscribe(WrenchStamped, 'torque_controller/target_wrench', self._on_wrench)
         description = follow_robot_description(self, self._model, self._binding,
                                                self.diagnostics.reject)
@@ -118,9 +119,7 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ parameters
 
-    @property
-    def config(self) -> KinematicsConfig:
-        return self._binding.config
+    config = property(lambda self: self._binding.config, doc='The validated configuration.')
 
     def _on_config(self, config: KinematicsConfig) -> None:
         self._requests.configure(config)
@@ -170,7 +169,8 @@ class KinematicsNode(Node):
         stamp_ns = stamp_to_ns(msg.header.stamp)
         wall = time.monotonic()
         # Another source's (a replay's old stamps, wall-clock stamps) is not a clock reset.
-        foreign = self._followed.accept(stamp_ns, wall, self._states_sub.get_publisher_count)
+        foreign = self._followed.accept(stamp_ns, wall, self._states_sub.get_publisher_count,
+                                        self._state_nodes)
         if foreign is not None:
             self.diagnostics.reject('joint_states', foreign)
             return

@@ -58,6 +58,7 @@ from arm2r.ros.common import (
     ThrottledLogger,
     answer_label,
     parse_cli,
+    publishing_nodes,
     run_node,
     stamp_to_ns,
     truncate,
@@ -143,6 +144,7 @@ class TorqueControllerNode(Node):
         self._state_sub = self._subscribe(JointState, STATE_TOPIC, self._on_joint_state,
                                           reliable10)
         self._single_source = lambda: self._state_sub.get_publisher_count() <= 1
+        self._one_simulator = lambda: publishing_nodes(self, self._state_sub.topic_name) <= 1
         self._subscribe(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
         self._subscribe(JointState, JOINTS_TOPIC, self._on_target_joints, deep)
         self._subscribe(PoseStamped, POSE_TOPIC, self._on_target_pose, deep)
@@ -157,7 +159,8 @@ class TorqueControllerNode(Node):
         self.stamp_clock = StampClock(self)
         self._advance_clock = self.stamp_clock.advance
         self._last_state_wall = time.monotonic()
-        self.diagnostics.every(STALE_CHECK_PERIOD_S, self._check_stale)
+        self.diagnostics.every(STALE_CHECK_PERIOD_S, lambda: self.controller.check_stale(
+            time.monotonic() - self._last_state_wall))
 
     config = property(lambda self: self._binding.config, doc='The validated configuration.')
 
@@ -209,10 +212,10 @@ class TorqueControllerNode(Node):
             return
         stamp = msg.header.stamp
         now_ns = stamp.sec * NS_PER_S + stamp.nanosec
-        # The matched publisher count (an rcl call, ~1.2 us), asked when the state does not follow
-        # the last: a message cannot arrive from an unmatched publisher, so a second source's
-        # first state is seen.
-        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2), self._single_source)
+        # The matched publishers (rcl calls), asked only when the state does not follow the last:
+        # a message cannot arrive from an unmatched publisher, so a second source's first is seen.
+        tau = self._on_state(now_ns, (q1, q2), (qd1, qd2), self._single_source,
+                             self._one_simulator)
         if tau.__class__ is str:  # another source's state: changes nothing, answered by none
             self.diagnostics.reject(STATE_TOPIC, tau)
             return
@@ -279,9 +282,6 @@ class TorqueControllerNode(Node):
             stamp_to_ns(msg.header.stamp), msg.joint_names, msg.points, _point_fields))
 
     # ----------------------------------------------------------------- watchdog, diagnostics
-
-    def _check_stale(self) -> None:
-        self.controller.check_stale(time.monotonic() - self._last_state_wall)
 
     def _diagnostic_status(self) -> dict[str, Any]:
         c = self.controller
