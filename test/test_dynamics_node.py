@@ -739,9 +739,13 @@ def test_second_process_over_dds(executor, ros_context):
     try:
         probe = Probe(ros_context, namespace)
         executor.add_node(probe)
+        # States flowing first: the reset service can match before joint_states does, and the
+        # state published at the reset would then reach nobody (a CI failure under load).
+        assert spin_until(executor, lambda: probe.states, 20.0), 'no joint state received'
         reset = call(executor, probe.srv['reset'], Trigger.Request(), timeout=20.0)
         assert reset.success
-        assert spin_until(executor, lambda: any(s[1] == Q0 for s in probe.states), 5.0)
+        assert spin_until(executor, lambda: any(s[1] == Q0 for s in probe.states), 5.0), \
+            f'no state at {Q0} after the reset; the last: {probe.states[-3:]}'
         assert spin_until(executor, lambda: len(probe.states) >= 5 and len(probe.clock) >= 5)
         assert spin_until(executor, lambda: probe.clock[-1] >= probe.states[-1][0])
         # /clock and joint_states match independently: compare from the first clock seen
