@@ -436,12 +436,18 @@ class StampClock:
             self._override(RosTime(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME))
 
 
+#: The name rmw gives an endpoint whose node it has not heard of yet (the node names come in
+#: their own discovery message, after the endpoints: a new process's first messages arrive
+#: before its name does).
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+
+
 def publishing_nodes(node: Node, topic: str) -> int:
-    """How many nodes (fully qualified names) publish on ``topic`` (a resolved name): a killed
-    process stays a publisher until its DDS lease ends, so a restarted node and its dead self
-    count once."""
-    return len({(i.node_namespace, i.node_name)
-                for i in node.get_publishers_info_by_topic(topic)})
+    """How many nodes of known name (fully qualified) publish on ``topic`` (a resolved name): a
+    killed process stays a publisher until its DDS lease ends, so a restarted node and its dead
+    self count once; an endpoint whose node name is not known yet counts for none."""
+    return len({(i.node_namespace, i.node_name) for i in node.get_publishers_info_by_topic(topic)
+                if i.node_name != UNKNOWN_NODE_NAME})
 
 
 def stamp_to_ns(stamp: Time) -> int:
