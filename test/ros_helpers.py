@@ -41,3 +41,24 @@ def call_service(executor, client, request, timeout: float = 20.0, resend_s: flo
         client.remove_pending_request(future)
         if time.monotonic() >= deadline:
             return None
+
+
+def wait_exit(proc, timeout: float = 10.0) -> str:
+    """The stderr of a subprocess.Popen (text pipes) once it has exited; killed, and the
+    timeout raised, if it has not exited within ``timeout`` s."""
+    import subprocess
+
+    try:
+        return proc.communicate(timeout=timeout)[1]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
+
+
+def interrupt(proc, timeout: float = 10.0) -> str:
+    """SIGINT ``proc`` and :func:`wait_exit` for it."""
+    import signal
+
+    proc.send_signal(signal.SIGINT)
+    return wait_exit(proc, timeout)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -23,7 +22,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import call_service, spin_until
+from ros_helpers import call_service, interrupt, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -764,13 +763,7 @@ def test_second_process_over_dds(executor, ros_context):
                       timeout=20.0).values
         assert [v.double_value for v in values] == [0.2, 0.001]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, stderr = proc.communicate(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-            raise
+        stderr = interrupt(proc)
     assert proc.returncode == 0, stderr
     assert 'Traceback' not in stderr
 

@@ -25,7 +25,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_helpers import call_service, spin_until
+from ros_helpers import call_service, spin_until, wait_exit
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 from std_srvs.srv import SetBool, Trigger
@@ -363,10 +363,5 @@ def test_across_processes_param_set_on_dynamics_moves_the_kinematics_pose(execut
         for proc in procs:
             proc.send_signal(signal.SIGINT)
         for proc in procs:
-            try:
-                _, stderr = proc.communicate(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
-                raise
+            stderr = wait_exit(proc)
             assert proc.returncode == 0, stderr
