@@ -166,7 +166,16 @@ class Spinner:
 # --------------------------------------------------------------------------- bare nodes
 
 class BareSim(Node):
-    """Publishes a JointState per received command (the lockstep pattern, no physics)."""
+    """Publishes a JointState per command that answers the last one (the lockstep pattern, no
+    physics).
+
+    One state in flight, as in arm2r's lockstep loop (whose tag lets only the answer to the
+    last state advance it): the command carries the nanosec of the state it answers in
+    ``layout.data_offset`` (BareController), and any other command is ignored. Without that,
+    a restart published while a start-up answer is still on its way leaves two states in
+    flight for good, and two processes then run two cycles at once (measured: each process
+    busy 115 us of a 125 us cycle, docs/benchmarks.md "The two-process anchor").
+    """
 
     def __init__(self, context: Context) -> None:
 
@@ -182,7 +191,7 @@ class BareSim(Node):
                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_command(self, msg) -> None:
-        if len(msg.data) != 2:
+        if len(msg.data) != 2 or msg.layout.data_offset != self._js.header.stamp.nanosec:
             return
         self.cycles += 1
         self._publish()
@@ -215,6 +224,7 @@ class BareController(Node):
     def _on_state(self, msg) -> None:
         if len(msg.position) != 2:
             return
+        self._cmd.layout.data_offset = msg.header.stamp.nanosec  # the state answered
         self._pub.publish(self._cmd)
 
 

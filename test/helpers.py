@@ -52,3 +52,37 @@ def arms(draw, friction: bool = False, uniform: bool = False) -> ArmParams:
                      I2=draw(st.floats(1e-3, 1.0)) * m2 * l2 ** 2,
                      gravity=(draw(st.floats(-15.0, 15.0)), draw(st.floats(-15.0, 15.0))),
                      **extra)
+
+
+def big_endian_joint_state(sec: int, nanosec: int, names, position, velocity) -> bytes:
+    """A sensor_msgs/JointState in big-endian CDR (encapsulation 00 00), as a DDS peer on a
+    big-endian machine sends it; frame_id '' and no efforts. Written out by hand (XCDR1:
+    alignment to a field's size from the end of the 4-byte header), not with arm2r.wire."""
+    import struct
+
+    out = bytearray()
+
+    def align(n: int) -> None:
+        out.extend(bytes(-len(out) % n))
+
+    def string(text: str) -> None:
+        align(4)
+        raw = text.encode()
+        out.extend(struct.pack('>I', len(raw) + 1) + raw + b'\0')
+
+    def doubles(values) -> None:
+        align(4)
+        out.extend(struct.pack('>I', len(values)))
+        if values:
+            align(8)
+            out.extend(struct.pack(f'>{len(values)}d', *values))
+
+    out.extend(struct.pack('>iI', sec, nanosec))
+    string('')
+    align(4)
+    out.extend(struct.pack('>I', len(names)))
+    for name in names:
+        string(name)
+    for values in (position, velocity, ()):
+        doubles(values)
+    return b'\x00\x00\x00\x00' + bytes(out)

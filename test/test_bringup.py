@@ -21,9 +21,11 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from ros_helpers import call_service, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.ros import bringup
@@ -141,11 +143,13 @@ def _record_answers(controller, tagged: bool = True) -> dict[int, tuple[float, f
     answers: dict[int, tuple[float, float]] = {}
     publish = controller._command_pub.publish
 
-    def recording(msg) -> None:
+    def recording(data: bytes) -> None:  # the node publishes the command's CDR bytes
+        msg = deserialize_message(data, Float64MultiArray)
         answers[controller.controller.now_ns] = (msg.data[0], msg.data[1])
         if not tagged:
             msg.layout.dim = []
-        publish(msg)
+            data = serialize_message(msg)
+        publish(data)
 
     controller._command_pub.publish = recording
     return answers

@@ -4,25 +4,19 @@ from __future__ import annotations
 
 import types
 
-from std_msgs.msg import MultiArrayDimension
-
 from arm2r.ros.common import ANSWER_LABEL, answer_tag
-
-
-def _dims(label: str) -> list[MultiArrayDimension]:
-    return [MultiArrayDimension(label=label, size=2, stride=2)]
 
 
 def test_a_valid_source_does_not_make_the_next_one_valid():
     # answer_tag skips the character check for the last source it found valid: a different
     # source after it is checked again.
-    assert answer_tag(_dims(ANSWER_LABEL + '42@/c#1')) == (42, '/c#1')
-    assert answer_tag(_dims(ANSWER_LABEL + '43@/c#1')) == (43, '/c#1')
+    assert answer_tag(ANSWER_LABEL + '42@/c#1') == (42, '/c#1')
+    assert answer_tag(ANSWER_LABEL + '43@/c#1') == (43, '/c#1')
     for bad in ('/c#1 ', '/c 1', '', 'x' * 121, '/c#1\n'):
-        reason = answer_tag(_dims(ANSWER_LABEL + '44@' + bad))
+        reason = answer_tag(ANSWER_LABEL + '44@' + bad)
         assert isinstance(reason, str) and reason.startswith('malformed answer tag'), bad
-    assert answer_tag(_dims(ANSWER_LABEL + '45@/c#1')) == (45, '/c#1')
-    assert answer_tag(_dims(ANSWER_LABEL + '46')) == (46, '')
+    assert answer_tag(ANSWER_LABEL + '45@/c#1') == (45, '/c#1')
+    assert answer_tag(ANSWER_LABEL + '46') == (46, '')
 
 
 class _Logger:
@@ -110,15 +104,14 @@ def test_the_expected_answer_is_its_tag_without_parsing_and_the_same_as_parsed()
 
     assert expected_answer(5, '/never#seen') is None, 'a source not yet found valid'
     assert expected_answer(5, '') is None and expected_answer(5, None) is None
-    assert answer_tag(_dims(ANSWER_LABEL + '7@/c#9')) == (7, '/c#9')  # now found valid
+    assert answer_tag(ANSWER_LABEL + '7@/c#9') == (7, '/c#9')  # now found valid
     expected = expected_answer(10**18, '/c#9')
     assert expected == (ANSWER_LABEL + '1000000000000000000@/c#9', (10**18, '/c#9'))
     label = _CountingLabel(ANSWER_LABEL + '1000000000000000000@/c#9')
-    assert answer_tag([types.SimpleNamespace(label=label)], expected) == (10**18, '/c#9')
+    assert answer_tag(label, expected) == (10**18, '/c#9')
     assert _CountingLabel.looks == 0, 'the expected label is not parsed'
     # Any other label is parsed, with the parser's result.
     for other in (answer_label(10**18 - 1, '/c#9'), answer_label(10**18, '/c#8'),
                   answer_label(10**18), ANSWER_LABEL + '1x@/c#9', 'joints',
                   ANSWER_LABEL + '1000000000000000000@/c#9 '):
-        assert answer_tag(_dims(other), expected) == answer_tag(_dims(other)), other
-    assert answer_tag([], expected) is None
+        assert answer_tag(other, expected) == answer_tag(other), other

@@ -338,6 +338,30 @@ def test_bad_commands_are_rejected_counted_and_change_nothing(executor, ros_cont
     assert float(values['sim_time']) >= n * 0.01 and 'real_time_factor' in values
 
 
+def test_commands_rclpy_cannot_read_are_rejected_and_big_endian_ones_obeyed(executor,
+                                                                            ros_context):
+    """The command subscription takes the wire bytes (arm2r.wire): bytes that are no
+    Float64MultiArray are one rejection; big-endian CDR, which arm2r.wire leaves to rclpy, is
+    an ordinary untagged command."""
+    import struct
+
+    node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
+    assert spin_until(executor, lambda: probe.states)
+    count = len(probe.states)
+    probe.cmd_pub.publish(b'\x00\x01\x00\x00\x05')
+    topic = 'effort_controller/commands'
+    assert spin_until(executor, lambda: node.diagnostics.rejections[f'{topic}: malformed message'])
+    assert 'are not a Float64MultiArray in CDR' in \
+        node.diagnostics.last_reason[f'{topic}: malformed message']
+    assert len(probe.states) == count, 'a rejected command advanced the loop'
+    # dims [], data_offset 0, data [3.0, -1.0], big-endian
+    big_endian = (b'\x00\x00\x00\x00' + struct.pack('>III', 0, 0, 2) + bytes(4)
+                  + struct.pack('>2d', 3.0, -1.0))
+    probe.cmd_pub.publish(big_endian)
+    assert spin_until(executor, lambda: len(probe.states) > count)
+    assert probe.states[count][3] == (3.0, -1.0)
+
+
 def _tagged(values, label: str) -> Float64MultiArray:
     msg = Float64MultiArray(data=[float(v) for v in values])
     msg.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2)]
@@ -495,20 +519,21 @@ class Guarded:
 
 
 def test_a_huge_command_costs_a_fixed_number_of_element_reads(executor, ros_context):
-    """10^5 efforts: rejected by len(data) alone; 10^5 dims: only dims[0] read (the tag)."""
+    """10^5 efforts: rejected by len(data) alone; 10^5 dims: only dims[0] read (the tag). The
+    message handler is what the wire form falls back to for so long a sequence (arm2r.wire)."""
     from types import SimpleNamespace
 
     node, probe = setup(executor, ros_context, lockstep=True, lockstep_timeout=10.0)
-    sub = next(s for s in node.subscriptions if s.topic_name.endswith('/commands'))
     data = Guarded(10**5)
-    sub.callback(SimpleNamespace(data=data, layout=SimpleNamespace(dim=Guarded(10**5))))
+    dims = Guarded(10**5, [MultiArrayDimension(label='x')])
+    node.on_command(SimpleNamespace(data=data, layout=SimpleNamespace(dim=dims)))
     assert data.reads == 0
     assert node.diagnostics.last_reason['effort_controller/commands: wrong length'] == \
         'wrong length: expected 2 efforts [tau1, tau2], got 100000'
     dims = Guarded(10**5, [MultiArrayDimension(label=answer_label(0, '/c#1'), size=2,
                                                stride=2)])
     data = Guarded(2, [1.0, 2.0])
-    sub.callback(SimpleNamespace(data=data, layout=SimpleNamespace(dim=dims)))
+    node.on_command(SimpleNamespace(data=data, layout=SimpleNamespace(dim=dims)))
     assert dims.reads == 1 and data.reads == 2
     assert node.sim_time_ns == 10**7 and node.simulator.tau1 == 1.0, 'the tag was read'
 

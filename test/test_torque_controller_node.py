@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+from helpers import big_endian_joint_state
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -316,6 +317,8 @@ BAD_STATES = [
     ('duplicate', lambda: joint_state((0.3, 0.9), names=('joint1', 'joint1')), 'duplicate'),
     ('short position', lambda: joint_state((0.3,), (0.0, 0.0)), 'positions'),
     ('no velocity', lambda: joint_state((0.3, 0.9), ()), 'velocities'),
+    # bytes on the wire that are no JointState (a raw publisher): rclpy cannot read them either
+    ('malformed bytes', lambda: b'\x00\x01\x00\x00\x07\x00', 'malformed message'),
 ]
 
 
@@ -327,6 +330,16 @@ def test_bad_joint_state_is_rejected_and_the_next_valid_one_works(rig_factory, l
     assert rig.controller.states_processed == 0
     q = (0.4, -0.6)
     np.testing.assert_allclose(rig.state(q, t_ns=5 * S), gravity(q), atol=1e-12)  # fresh hold
+
+
+def test_a_big_endian_joint_state_is_answered_like_any_other(rig_factory):
+    # Big-endian CDR is not what arm2r.wire reads itself: rclpy's deserializer reads it.
+    rig = rig_factory()
+    q = (0.4, -0.6)
+    rig.state_pub.publish(big_endian_joint_state(5, 0, ['joint1', 'joint2'], q, (0.0, 0.0)))
+    assert spin_until(rig.executor, lambda: len(rig.commands) == 1), 'no command'
+    np.testing.assert_allclose(rig.commands[0], gravity(q), atol=1e-12)
+    assert rig.labels[0][0][0] == f'answers_joint_state_ns:{5 * S}@{rig.controller.source}'
 
 
 BAD_TARGETS = [

@@ -40,6 +40,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time as RosTime
 from std_msgs.msg import String
 
@@ -554,26 +555,22 @@ def answer_label(stamp_ns: int, source: str = '') -> str:
     return f'{ANSWER_LABEL}{stamp_ns}@{source}' if source else f'{ANSWER_LABEL}{stamp_ns}'
 
 
-def answer_tag(dims: Sequence[Any], expected: tuple[str, tuple[int, str]] | None = None
+def answer_tag(label: str, expected: tuple[str, tuple[int, str]] | None = None
                ) -> tuple[int, str] | str | None:
-    """(stamp ns, source) of a command's answer tag (source '' when not given); None when
-    untagged (no dims, or a first label without :data:`ANSWER_LABEL`); an error text (short,
-    the label truncated) when the tag is malformed. Reads ``dims[0]`` only, whatever the number
-    of dims, and at most 200 characters of its label.
+    """(stamp ns, source) of a command's answer tag, ``label`` its ``layout.dim[0].label`` (the
+    only dim read, whatever their number); source '' when not given; None when untagged (a
+    label without :data:`ANSWER_LABEL`); an error text (short, the label truncated) when the
+    tag is malformed. Reads at most 200 characters of the label.
 
     ``expected``: :func:`expected_answer` of the answer the caller expects next; a label that is
     exactly its label is its tag without parsing (~0.2 us instead of ~0.9, the same result).
 
     Example:
-        >>> from std_msgs.msg import MultiArrayDimension
-        >>> answer_tag([MultiArrayDimension(label=answer_label(42, '/c#1'), size=2, stride=2)])
+        >>> answer_tag(answer_label(42, '/c#1'))
         (42, '/c#1')
-        >>> answer_tag([MultiArrayDimension(label='joints')]) is None
+        >>> answer_tag('joints') is None
         True
     """
-    if not dims:
-        return None
-    label = dims[0].label
     if expected is not None and label == expected[0]:
         return expected[1]
     if not label.startswith(ANSWER_LABEL):
@@ -602,8 +599,7 @@ def expected_answer(stamp_ns: int, source: str | None) -> tuple[str, tuple[int, 
     source :func:`answer_tag` found valid (so the label can only mean that tag).
 
     Example:
-        >>> from std_msgs.msg import MultiArrayDimension
-        >>> answer_tag([MultiArrayDimension(label=answer_label(7, '/c#2'))])
+        >>> answer_tag(answer_label(7, '/c#2'))
         (7, '/c#2')
         >>> expected_answer(42, '/c#2')
         ('answers_joint_state_ns:42@/c#2', (42, '/c#2'))
@@ -613,16 +609,17 @@ def expected_answer(stamp_ns: int, source: str | None) -> tuple[str, tuple[int, 
     return f'{ANSWER_LABEL}{stamp_ns}@{source}', (stamp_ns, source)
 
 
-def answered_stamp(dims: Sequence[Any]) -> int | str | None:
-    """The stamp (ns) of :func:`answer_tag` (its source dropped), None or the error text.
-
-    Example:
-        >>> from std_msgs.msg import MultiArrayDimension
-        >>> answered_stamp([MultiArrayDimension(label=answer_label(42), size=2, stride=2)])
-        42
-    """
-    tag = answer_tag(dims)
-    return tag[0] if isinstance(tag, tuple) else tag
+def message_from_wire(data: bytes, msg_type: type, reject: Callable[[str, str], None],
+                      topic: str) -> Any | None:
+    """rclpy's message of the CDR bytes ``data`` (what a raw subscription takes), for what
+    :mod:`arm2r.wire`'s readers leave to rclpy (another encoding, a huge or malformed message);
+    None after ``reject(topic, reason)`` when rclpy cannot decode it either."""
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as exc:  # rclpy's RMWError (Fast CDR), UnicodeDecodeError
+        reject(topic, f'malformed message: {len(data)} bytes are not a {msg_type.__name__} in '
+               f'CDR ({_one_line(exc)[:80]})')
+        return None
 
 
 #: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS

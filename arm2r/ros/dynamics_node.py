@@ -35,10 +35,12 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from arm2r.ros.common import (DESCRIPTION_QOS, NO_PUB_EVENTS, NO_SUB_EVENTS, NodeDiagnostics,
-                              ParameterBinding, answer_tag, expected_answer, parse_cli, run_node)
+                              ParameterBinding, answer_tag, expected_answer, message_from_wire,
+                              parse_cli, run_node)
 from arm2r.simulator import (ALL_PARAMETERS, MAX_TICK_WALL_S, RATE_WARN_FRACTION,
                              CommandRefusedError, DynamicsConfig, Pacer, RateMeter, Simulator)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
+from arm2r.wire import JointStateEncoder, read_float64_multi_array
 
 _monotonic = time.monotonic
 COMMAND_TOPIC = 'effort_controller/commands'
@@ -61,8 +63,8 @@ class DynamicsNode(Node):
         self._sim_command = sim.command  # bound once: the per-cycle path
         self._expected = None  # common.expected_answer of the state last published
 
-        self._js = JointState(name=list(cfg.joint_names), position=[sim.q1, sim.q2],
-                              velocity=[sim.qd1, sim.qd2], effort=[0.0, 0.0])
+        # joint_states and the commands travel in their wire form (arm2r.wire, docs/NODES.md)
+        self._encode_state = JointStateEncoder(cfg.joint_names).encode
         self._clock_msg = ClockMsg()
 
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -75,8 +77,8 @@ class DynamicsNode(Node):
         # As robot_state_publisher offers it: the last description, kept for late joiners.
         self._description_pub = publisher(String, 'robot_description', DESCRIPTION_QOS)
         self._description = ''
-        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, 10,
-                                       event_callbacks=NO_SUB_EVENTS)
+        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command_wire,
+                                       10, event_callbacks=NO_SUB_EVENTS, raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
@@ -164,16 +166,10 @@ class DynamicsNode(Node):
             clock_stamp = self._clock_msg.clock
             clock_stamp.sec, clock_stamp.nanosec = sec, nanosec
             self._clock_pub.publish(self._clock_msg)
-        js = self._js
-        stamp = js.header.stamp
-        stamp.sec, stamp.nanosec = sec, nanosec
-        # In-place writes into the message's arrays skip the generated setters' checks.
-        position, velocity, effort = js.position, js.velocity, js.effort
-        position[0], position[1] = sim.q1, sim.q2
-        velocity[0], velocity[1] = sim.qd1, sim.qd2
-        effort[0], effort[1] = sim.tau1, sim.tau2
+        state = self._encode_state(sec, nanosec, (sim.q1, sim.q2), (sim.qd1, sim.qd2),
+                                   (sim.tau1, sim.tau2))
         self._expected = expected_answer(sim.t_ns, sim.commanding_source)
-        self._js_pub.publish(js)
+        self._js_pub.publish(state)
         if self._lockstep and not sim.paused:
             # The lockstep timeout runs from here, but the timer is not reset per cycle: a
             # reset costs ~20 us of a ~100 us cycle on the EventsExecutor (measured). Instead
@@ -190,8 +186,24 @@ class DynamicsNode(Node):
 
     # ----------------------------------------------------------------- callbacks
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        data = msg.data
+    def _on_command_wire(self, data: bytes) -> None:
+        command = read_float64_multi_array(data)
+        if command is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
+            msg = message_from_wire(data, Float64MultiArray, self.diagnostics.reject,
+                                    COMMAND_TOPIC)
+            if msg is not None:
+                self.on_command(msg)
+            return
+        dims, _, efforts = command
+        self._command(efforts, dims[0][0] if dims else None)
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        """Handle one command message (what the subscription's wire form falls back to)."""
+        dims = msg.layout.dim  # only dims[0] is read, however many dims
+        self._command(msg.data, dims[0].label if dims else None)
+
+    def _command(self, data: Sequence[float], label: str | None) -> None:
+        """The efforts ``data`` (N m) and the first layout label of one command."""
         if len(data) != 2:
             # The text before ':' is the counting category of NodeDiagnostics.reject.
             self.diagnostics.reject(
@@ -203,8 +215,7 @@ class DynamicsNode(Node):
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self.diagnostics.reject(COMMAND_TOPIC, f'non-finite effort: [{tau1}, {tau2}]')
             return
-        dims = msg.layout.dim  # only dims[0] is read, however many dims
-        tag = answer_tag(dims, self._expected) if dims else None
+        tag = answer_tag(label, self._expected) if label is not None else None
         if tag is None:
             answers, source = None, ''
         elif tag.__class__ is str:

@@ -33,7 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from arm2r import controller as core
 from arm2r.controller import (
@@ -57,6 +57,7 @@ from arm2r.ros.common import (
     StampClock,
     ThrottledLogger,
     answer_label,
+    message_from_wire,
     parse_cli,
     publishing_nodes,
     run_node,
@@ -64,6 +65,7 @@ from arm2r.ros.common import (
     truncate,
 )
 from arm2r.stamps import NS_PER_S
+from arm2r.wire import encode_float64_multi_array, read_joint_state
 
 #: The controller's parameters and the model source's (model_source, frame_prefix).
 PARAMETERS = core.PARAMETERS + MODEL_PARAMETERS
@@ -123,26 +125,23 @@ class TorqueControllerNode(Node):
         self._errors_reported = 0
         self._diag_mark = (time.monotonic(), 0)
 
-        self._command = Float64MultiArray()
-        self._command.data = [0.0, 0.0]
-        # Tagged with the stamp of the joint state each command answers (ros_common.ANSWER_LABEL)
+        # Each command is tagged with the stamp of the joint state it answers (common.ANSWER_LABEL)
         # so a lockstep simulator never takes a late answer for the current one, and with this
         # instance's source name (two controllers of one name differ by the random id), so the
         # simulator can obey one commanding source.
         fqn = self.get_fully_qualified_name()[:MAX_SOURCE_CHARS - 9]
         #: Who commands: ``<fully qualified name>#<8 hex digits>``, made once per instance.
         self.source = f'{fqn}#{secrets.token_hex(4)}'
-        self._answer_dim = MultiArrayDimension(label=answer_label(0, self.source), size=2,
-                                               stride=2)
-        self._command.layout.dim = [self._answer_dim]
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Deep target queues: a replay can queue a full burst before un-pausing the simulator.
         deep = QoSProfile(depth=MAX_PENDING, reliability=ReliabilityPolicy.RELIABLE)
         # No QoS event handlers (common.NO_SUB_EVENTS: the graph watch reports mismatches).
         self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10,
                                                   event_callbacks=NO_PUB_EVENTS)
-        self._state_sub = self._subscribe(JointState, STATE_TOPIC, self._on_joint_state,
-                                          reliable10)
+        # The states and the commands travel in their wire form (arm2r.wire, docs/NODES.md).
+        self._state_sub = self.create_subscription(
+            JointState, STATE_TOPIC, self._on_joint_state_wire, reliable10,
+            event_callbacks=NO_SUB_EVENTS, raw=True)
         self._single_source = lambda: self._state_sub.get_publisher_count() <= 1
         self._one_simulator = lambda: publishing_nodes(self, self._state_sub.topic_name) <= 1
         self._subscribe(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
@@ -178,27 +177,43 @@ class TorqueControllerNode(Node):
 
     # ----------------------------------------------------------------- joint states
 
-    def _match_names(self, msg: JointState) -> tuple[int, int] | str:
-        """Indices of joint_names[0], joint_names[1] in ``msg.name``, or the rejection reason
+    def _match_names(self, names: Sequence[str], position: Sequence[float],
+                     velocity: Sequence[float]) -> tuple[int, int] | str:
+        """Indices of joint_names[0], joint_names[1] in ``names``, or the rejection reason
         (the sizes are checked before any per-element work)."""
-        return sizes_reason(msg.name, msg.position, msg.velocity) or match_joint_names(
-            msg.name, self._joint_names)
+        return sizes_reason(names, position, velocity) or match_joint_names(
+            names, self._joint_names)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state_wire(self, data: bytes) -> None:
+        state = read_joint_state(data)
+        if state is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
+            msg = message_from_wire(data, JointState, self.diagnostics.reject, STATE_TOPIC)
+            if msg is not None:
+                self.on_joint_state(msg)
+            return
+        sec, nanosec, _, names, position, velocity, _ = state
+        self._joint_state(names, position, velocity, sec, nanosec)
+
+    def on_joint_state(self, msg: JointState) -> None:
+        """Handle one joint state message (what the subscription's wire form falls back to)."""
+        stamp = msg.header.stamp
+        self._joint_state(msg.name, msg.position, msg.velocity, stamp.sec, stamp.nanosec)
+
+    def _joint_state(self, names: Sequence[str], position: Sequence[float],
+                     velocity: Sequence[float], sec: int, nanosec: int) -> None:
+        """One joint state: names, positions (rad), velocities (rad/s), stamp (s, ns)."""
         start = _perf_counter()
-        names = msg.name
         expected = self._joint_names
         # The fast path of _match_names inline (names in order, as the simulator sends them):
         # saves its call, ~0.2 us of this callback's ~4 us of Python per joint state.
         if len(names) == 2 and names[0] == expected[0] and names[1] == expected[1]:
             i, j = 0, 1
         else:
-            order = self._match_names(msg)
+            order = self._match_names(names, position, velocity)
             if isinstance(order, str):
                 self.diagnostics.reject(STATE_TOPIC, order)
                 return
             i, j = order
-        position, velocity = msg.position, msg.velocity
         if len(position) != 2 or len(velocity) != 2:
             self.diagnostics.reject(
                 STATE_TOPIC, f'{len(position)} positions and {len(velocity)} velocities for 2 '
@@ -210,8 +225,7 @@ class TorqueControllerNode(Node):
                 STATE_TOPIC, f'non-finite position/velocity {list(position)!r}, '
                 f'{list(velocity)!r}')
             return
-        stamp = msg.header.stamp
-        now_ns = stamp.sec * NS_PER_S + stamp.nanosec
+        now_ns = sec * NS_PER_S + nanosec
         # The matched publishers (rcl calls), asked only when the state does not follow the last:
         # a message cannot arrive from an unmatched publisher, so a second source's first is seen.
         tau = self._on_state(now_ns, (q1, q2), (qd1, qd2), self._single_source,
@@ -223,10 +237,8 @@ class TorqueControllerNode(Node):
         self._advance_clock(now_ns)
         if tau is None:  # non-finite: counted and logged by the controller
             return
-        data = self._command.data
-        data[0], data[1] = tau
-        self._answer_dim.label = answer_label(now_ns, self.source)
-        self._command_pub.publish(self._command)
+        self._command_pub.publish(encode_float64_multi_array(
+            tau, answer_label(now_ns, self.source)))
         self.commands_published += 1
         self._cost_s += _perf_counter() - start
         self._cost_n += 1
@@ -259,7 +271,7 @@ class TorqueControllerNode(Node):
                 f'ignoring a joint target with no positions on {JOINTS_TOPIC} (an unsolvable '
                 'IK request?)', throttle_duration_sec=1.0)
             return
-        order = self._match_names(msg)
+        order = self._match_names(msg.name, msg.position, msg.velocity)
         if isinstance(order, str):
             reason: str | None = order
         elif len(msg.position) != 2:

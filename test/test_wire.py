@@ -1,0 +1,151 @@
+"""arm2r.wire against rclpy's own serialisation: what it reads is what rclpy reads, what it
+writes rclpy reads back, and what it does not read it says so (None) instead of guessing.
+
+The reference is rclpy's ``serialize_message`` / ``deserialize_message`` (rmw_fastrtps's type
+support), never arm2r.wire itself. No DDS.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import given, settings, strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from helpers import big_endian_joint_state
+
+from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, encode_float64_multi_array,
+                        read_float64_multi_array, read_joint_state)
+
+# rclpy's strings are C strings: no NUL inside.
+texts = st.text(st.characters(blacklist_characters='\0', blacklist_categories=('Cs',)),
+                max_size=12)
+doubles = st.floats(allow_nan=True, allow_infinity=True)
+arrays = st.lists(doubles, max_size=5)
+u32 = st.integers(0, 2**32 - 1)
+
+
+def bits(values) -> bytes:
+    """The values' IEEE bits (NaN equals NaN of the same payload)."""
+    return struct.pack(f'<{len(values)}d', *values)
+
+
+def joint_state(sec, nanosec, frame_id, names, position, velocity, effort) -> JointState:
+    msg = JointState(name=names, position=position, velocity=velocity, effort=effort)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def fields_of(msg: JointState) -> tuple:
+    stamp = msg.header.stamp
+    return (stamp.sec, stamp.nanosec, msg.header.frame_id, list(msg.name),
+            *(bits(a) for a in (msg.position, msg.velocity, msg.effort)))
+
+
+def fields_read(fields: tuple) -> tuple:
+    return (*fields[:4], *(bits(a) for a in fields[4:]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-2**31, 2**31 - 1), u32, texts, st.lists(texts, max_size=5), arrays,
+       arrays, arrays)
+def test_a_joint_state_reads_as_rclpy_reads_it(sec, nanosec, frame_id, names, position,
+                                               velocity, effort):
+    msg = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    fields = read_joint_state(serialize_message(msg))
+    assert fields is not None
+    assert fields_read(fields) == fields_of(msg)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-2**31, 2**31 - 1), u32, texts, st.lists(texts, max_size=5), st.data())
+def test_an_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, names, data):
+    n = len(names)
+    position, velocity, effort = (data.draw(st.lists(doubles, min_size=n, max_size=n))
+                                  for _ in range(3))
+    encoder = JointStateEncoder(names, frame_id)
+    encoded = encoder.encode(sec, nanosec, position, velocity, effort)
+    expected = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(expected)
+    # The encoder's bytes are reused: the next message does not carry the last one's values.
+    again = encoder.encode(sec, nanosec, effort, position, velocity)
+    assert bits(deserialize_message(again, JointState).position) == bits(effort)
+
+
+def multi_array(dims, data_offset, data) -> Float64MultiArray:
+    msg = Float64MultiArray(data=data)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                      for label, size, stride in dims]
+    msg.layout.data_offset = data_offset
+    return msg
+
+
+dims = st.lists(st.tuples(texts, u32, u32), max_size=4)
+
+
+@settings(max_examples=300, deadline=None)
+@given(dims, u32, st.lists(doubles, max_size=8))
+def test_a_multi_array_reads_as_rclpy_reads_it(dim_list, data_offset, data):
+    msg = multi_array(dim_list, data_offset, data)
+    read = read_float64_multi_array(serialize_message(msg))
+    assert read is not None
+    assert (read[0], read[1], bits(read[2])) == (tuple(dim_list), data_offset, bits(data))
+
+
+@settings(max_examples=300, deadline=None)
+@given(texts, u32, u32, doubles, doubles)
+def test_an_encoded_command_is_what_rclpy_reads(label, size, stride, tau1, tau2):
+    back = deserialize_message(encode_float64_multi_array((tau1, tau2), label, size, stride),
+                               Float64MultiArray)
+    assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [(label, size, stride)]
+    assert back.layout.data_offset == 0 and bits(back.data) == bits((tau1, tau2))
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.binary(max_size=160))
+def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
+    """Random bytes: a reader never raises, and what it accepts rclpy decodes identically."""
+    for read, msg_type, compare in (
+            (read_joint_state, JointState, lambda f, m: fields_read(f) == fields_of(m)),
+            (read_float64_multi_array, Float64MultiArray,
+             lambda f, m: f[2] == tuple(m.data) and f[1] == m.layout.data_offset)):
+        for candidate in (data, b'\x00\x01\x00\x00' + data):
+            fields = read(candidate)
+            if fields is not None:
+                assert compare(fields, deserialize_message(candidate, msg_type))
+
+
+def test_what_is_not_read_is_left_to_rclpy():
+    # rclpy's bytes may end in padding; the encoder's end at the last field. Every strict prefix
+    # of those is too short for its last field (no guess from a cut message).
+    state = JointStateEncoder(['a', 'b'], 'f').encode(1, 2, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0))
+    assert read_joint_state(state) is not None
+    for cut in range(len(state)):
+        assert read_joint_state(state[:cut]) is None, cut
+    # Big-endian CDR (another DDS may send it): not read here, rclpy reads it.
+    be = (b'\x00\x00\x00\x00' + struct.pack('>II', 0, 0) + struct.pack('>I', 2) + bytes(4)
+          + struct.pack('>2d', 1.5, -2.5))
+    assert read_float64_multi_array(be) is None
+    assert list(deserialize_message(be, Float64MultiArray).data) == [1.5, -2.5]
+    be_state = big_endian_joint_state(3, 4, ['a', 'b'], (1.0, 2.0), (3.0, 4.0))
+    assert read_joint_state(be_state) is None
+    assert fields_of(deserialize_message(be_state, JointState)) == fields_of(
+        joint_state(3, 4, '', ['a', 'b'], [1.0, 2.0], [3.0, 4.0], []))
+    # A string without its NUL, an empty string length, a count beyond the bytes.
+    assert read_joint_state(b'\x00\x01\x00\x00' + bytes(8) + struct.pack('<I', 1) + b'x') is None
+    assert read_joint_state(b'\x00\x01\x00\x00' + bytes(8) + struct.pack('<I', 0)) is None
+    assert read_float64_multi_array(b'\x00\x01\x00\x00' + struct.pack('<III', 0, 0, 3)
+                                    + bytes(16)) is None
+
+
+@pytest.mark.parametrize('n', [MAX_FAST_LEN, MAX_FAST_LEN + 1])
+def test_sequences_longer_than_the_bound_are_left_to_rclpy(n):
+    long = [0.5] * n
+    state = serialize_message(joint_state(0, 0, '', ['j'] * n, long, long, long))
+    command = serialize_message(multi_array([('x', 1, 1)] * n, 0, long))
+    assert (read_joint_state(state) is None) == (n > MAX_FAST_LEN)
+    assert (read_float64_multi_array(command) is None) == (n > MAX_FAST_LEN)
