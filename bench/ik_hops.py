@@ -80,7 +80,7 @@ def child(kind: str, executor: str) -> int:
         answer_pub = node._pub
     else:
         node = rb.arm2r_node('kinematics', context, {})
-        names = {'ik_request': '_on_ik_request', 'joint_states': '_on_joint_state'}
+        names = {'ik_request': '_on_ik_request', 'joint_states': '_on_joint_state_wire'}
         answer_pub = node._ik_pub
     for topic, method in names.items():
         _log_calls(node, method, requests if topic == 'ik_request' else states)
@@ -172,10 +172,10 @@ def _client(executor: str, duration: float) -> tuple[list[float], list[float]]:
 def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
     """us per round trip of each piece of KinematicsNode's request and state callbacks."""
     from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import JointState
 
     import arm2r.ik
     import arm2r.ros.kinematics_node as kn
+    from arm2r.wire import JointStateEncoder
 
     context = Context()
     rclpy.init(context=context)
@@ -207,9 +207,9 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
               if name != '_publish_answer' else 'answer: build + publish')
     timed(node._ik_pub, 'publish', 'answer: Publisher.publish')
     timed(node, '_on_ik_request', 'request callback')
-    timed(node, '_on_joint_state', 'state callback')
-    state = JointState(name=['joint1', 'joint2'], position=[0.3, 0.9], velocity=[0.0, 0.0],
-                       effort=[0.0, 0.0])
+    timed(node, '_on_joint_state_wire', 'state callback (wire form)')
+    # the states as the simulator sends them: CDR bytes (arm2r.wire)
+    encode_state = JointStateEncoder(['joint1', 'joint2']).encode
     request = PoseStamped()
     request.header.frame_id = 'base_link'
     request.pose.position.x, request.pose.position.y = 1.0, 0.5
@@ -219,8 +219,8 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
         nonlocal t_ns
         node._on_ik_request(request)
         t_ns += 1_000_000
-        state.header.stamp.sec, state.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
-        node._on_joint_state(state)
+        sec, nanosec = divmod(t_ns, 1_000_000_000)
+        node._on_joint_state_wire(encode_state(sec, nanosec, (0.3, 0.9), (0.0, 0.0), (0.0, 0.0)))
 
     for _ in range(500):
         round_trip()

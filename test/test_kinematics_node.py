@@ -407,13 +407,16 @@ def test_bad_requests_are_rejected_answered_empty_and_counted(rig, executor):
     (JointState(name=['joint1', 'joint2'], position=[0.1, math.nan]), 'non-finite'),
     (JointState(name=['joint1', 'joint2'], position=[0.1, 0.2], velocity=[math.inf, 0.0]),
      'non-finite'),
+    # CDR bytes that are no JointState (a raw publisher)
+    (b'\x00\x01\x00\x00\x02\x00\x00\x00\xff', 'malformed message'),
 ])
 def test_bad_joint_states_are_rejected_and_change_nothing(rig, executor, message, reason):
     node, probe = rig()
     send_state(executor, probe, (0.3, 0.9), NS)
     _spin_for(executor, lambda: probe.poses)
     send_request(executor, node, probe, *TARGET)
-    message.header.stamp = ns_to_stamp(2 * NS)
+    if isinstance(message, JointState):
+        message.header.stamp = ns_to_stamp(2 * NS)
     probe.state_pub.publish(message)
     _spin_for(executor, lambda: node.diagnostics.rejected_total == 1)
     assert reason in next(iter(node.diagnostics.last_reason.values()))

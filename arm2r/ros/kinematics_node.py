@@ -54,12 +54,14 @@ from arm2r.ros.common import (
     ParameterBinding,
     StampClock,
     follow_robot_description,
+    message_from_wire,
     parse_cli,
     publishing_nodes,
     run_node,
     stamp_to_ns,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
+from arm2r.wire import read_joint_state
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
@@ -106,7 +108,10 @@ class KinematicsNode(Node):
         # subscription order, so a request sent just before a state is due at that state.
         subscribe(PoseStamped, '~/ik_request', self._on_ik_request,
                   QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        self._states_sub = subscribe(JointState, 'joint_states', self._on_joint_state)
+        # joint_states in its wire form (arm2r.wire, docs/NODES.md#kinematics)
+        self._states_sub = self.create_subscription(
+            JointState, 'joint_states', self._on_joint_state_wire, reliable,
+            event_callbacks=NO_SUB_EVENTS, raw=True)
         self._state_nodes = lambda: publishing_nodes(self, self._states_sub.topic_name)
         subscribe(WrenchStamped, 'torque_controller/target_wrench', self._on_wrench)
         description = follow_robot_description(self, self._model, self._binding,
@@ -160,13 +165,32 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ joint states
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        sample = parse_joint_state(msg.name, msg.position, msg.velocity, msg.effort,
-                                   self.config.joint_names)
+    def _on_joint_state_wire(self, data: bytes) -> None:
+        state = read_joint_state(data)
+        if state is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
+            msg = message_from_wire(data, JointState, self.diagnostics.reject, 'joint_states')
+            if msg is not None:
+                self.on_joint_state(msg)
+            return
+        sec, nanosec, _, names, position, velocity, effort = state
+        self._joint_state(names, position, velocity, effort, sec, nanosec)
+
+    def on_joint_state(self, msg: JointState) -> None:
+        """Handle one joint state message (what the subscription's wire form falls back to)."""
+        stamp = msg.header.stamp
+        self._joint_state(msg.name, msg.position, msg.velocity, msg.effort, stamp.sec,
+                          stamp.nanosec)
+
+    def _joint_state(self, names: Sequence[str], position: Sequence[float],
+                     velocity: Sequence[float], effort: Sequence[float], sec: int,
+                     nanosec: int) -> None:
+        """One joint state: names, positions (rad), velocities (rad/s), efforts (N m), stamp
+        (s, ns)."""
+        sample = parse_joint_state(names, position, velocity, effort, self.config.joint_names)
         if isinstance(sample, str):
             self.diagnostics.reject('joint_states', sample)
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
+        stamp_ns = sec * NS_PER_S + nanosec
         wall = time.monotonic()
         # Another source's (a replay's old stamps, wall-clock stamps) is not a clock reset.
         foreign = self._followed.accept(stamp_ns, wall, self._states_sub.get_publisher_count,
@@ -178,9 +202,9 @@ class KinematicsNode(Node):
             self._clock_jumped_back(stamp_ns, self._followed.jumped_from)
         self._advance_clock(stamp_ns)
         self._joint_states_processed += 1
-        self._publish_forward_kinematics(msg.header.stamp, sample)
+        self._publish_forward_kinematics(sec, nanosec, sample)
         self._serve_due_requests(sample)
-        self._maybe_publish_markers(msg.header, sample, wall)
+        self._maybe_publish_markers(sec, nanosec, sample, wall)
 
     def _clock_jumped_back(self, stamp_ns: int, before_ns: int) -> None:
         dropped = self._requests.drop_all()
@@ -192,8 +216,9 @@ class KinematicsNode(Node):
         for request, answer in dropped:
             self._publish_ik(request, answer)
 
-    def _publish_forward_kinematics(self, stamp: Time, sample: JointSample) -> None:
-        """Pose and twist of the state stamped ``stamp``, each while it has a subscriber."""
+    def _publish_forward_kinematics(self, sec: int, nanosec: int, sample: JointSample) -> None:
+        """Pose and twist of the state stamped (``sec``, ``nanosec``), each while it has a
+        subscriber (the reused messages' stamps written in place)."""
         p, q, qd = self.config.arm, sample.q, sample.qd
         if self._pose_pub.get_subscription_count():
             x, y = kin.forward_kinematics_scalar(p, q[0], q[1])
@@ -202,7 +227,8 @@ class KinematicsNode(Node):
                 self._internal_error(f'non-finite end-effector pose for q = {q}')
             else:
                 header, pose = self._pose.header, self._pose.pose
-                header.stamp, header.frame_id = stamp, self.config.frame
+                header.stamp.sec, header.stamp.nanosec = sec, nanosec
+                header.frame_id = self.config.frame
                 pose.position.x, pose.position.y = x, y
                 pose.orientation.z, pose.orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
                 self._pose_pub.publish(self._pose)
@@ -214,7 +240,8 @@ class KinematicsNode(Node):
             self._internal_error(f'non-finite end-effector twist for q = {q}, qd = {qd}')
             return
         header, twist = self._twist.header, self._twist.twist
-        header.stamp, header.frame_id = stamp, self.config.frame
+        header.stamp.sec, header.stamp.nanosec = sec, nanosec
+        header.frame_id = self.config.frame
         twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
         self._twist_pub.publish(self._twist)
 
@@ -283,20 +310,22 @@ class KinematicsNode(Node):
         self._force.offer(float(f.x), float(f.y), stamp_to_ns(msg.header.stamp),
                           self._followed.now_ns)
 
-    def _maybe_publish_markers(self, header: Header, sample: JointSample, wall: float) -> None:
+    def _maybe_publish_markers(self, sec: int, nanosec: int, sample: JointSample,
+                               wall: float) -> None:
         if self._last_markers_wall is not None and \
                 wall - self._last_markers_wall < 1.0 / self.config.marker_rate or \
                 not self._marker_pub.get_subscription_count():
             return
-        markers = self.build_markers(header, sample.q)
+        markers = self.build_markers(Time(sec=sec, nanosec=nanosec), sample.q)
         if markers is None:
             self._internal_error(f'non-finite marker for q = {sample.q}')
             return
         self._last_markers_wall = wall
         self._marker_pub.publish(markers)
 
-    def build_markers(self, header: Header, q: tuple[float, float]) -> MarkerArray | None:
-        """The arm drawn at joint angles ``q`` (None if any coordinate is not finite)."""
+    def build_markers(self, stamp: Time, q: tuple[float, float]) -> MarkerArray | None:
+        """The arm drawn at joint angles ``q``, stamped ``stamp`` (None if any coordinate is
+        not finite)."""
         config = self.config
         elbow = tuple(float(v) for v in kin.elbow_position(config.arm, q))
         tip = tuple(float(v) for v in kin.forward_kinematics(config.arm, q))
@@ -304,7 +333,7 @@ class KinematicsNode(Node):
                                     seconds_to_ns(config.target_timeout), config.force_arrow_scale)
         if not _all_finite(elbow + tip + (arrow_end or ())):
             return None
-        stamp = (header.stamp, config.frame)
+        stamp = (stamp, config.frame)
         if arrow_end is None:
             arrow = _marker(stamp, 3, Marker.ARROW, (0.9, 0.1, 0.1), (0.0, 0.0, 0.0))
             arrow.action = Marker.DELETE
