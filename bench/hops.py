@@ -23,16 +23,19 @@ The hops (each the mean per cycle over the window; a callback's parts are measur
   wait), the ready scan and the task machinery; on the EventsExecutor its C++ take, conversion
   and dispatch (not separable from Python) and its wait.
 * ``take``: ``Executor._take_subscription`` (rcl_take: DDS read and CDR deserialisation into
-  the C struct, then conversion to the Python message; SingleThreadedExecutor only).
-* ``convert``: the callback's own Python (checks, field reads, the node's bookkeeping) =
-  callback - tag - compute - clock - build - publish.
+  the C struct, then conversion to the Python message; for arm2r's raw subscriptions of the
+  loop, the CDR bytes as they are; SingleThreadedExecutor only).
+* ``convert``: the callback's own Python (checks, field reads, the node's bookkeeping; for
+  arm2r's loop also reading the CDR bytes, :mod:`arm2r.wire`) = callback - tag - compute -
+  clock - build - publish.
 * ``tag``: the answer tag, built (controller, ``answer_label``) or parsed (simulator,
   ``answer_tag``).
 * ``compute``: ``TorqueController.on_joint_state`` / ``Simulator.command`` (the physics).
 * ``clock``: the controller's ROS clock set from the state's stamp (``StampClock.advance``).
-* ``build``: the simulator's joint state and /clock message fill (``_publish`` minus its
-  publishes).
-* ``publish``: ``Publisher.publish`` per topic (conversion to C, CDR serialisation, DDS write).
+* ``build``: the simulator's joint state (its CDR bytes, :mod:`arm2r.wire`) and /clock message
+  fill (``_publish`` minus its publishes).
+* ``publish``: ``Publisher.publish`` per topic (a message: conversion to C, CDR serialisation,
+  DDS write; the bytes arm2r's loop publishes: rmw's copy and the DDS write).
 * ``other callbacks``: every other callback (the controller's /clock TimeSource, timers:
   diagnostics, graph watch, stale check, lockstep timeout).
 * ``main thread CPU``: ``time.thread_time`` of the spinning thread (the rest of the process,

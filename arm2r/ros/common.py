@@ -616,9 +616,9 @@ def message_from_wire(data: bytes, msg_type: type, reject: Callable[[str, str], 
     None after ``reject(topic, reason)`` when rclpy cannot decode it either."""
     try:
         return deserialize_message(data, msg_type)
-    except Exception as exc:  # rclpy's RMWError (Fast CDR), UnicodeDecodeError
+    except Exception:  # rclpy's RMWError (Fast CDR's), UnicodeDecodeError: its text says less
         reject(topic, f'malformed message: {len(data)} bytes are not a {msg_type.__name__} in '
-               f'CDR ({_one_line(exc)[:80]})')
+               'CDR')
         return None
 
 
