@@ -36,9 +36,10 @@ MAX_FAST_LEN = 64
 
 _U32 = struct.Struct('<I')
 _read_u32 = _U32.unpack_from
-_read_stamp = struct.Struct('<iI').unpack_from  # sec, nanosec
 _read_dim_tail = struct.Struct('<II').unpack_from  # size, stride
-_pack_stamp = struct.Struct('<iI').pack_into
+_STAMP = struct.Struct('<iI')  # sec, nanosec
+_pack_stamp = _STAMP.pack_into
+_pack_stamp_bytes = _STAMP.pack
 
 
 def _read_string(data: bytes, pos: int) -> tuple[str, int] | None:
@@ -75,7 +76,7 @@ def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
     if data[:2] != b'\x00\x01':
         return None
     try:
-        sec, nanosec = _read_stamp(data, 4)
+        sec, nanosec = _STAMP.unpack_from(data, 4)
         frame = _read_string(data, 12)
         if frame is None:
             return None
@@ -143,44 +144,67 @@ def _put_string(buf: bytearray, text: str) -> None:
     buf.append(0)
 
 
+def _put_doubles(buf: bytearray, values: Sequence[float]) -> int:
+    """Append a float64 sequence (its count 4-aligned, the values 8-aligned from the end of the
+    header, at byte 4; an empty one has no alignment for values it does not have); return
+    where its values start."""
+    buf.extend(bytes(-len(buf) % 4))
+    buf.extend(_U32.pack(len(values)))
+    if values and len(buf) % 8 != 4:
+        buf.extend(bytes(4))
+    start = len(buf)
+    buf.extend(struct.pack(f'<{len(values)}d', *values))
+    return start
+
+
+def _joint_state_bytes(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
+                       arrays: Sequence[Sequence[float]]) -> tuple[bytearray, list[int]]:
+    """The CDR bytes of a JointState (``arrays``: position, velocity, effort) and where each
+    array's values start."""
+    buf = bytearray(CDR_LE)
+    buf.extend(_pack_stamp_bytes(sec, nanosec))
+    _put_string(buf, frame_id)
+    buf.extend(bytes(-len(buf) % 4))
+    buf.extend(_U32.pack(len(names)))
+    for name in names:
+        _put_string(buf, name)
+    return buf, [_put_doubles(buf, values) for values in arrays]
+
+
 class JointStateEncoder:
-    """CDR bytes of a ``sensor_msgs/JointState`` of fixed ``names`` and ``frame_id``: built
-    once, then :meth:`encode` writes the stamp and the three arrays (one value per name each)
-    into the prepared bytes."""
+    """CDR bytes of ``sensor_msgs/JointState`` messages of fixed ``names``, ``frame_id`` and
+    array sizes (``sizes``: position, velocity, effort; default one value per name each): the
+    bytes are laid out once, and :meth:`encode` writes the stamp and the values into them."""
 
-    def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
-        buf = bytearray(CDR_LE)
-        buf.extend(bytes(8))  # the stamp, written by encode
-        _put_string(buf, frame_id)
-        buf.extend(bytes(-len(buf) % 4))
-        buf.extend(_U32.pack(len(names)))
-        for name in names:
-            _put_string(buf, name)
-        self._n = n = len(names)
-        # The arrays: each a count (4-aligned) and n doubles (8-aligned from the header's end);
-        # with n == 0 there is no alignment before the doubles that are not there.
-        fmt = '<'
-        offset = start = len(buf) + (-len(buf) % 4)
-        for _ in range(3):
-            fmt += 'I'
-            offset += 4
-            if n and offset % 8 != 4:
-                fmt += '4x'
-                offset += 4
-            fmt += f'{n}d'
-            offset += 8 * n
-        self._tail = struct.Struct(fmt)
-        self._tail_at = start
-        buf.extend(bytes(offset - len(buf)))
-        self._buf = buf
+    def __init__(self, names: Sequence[str], frame_id: str = '',
+                 sizes: Sequence[int] | None = None) -> None:
+        sizes = (len(names),) * 3 if sizes is None else tuple(sizes)
+        self._buf, starts = _joint_state_bytes(0, 0, frame_id, names,
+                                               [(0.0,) * k for k in sizes])
+        (self._pack_p, self._p), (self._pack_v, self._v), (self._pack_e, self._e) = (
+            (struct.Struct(f'<{k}d').pack_into, start) for k, start in zip(sizes, starts,
+                                                                            strict=True))
 
-    def encode(self, sec: int, nanosec: int, position: Sequence[float],
-               velocity: Sequence[float], effort: Sequence[float]) -> bytes:
-        """The message stamped (``sec``, ``nanosec``) with these arrays (len(names) each)."""
-        buf, n = self._buf, self._n
+    def encode(self, sec: int, nanosec: int, position: Sequence[float] = (),
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        """The message stamped (``sec``, ``nanosec``) with these arrays, each of its size
+        (struct.error otherwise)."""
+        buf = self._buf
         _pack_stamp(buf, 4, sec, nanosec)
-        self._tail.pack_into(buf, self._tail_at, n, *position, n, *velocity, n, *effort)
+        self._pack_p(buf, self._p, *position)
+        self._pack_v(buf, self._v, *velocity)
+        self._pack_e(buf, self._e, *effort)
         return bytes(buf)
+
+
+def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
+                       position: Sequence[float], velocity: Sequence[float] = (),
+                       effort: Sequence[float] = ()) -> bytes:
+    """CDR bytes of a ``sensor_msgs/JointState`` stamped (``sec``, ``nanosec``); for many
+    messages of one layout, :class:`JointStateEncoder` lays the bytes out once."""
+    sizes = (len(position), len(velocity), len(effort))
+    return JointStateEncoder(names, frame_id, sizes).encode(sec, nanosec, position, velocity,
+                                                            effort)
 
 
 _DIM_AND_TWO_DOUBLES = (struct.Struct('<IIII2d'), struct.Struct('<IIII4x2d'))

@@ -8,11 +8,14 @@ another) and reads the JSON line the case prints last. Cases:
   "controller" node answers each with a Float64MultiArray on ``effort_controller/commands``; the
   sim publishes the next JointState from that callback (a periodic 50 ms check restarts the loop
   after a lost message, the mechanism of DynamicsNode's lockstep timeout: no timer reset per
-  cycle). Cycles/s and loop period percentiles. 2proc: controller in a child. 3proc: controller in
-  a child and a bare "fk" node in another child that answers each JointState with one PoseStamped
-  on ``~/end_effector_pose`` (stamp copied, no computation), the message KinematicsNode publishes
-  per joint state (it also publishes a TwistStamped per state and ~/markers at <= 30 Hz, which the
-  bare node does not): the anchor of ``lockstep-3proc``.
+  cycle). One state in flight, as in arm2r's tagged loop: the answer carries the state's nanosec
+  in ``layout.data_offset`` and only the answer to the last state advances (``stale_answers``
+  counts the others). Cycles/s and loop period percentiles. 2proc: controller in a child.
+  3proc: controller in a child and a bare "fk" node in another child that answers each
+  JointState with one PoseStamped on ``~/end_effector_pose`` (stamp copied, no computation),
+  the message KinematicsNode publishes per joint state (it also publishes a TwistStamped per
+  state and ~/markers at <= 30 Hz, which the bare node does not): the anchor of
+  ``lockstep-3proc``.
 * ``lockstep-1proc``: DynamicsNode (lockstep, publish_rate 1000 = one 1 ms RK4 step per cycle)
   and TorqueControllerNode (joint mode, holding) in one executor; cycles/s from the sim time.
 * ``lockstep-1proc-wallclock``: the same with the controller's ``use_sim_time`` false. The
@@ -181,6 +184,8 @@ class BareSim(Node):
 
         super().__init__('bare_sim', context=context)
         self.cycles = 0
+        #: commands that answered an older state (what would have been a second state in flight)
+        self.stale_answers = 0
         self._t_ns = 0
         self._js, self._pub = bare_sim_endpoints(self, self._on_command)
         from rclpy.clock import Clock, ClockType
@@ -191,7 +196,10 @@ class BareSim(Node):
                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_command(self, msg) -> None:
-        if len(msg.data) != 2 or msg.layout.data_offset != self._js.header.stamp.nanosec:
+        if len(msg.data) != 2:
+            return
+        if msg.layout.data_offset != self._js.header.stamp.nanosec:
+            self.stale_answers += 1
             return
         self.cycles += 1
         self._publish()
@@ -500,6 +508,7 @@ def case_pingpong(kind: str, duration: float, processes: int) -> dict[str, Any]:
         spinner = Spinner(kind, nodes, context)
         result = rate_of(spinner, lambda: sim.cycles, 0.5 if processes > 1 else 0.3, duration,
                          times)
+        result['stale_answers'] = sim.stale_answers
         spinner.stop()
     rclpy.try_shutdown(context=context)
     return result

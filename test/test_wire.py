@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from helpers import big_endian_joint_state
 
 from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, encode_float64_multi_array,
-                        read_float64_multi_array, read_joint_state)
+                        encode_joint_state, read_float64_multi_array, read_joint_state)
 
 # rclpy's strings are C strings: no NUL inside.
 texts = st.text(st.characters(blacklist_characters='\0', blacklist_categories=('Cs',)),
@@ -74,6 +74,16 @@ def test_an_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, name
     # The encoder's bytes are reused: the next message does not carry the last one's values.
     again = encoder.encode(sec, nanosec, effort, position, velocity)
     assert bits(deserialize_message(again, JointState).position) == bits(effort)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-2**31, 2**31 - 1), u32, texts, st.lists(texts, max_size=5), arrays,
+       arrays, arrays)
+def test_any_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, names, position,
+                                                     velocity, effort):
+    encoded = encode_joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    expected = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(expected)
 
 
 def multi_array(dims, data_offset, data) -> Float64MultiArray:

@@ -61,10 +61,14 @@ from arm2r.ros.common import (
     stamp_to_ns,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
-from arm2r.wire import read_joint_state
+from arm2r.wire import JointStateEncoder, read_joint_state
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
+
+
+#: The IK answers' byte layouts kept (by frame_id and solved or not; cleared when full).
+MAX_ANSWER_LAYOUTS = 16
 
 
 def _all_finite(values: Sequence[float]) -> bool:
@@ -101,7 +105,8 @@ class KinematicsNode(Node):
         self._marker_pub = publisher(MarkerArray, '~/markers')
         # Reused, filled in place (publish converts at once): no nested messages built per state.
         self._pose, self._twist = PoseStamped(), TwistStamped()
-        self._answer = JointState(name=list(self._binding.config.joint_names))
+        self._answer_names = tuple(self._binding.config.joint_names)
+        self._answer_encoders: dict[tuple[str, bool], JointStateEncoder] = {}
         self.diagnostics = NodeDiagnostics(self, self._status)
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
@@ -293,10 +298,17 @@ class KinematicsNode(Node):
         if solution is not None and not _all_finite(solution):
             self._internal_error(f'non-finite IK solution {solution}')
             solution = None
-        answer = self._answer  # name = joint_names (read-only), velocity and effort empty
-        answer.header.stamp, answer.header.frame_id = header.stamp, answer_frame(header.frame_id)
-        answer.position = solution or ()
-        self._ik_pub.publish(answer)
+        # The answer in its wire form (arm2r.wire): name = joint_names (read-only), position the
+        # solution or empty, velocity and effort empty, stamp and frame the request's.
+        frame = answer_frame(header.frame_id)
+        encoder = self._answer_encoders.get((frame, solution is None))
+        if encoder is None:  # one layout per frame and outcome, a few in all (bounded anyway)
+            if len(self._answer_encoders) >= MAX_ANSWER_LAYOUTS:
+                self._answer_encoders.clear()
+            encoder = self._answer_encoders[frame, solution is None] = JointStateEncoder(
+                self._answer_names, frame, (0 if solution is None else 2, 0, 0))
+        stamp = header.stamp
+        self._ik_pub.publish(encoder.encode(stamp.sec, stamp.nanosec, solution or ()))
 
     # ------------------------------------------------------------------ force target, markers
 
