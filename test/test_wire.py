@@ -53,12 +53,14 @@ def fields_read(fields: tuple) -> tuple:
 @settings(max_examples=300, deadline=None)
 @given(st.integers(-2**31, 2**31 - 1), u32, texts, st.lists(texts, max_size=5), arrays,
        arrays, arrays)
-def test_a_joint_state_reads_as_rclpy_reads_it(sec, nanosec, frame_id, names, position,
-                                               velocity, effort):
+def test_a_joint_state_is_read_and_written_as_rclpy_does(sec, nanosec, frame_id, names,
+                                                         position, velocity, effort):
     msg = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
     fields = read_joint_state(serialize_message(msg))
     assert fields is not None
     assert fields_read(fields) == fields_of(msg)
+    encoded = encode_joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(msg)
 
 
 @settings(max_examples=300, deadline=None)
@@ -74,16 +76,6 @@ def test_an_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, name
     # The encoder's bytes are reused: the next message does not carry the last one's values.
     again = encoder.encode(sec, nanosec, effort, position, velocity)
     assert bits(deserialize_message(again, JointState).position) == bits(effort)
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.integers(-2**31, 2**31 - 1), u32, texts, st.lists(texts, max_size=5), arrays,
-       arrays, arrays)
-def test_any_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, names, position,
-                                                     velocity, effort):
-    encoded = encode_joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
-    expected = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
-    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(expected)
 
 
 def multi_array(dims, data_offset, data) -> Float64MultiArray:
