@@ -1005,13 +1005,19 @@ def equivalent_within_limits_scalar(angle: float, reference: float, lower: float
         >>> round(equivalent_within_limits_scalar(-3.0, 3.0, -6.3, 6.3), 6)
         3.283185
     """
+    d = (reference - angle) / _TWO_PI
+    nearest = angle + _TWO_PI * (float(round(d)) if d - d == 0.0 else d)
+    # Inside the limits (an IK answer's usual case) the nearest representative is the answer:
+    # then first <= nearest <= last and both clips below return it unchanged. Exact while the
+    # angles are small enough that every rounding (~1e-13 rad below 1e3 rad) stays under
+    # LIMIT_TOLERANCE, which first and last are widened by.
+    if lower <= nearest <= upper and -1e3 < angle < 1e3 and -1e3 < reference < 1e3:
+        return nearest
     # as _MathNs: ceil/floor/round of a finite quotient, an infinite one unchanged
     d = (lower - LIMIT_TOLERANCE - angle) / _TWO_PI
     first = angle + _TWO_PI * (float(math.ceil(d)) if d - d == 0.0 else d)
     d = (upper + LIMIT_TOLERANCE - angle) / _TWO_PI
     last = angle + _TWO_PI * (float(math.floor(d)) if d - d == 0.0 else d)
-    d = (reference - angle) / _TWO_PI
-    nearest = angle + _TWO_PI * (float(round(d)) if d - d == 0.0 else d)
     if not first <= last:
         return math.nan
     return min(max(min(max(nearest, first), last), lower), upper)

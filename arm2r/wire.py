@@ -1,8 +1,9 @@
 """The closed loop's two messages in their wire form, read and written without rclpy.
 
-``sensor_msgs/JointState`` (the simulator's ``joint_states``, which the controller reads) and
-``std_msgs/Float64MultiArray`` (the controller's ``effort_controller/commands``, which the
-simulator reads) travel as CDR: a 4-byte encapsulation header, then the fields in declaration
+``sensor_msgs/JointState`` (the simulator's ``joint_states``, which the controller and the
+kinematics node read, and the IK answers), ``std_msgs/Float64MultiArray`` (the controller's
+``effort_controller/commands``, which the simulator reads) and ``geometry_msgs/PoseStamped`` (IK
+requests, read) travel as CDR: a 4-byte encapsulation header, then the fields in declaration
 order, each aligned to its size counted from the end of the header (XCDR1; int32 / uint32 to
 4 bytes, float64 to 8), a string as a uint32 length that counts its NUL, the UTF-8 bytes and
 the NUL, a sequence as a uint32 count and its elements. ``rmw_fastrtps`` and
@@ -103,6 +104,27 @@ def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
     except (struct.error, UnicodeDecodeError):
         return None
     return (sec, nanosec, frame_id, names, *arrays)
+
+
+_read_pose = struct.Struct('<7d').unpack_from  # position x, y, z; orientation x, y, z, w
+
+
+def read_pose_stamped(data: bytes) -> tuple | None:
+    """``geometry_msgs/PoseStamped`` from its CDR bytes: (sec, nanosec, frame_id, (x, y, z),
+    (qx, qy, qz, qw)) in m and as a quaternion; None as :func:`read_joint_state`."""
+    if data[:2] != b'\x00\x01':
+        return None
+    try:
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        frame = _read_string(data, 12)
+        if frame is None:
+            return None
+        frame_id, pos = frame
+        pos += -(pos - 4) % 8  # the doubles, 8-aligned from the end of the header
+        values = _read_pose(data, pos)
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return sec, nanosec, frame_id, values[:3], values[3:]
 
 
 def read_float64_multi_array(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:

@@ -80,7 +80,7 @@ def child(kind: str, executor: str) -> int:
         answer_pub = node._pub
     else:
         node = rb.arm2r_node('kinematics', context, {})
-        names = {'ik_request': '_on_ik_request', 'joint_states': '_on_joint_state_wire'}
+        names = {'ik_request': '_on_ik_request_wire', 'joint_states': '_on_joint_state_wire'}
         answer_pub = node._ik_pub
     for topic, method in names.items():
         _log_calls(node, method, requests if topic == 'ik_request' else states)
@@ -172,6 +172,7 @@ def _client(executor: str, duration: float) -> tuple[list[float], list[float]]:
 def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
     """us per round trip of each piece of KinematicsNode's request and state callbacks."""
     from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
 
     import arm2r.ik
     import arm2r.ros.kinematics_node as kn
@@ -206,18 +207,19 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
         timed(node, name, name.lstrip('_').replace('_', ' ') + ' (outputs unsubscribed)'
               if name != '_publish_answer' else 'answer: build + publish')
     timed(node._ik_pub, 'publish', 'answer: Publisher.publish')
-    timed(node, '_on_ik_request', 'request callback')
+    timed(node, '_on_ik_request_wire', 'request callback (wire form)')
     timed(node, '_on_joint_state_wire', 'state callback (wire form)')
     # the states as the simulator sends them: CDR bytes (arm2r.wire)
     encode_state = JointStateEncoder(['joint1', 'joint2']).encode
     request = PoseStamped()
     request.header.frame_id = 'base_link'
     request.pose.position.x, request.pose.position.y = 1.0, 0.5
+    request = serialize_message(request)  # its wire form, stamp 0: due at the next state
     t_ns = 0
 
     def round_trip() -> None:
         nonlocal t_ns
-        node._on_ik_request(request)
+        node._on_ik_request_wire(request)
         t_ns += 1_000_000
         sec, nanosec = divmod(t_ns, 1_000_000_000)
         node._on_joint_state_wire(encode_state(sec, nanosec, (0.3, 0.9), (0.0, 0.0), (0.0, 0.0)))

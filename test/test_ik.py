@@ -242,6 +242,10 @@ def test_the_scalar_equivalent_kernel_is_the_public_function():
               (1.7e308, -1.7e308, -math.inf, math.inf), (-0.0, 0.0, -math.pi, math.pi),
               (math.pi, -math.pi, -math.pi, math.pi), (math.pi + 1e-10, 3.0, -math.pi, math.pi),
               (0.5, 0.0, 1.0, 2.0), (3 * math.pi, 0.0, -math.pi, math.pi)]
+    # the nearest representative on a limit, just inside, just outside; large angles
+    cases += [(a, 0.0, lo, hi) for a in (1.0, 1.0 + 2 * math.pi, 999.0, 1001.0, -1e5)
+              for lo, hi in ((1.0, 2.0), (1.0 + 1e-12, 2.0), (1.0 - 1e-12, 1.0), (0.0, 1.0),
+                             (-3.0, 3.0), (1001.0, 1100.0))]
     for a, ref, lo, hi in cases:
         one = kin.equivalent_within_limits_scalar(a, ref, lo, hi)
         expected = equivalent_within_limits(a, ref, lo, hi)

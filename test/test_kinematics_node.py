@@ -390,6 +390,11 @@ def test_bad_requests_are_rejected_answered_empty_and_counted(rig, executor):
     for text in ('non-finite pose', "frame_id 'world'", 'stale stamp', 'future stamp'):
         assert text in reasons
     assert node.pending_requests == 0
+    # bytes that are no PoseStamped (a raw publisher): rejected, and no answer (no stamp to
+    # answer with)
+    probe.request_pub.publish(b'\x00\x01\x00\x00\x01\x00\x00\x00\x02\x00\x00\x00\xff')
+    _spin_for(executor, lambda: node.diagnostics.rejected_total == 7)
+    assert 'malformed message' in node.diagnostics.last_reason['ik_request: malformed message']
     # state intact: a good request is still solved
     send_request(executor, node, probe, *TARGET)
     send_state(executor, probe, (0.3, 0.9), 100 * NS + 10_000_000)

@@ -11,6 +11,7 @@ import struct
 
 import pytest
 from hypothesis import given, settings, strategies as st
+from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -18,7 +19,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from helpers import big_endian_joint_state
 
 from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, encode_float64_multi_array,
-                        encode_joint_state, read_float64_multi_array, read_joint_state)
+                        encode_joint_state, read_float64_multi_array, read_joint_state,
+                        read_pose_stamped)
 
 # rclpy's strings are C strings: no NUL inside.
 texts = st.text(st.characters(blacklist_characters='\0', blacklist_categories=('Cs',)),
@@ -107,6 +109,18 @@ def test_an_encoded_command_is_what_rclpy_reads(label, size, stride, tau1, tau2)
     assert back.layout.data_offset == 0 and bits(back.data) == bits((tau1, tau2))
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-2**31, 2**31 - 1), u32, texts, st.tuples(*[doubles] * 7))
+def test_a_pose_stamped_reads_as_rclpy_reads_it(sec, nanosec, frame_id, values):
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nanosec, frame_id
+    p, o = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = values
+    read = read_pose_stamped(serialize_message(msg))
+    assert read is not None
+    assert read[:3] == (sec, nanosec, frame_id) and bits(read[3] + read[4]) == bits(values)
+
+
 @settings(max_examples=500, deadline=None)
 @given(st.binary(max_size=160))
 def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
@@ -114,7 +128,12 @@ def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
     for read, msg_type, compare in (
             (read_joint_state, JointState, lambda f, m: fields_read(f) == fields_of(m)),
             (read_float64_multi_array, Float64MultiArray,
-             lambda f, m: f[2] == tuple(m.data) and f[1] == m.layout.data_offset)):
+             lambda f, m: f[2] == tuple(m.data) and f[1] == m.layout.data_offset),
+            (read_pose_stamped, PoseStamped,
+             lambda f, m: f[2] == m.header.frame_id and bits(f[3] + f[4]) == bits(
+                 (m.pose.position.x, m.pose.position.y, m.pose.position.z,
+                  m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+                  m.pose.orientation.w)))):
         for candidate in (data, b'\x00\x01\x00\x00' + data):
             fields = read(candidate)
             if fields is not None:

@@ -20,7 +20,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from builtin_interfaces.msg import Time
@@ -28,7 +28,7 @@ from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Header
+from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from arm2r import kinematics as kin
@@ -61,10 +61,19 @@ from arm2r.ros.common import (
     stamp_to_ns,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
-from arm2r.wire import JointStateEncoder, read_joint_state
+from arm2r.wire import JointStateEncoder, read_joint_state, read_pose_stamped
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
+
+
+class IKRequest(NamedTuple):
+    """What the node keeps of an IK request until its answer: stamp (s, ns), frame, target (m)."""
+    sec: int
+    nanosec: int
+    frame_id: str
+    x: float
+    y: float
 
 
 #: The IK answers' byte layouts kept (by frame_id and solved or not; cleared when full).
@@ -83,7 +92,7 @@ class KinematicsNode(Node):
         self._model = ModelSource(KinematicsConfig.from_values)
         self._binding = ParameterBinding(self, ALL_PARAMETERS, self._model.build,
                                          self._on_config)
-        self._requests: IKRequests[PoseStamped] = IKRequests(self._binding.config)
+        self._requests: IKRequests[IKRequest] = IKRequests(self._binding.config)
         self._followed = FollowedClock()  # now: the last accepted joint state's stamp (ns)
         self._joint_states_processed = 0
         self._internal_errors = 0
@@ -111,8 +120,10 @@ class KinematicsNode(Node):
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
         # subscription order, so a request sent just before a state is due at that state.
-        subscribe(PoseStamped, '~/ik_request', self._on_ik_request,
-                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(  # in its wire form too (arm2r.wire)
+            PoseStamped, '~/ik_request', self._on_ik_request_wire,
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+            event_callbacks=NO_SUB_EVENTS, raw=True)
         # joint_states in its wire form (arm2r.wire, docs/NODES.md#kinematics)
         self._states_sub = self.create_subscription(
             JointState, 'joint_states', self._on_joint_state_wire, reliable,
@@ -256,16 +267,33 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ IK
 
-    def _on_ik_request(self, msg: PoseStamped) -> None:
-        p, o = msg.pose.position, msg.pose.orientation
-        reason = check_ik_request(msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
-                                  self.config.frame)
+    def _on_ik_request_wire(self, data: bytes) -> None:
+        request = read_pose_stamped(data)
+        if request is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
+            msg = message_from_wire(data, PoseStamped, self.diagnostics.reject, 'ik_request')
+            if msg is not None:
+                self.on_ik_request(msg)
+            return
+        self._ik_request(*request)
+
+    def on_ik_request(self, msg: PoseStamped) -> None:
+        """Handle one IK request message (what the subscription's wire form falls back to)."""
+        stamp, p, o = msg.header.stamp, msg.pose.position, msg.pose.orientation
+        self._ik_request(stamp.sec, stamp.nanosec, msg.header.frame_id, (p.x, p.y, p.z),
+                         (o.x, o.y, o.z, o.w))
+
+    def _ik_request(self, sec: int, nanosec: int, frame_id: str,
+                    position: tuple[float, float, float],
+                    orientation: tuple[float, float, float, float]) -> None:
+        """One request: stamp (s, ns), frame, target position (m), orientation (quaternion)."""
+        request = IKRequest(sec, nanosec, frame_id, position[0], position[1])
+        reason = check_ik_request(frame_id, position, orientation, self.config.frame)
         if reason is None:
-            reason = self._requests.offer(stamp_to_ns(msg.header.stamp), msg, (p.x, p.y),
-                                          self._followed.now_ns)
+            reason = self._requests.offer(sec * NS_PER_S + nanosec, request,
+                                          (position[0], position[1]), self._followed.now_ns)
         if reason is not None:
             self.diagnostics.reject('ik_request', reason)
-            self._publish_answer(msg.header, None)
+            self._publish_answer(request, None)
         else:  # it may have evicted the farthest-future request from a full queue
             self._answer_expired(self._requests.take_expired())
 
@@ -275,40 +303,38 @@ class KinematicsNode(Node):
             self._publish_ik(request, answer)
         self._answer_expired(expired)
 
-    def _answer_expired(self, expired: list[tuple[PoseStamped, str]]) -> None:
+    def _answer_expired(self, expired: list[tuple[IKRequest, str]]) -> None:
         # Evicted, or queued before the first joint state and stale by then: as if on arrival.
         for request, reason in expired:
             self.diagnostics.reject('ik_request', reason)
-            self._publish_answer(request.header, None)
+            self._publish_answer(request, None)
 
-    def _publish_ik(self, request: PoseStamped, answer: IKAnswer) -> None:
-        p = request.pose.position
+    def _publish_ik(self, request: IKRequest, answer: IKAnswer) -> None:
         if answer.clamped_to is not None:
             self.diagnostics.log.info(
-                f'IK target ({p.x:.4f}, {p.y:.4f}) out of reach; clamped to the workspace '
-                f'boundary ({answer.clamped_to[0]:.4f}, {answer.clamped_to[1]:.4f})',
+                f'IK target ({request.x:.4f}, {request.y:.4f}) out of reach; clamped to the '
+                f'workspace boundary ({answer.clamped_to[0]:.4f}, {answer.clamped_to[1]:.4f})',
                 throttle_duration_sec=1.0)
         if answer.q is None:
             self.diagnostics.log.warning(
-                f'IK request ({p.x:.4f}, {p.y:.4f}) not solved ({answer.reason}): {answer.text}',
-                throttle_duration_sec=1.0)
-        self._publish_answer(request.header, answer.q)
+                f'IK request ({request.x:.4f}, {request.y:.4f}) not solved ({answer.reason}): '
+                f'{answer.text}', throttle_duration_sec=1.0)
+        self._publish_answer(request, answer.q)
 
-    def _publish_answer(self, header: Header, solution: tuple[float, float] | None) -> None:
+    def _publish_answer(self, request: IKRequest, solution: tuple[float, float] | None) -> None:
         if solution is not None and not _all_finite(solution):
             self._internal_error(f'non-finite IK solution {solution}')
             solution = None
         # The answer in its wire form (arm2r.wire): name = joint_names (read-only), position the
         # solution or empty, velocity and effort empty, stamp and frame the request's.
-        frame = answer_frame(header.frame_id)
+        frame = answer_frame(request.frame_id)
         encoder = self._answer_encoders.get((frame, solution is None))
         if encoder is None:  # one layout per frame and outcome, a few in all (bounded anyway)
             if len(self._answer_encoders) >= MAX_ANSWER_LAYOUTS:
                 self._answer_encoders.clear()
             encoder = self._answer_encoders[frame, solution is None] = JointStateEncoder(
                 self._answer_names, frame, (0 if solution is None else 2, 0, 0))
-        stamp = header.stamp
-        self._ik_pub.publish(encoder.encode(stamp.sec, stamp.nanosec, solution or ()))
+        self._ik_pub.publish(encoder.encode(request.sec, request.nanosec, solution or ()))
 
     # ------------------------------------------------------------------ force target, markers
 
