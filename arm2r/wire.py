@@ -6,8 +6,9 @@ kinematics node read, and the IK answers), ``std_msgs/Float64MultiArray`` (the c
 requests, read) travel as CDR: a 4-byte encapsulation header, then the fields in declaration
 order, each aligned to its size counted from the end of the header (XCDR1; int32 / uint32 to
 4 bytes, float64 to 8), a string as a uint32 length that counts its NUL, the UTF-8 bytes and
-the NUL, a sequence as a uint32 count and its elements. ``rmw_fastrtps`` and
-``rmw_cyclonedds`` write these types so, little-endian (header ``00 01``).
+the NUL, a sequence as a uint32 count and its elements. ``rmw_fastrtps`` writes these types so
+on a little-endian machine (header ``00 01``). A string is a C string to rclpy: read up to its
+first NUL, written up to the first NUL of the Python str; so here.
 
 Why by hand: rclpy converts every message to and from Python objects through the generated
 classes (``__init__``, a checked setter per field, nested ``Header`` / ``Time`` /
@@ -50,7 +51,10 @@ def _read_string(data: bytes, pos: int) -> tuple[str, int] | None:
     end = pos + length
     if length == 0 or end > len(data) or data[end - 1] != 0:
         return None
-    return data[pos:end - 1].decode(), end
+    raw = data[pos:end - 1]
+    if b'\0' in raw:  # rclpy reads a C string: up to its first NUL
+        raw = raw[:raw.index(b'\0')]
+    return raw.decode(), end
 
 
 def _read_doubles(data: bytes, pos: int, max_len: int) -> tuple[tuple[float, ...], int] | None:
@@ -158,9 +162,10 @@ def read_float64_multi_array(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple 
 
 
 def _put_string(buf: bytearray, text: str) -> None:
-    """Append a CDR string at the next 4-byte boundary."""
+    """Append a CDR string at the next 4-byte boundary: ``text`` up to its first NUL, as
+    rclpy writes a Python str (a C string)."""
     buf.extend(bytes(-len(buf) % 4))
-    raw = text.encode()
+    raw = text.partition('\0')[0].encode()
     buf.extend(_U32.pack(len(raw) + 1))
     buf.extend(raw)
     buf.append(0)
@@ -235,8 +240,9 @@ _DIM_AND_TWO_DOUBLES = (struct.Struct('<IIII2d'), struct.Struct('<IIII4x2d'))
 def encode_float64_multi_array(data: tuple[float, float], label: str, size: int = 2,
                                stride: int = 2) -> bytes:
     """CDR bytes of a ``std_msgs/Float64MultiArray`` of two values and one dimension
-    ``{label, size, stride}``, ``data_offset`` 0: the controller's tagged command."""
-    raw = label.encode()
+    ``{label, size, stride}``, ``data_offset`` 0: the controller's tagged command (``label`` up
+    to its first NUL, as rclpy writes it)."""
+    raw = label.partition('\0')[0].encode()
     head = b''.join((CDR_LE, _U32.pack(1), _U32.pack(len(raw) + 1), raw, b'\0',
                      bytes(-(len(raw) + 1) % 4)))
     # size, stride, data_offset, count (16 bytes from a 4-aligned start), then the doubles

@@ -22,9 +22,9 @@ from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, encode_float64_multi_ar
                         encode_joint_state, read_float64_multi_array, read_joint_state,
                         read_pose_stamped)
 
-# rclpy's strings are C strings: no NUL inside.
-texts = st.text(st.characters(blacklist_characters='\0', blacklist_categories=('Cs',)),
-                max_size=12)
+# NUL included: rclpy's strings are C strings, cut at the first NUL both ways, and so must be
+# arm2r.wire's (a C++ peer's std::string may hold one).
+texts = st.text(st.characters(blacklist_categories=('Cs',)), max_size=12)
 doubles = st.floats(allow_nan=True, allow_infinity=True)
 arrays = st.lists(doubles, max_size=5)
 u32 = st.integers(0, 2**32 - 1)
@@ -48,6 +48,11 @@ def fields_of(msg: JointState) -> tuple:
             *(bits(a) for a in (msg.position, msg.velocity, msg.effort)))
 
 
+def rclpy_round_trip(msg):
+    """What a subscriber gets of ``msg`` through rclpy (the reference of every comparison)."""
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
 def fields_read(fields: tuple) -> tuple:
     return (*fields[:4], *(bits(a) for a in fields[4:]))
 
@@ -58,11 +63,12 @@ def fields_read(fields: tuple) -> tuple:
 def test_a_joint_state_is_read_and_written_as_rclpy_does(sec, nanosec, frame_id, names,
                                                          position, velocity, effort):
     msg = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
+    reference = fields_of(rclpy_round_trip(msg))
     fields = read_joint_state(serialize_message(msg))
     assert fields is not None
-    assert fields_read(fields) == fields_of(msg)
+    assert fields_read(fields) == reference
     encoded = encode_joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
-    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(msg)
+    assert fields_of(deserialize_message(encoded, JointState)) == reference
 
 
 @settings(max_examples=300, deadline=None)
@@ -74,7 +80,8 @@ def test_an_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, name
     encoder = JointStateEncoder(names, frame_id)
     encoded = encoder.encode(sec, nanosec, position, velocity, effort)
     expected = joint_state(sec, nanosec, frame_id, names, position, velocity, effort)
-    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(expected)
+    assert fields_of(deserialize_message(encoded, JointState)) == fields_of(
+        rclpy_round_trip(expected))
     # The encoder's bytes are reused: the next message does not carry the last one's values.
     again = encoder.encode(sec, nanosec, effort, position, velocity)
     assert bits(deserialize_message(again, JointState).position) == bits(effort)
@@ -91,13 +98,17 @@ def multi_array(dims, data_offset, data) -> Float64MultiArray:
 dims = st.lists(st.tuples(texts, u32, u32), max_size=4)
 
 
+def dims_of(msg: Float64MultiArray) -> tuple:
+    return tuple((d.label, d.size, d.stride) for d in msg.layout.dim)
+
+
 @settings(max_examples=300, deadline=None)
 @given(dims, u32, st.lists(doubles, max_size=8))
 def test_a_multi_array_reads_as_rclpy_reads_it(dim_list, data_offset, data):
-    msg = multi_array(dim_list, data_offset, data)
+    msg = rclpy_round_trip(multi_array(dim_list, data_offset, data))
     read = read_float64_multi_array(serialize_message(msg))
     assert read is not None
-    assert (read[0], read[1], bits(read[2])) == (tuple(dim_list), data_offset, bits(data))
+    assert (read[0], read[1], bits(read[2])) == (dims_of(msg), data_offset, bits(data))
 
 
 @settings(max_examples=300, deadline=None)
@@ -105,39 +116,84 @@ def test_a_multi_array_reads_as_rclpy_reads_it(dim_list, data_offset, data):
 def test_an_encoded_command_is_what_rclpy_reads(label, size, stride, tau1, tau2):
     back = deserialize_message(encode_float64_multi_array((tau1, tau2), label, size, stride),
                                Float64MultiArray)
-    assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [(label, size, stride)]
+    reference = rclpy_round_trip(multi_array([(label, size, stride)], 0, [tau1, tau2]))
+    assert dims_of(back) == dims_of(reference)
     assert back.layout.data_offset == 0 and bits(back.data) == bits((tau1, tau2))
+
+
+def pose_stamped(frame_id, values, sec=0, nanosec=0) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nanosec, frame_id
+    p, o = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = values
+    return msg
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.integers(-2**31, 2**31 - 1), u32, texts, st.tuples(*[doubles] * 7))
 def test_a_pose_stamped_reads_as_rclpy_reads_it(sec, nanosec, frame_id, values):
-    msg = PoseStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nanosec, frame_id
-    p, o = msg.pose.position, msg.pose.orientation
-    p.x, p.y, p.z, o.x, o.y, o.z, o.w = values
+    msg = pose_stamped(frame_id, values, sec, nanosec)
     read = read_pose_stamped(serialize_message(msg))
     assert read is not None
+    frame_id = rclpy_round_trip(msg).header.frame_id
     assert read[:3] == (sec, nanosec, frame_id) and bits(read[3] + read[4]) == bits(values)
+
+
+READERS = {
+    JointState: (read_joint_state, lambda f, m: fields_read(f) == fields_of(m)),
+    Float64MultiArray: (read_float64_multi_array, lambda f, m: (f[0], f[1], bits(f[2])) == (
+        dims_of(m), m.layout.data_offset, bits(m.data))),
+    PoseStamped: (read_pose_stamped, lambda f, m: f[:3] == (
+        m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) and bits(f[3] + f[4])
+        == bits((m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x,
+                 m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w))),
+}
 
 
 @settings(max_examples=500, deadline=None)
 @given(st.binary(max_size=160))
 def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
     """Random bytes: a reader never raises, and what it accepts rclpy decodes identically."""
-    for read, msg_type, compare in (
-            (read_joint_state, JointState, lambda f, m: fields_read(f) == fields_of(m)),
-            (read_float64_multi_array, Float64MultiArray,
-             lambda f, m: f[2] == tuple(m.data) and f[1] == m.layout.data_offset),
-            (read_pose_stamped, PoseStamped,
-             lambda f, m: f[2] == m.header.frame_id and bits(f[3] + f[4]) == bits(
-                 (m.pose.position.x, m.pose.position.y, m.pose.position.z,
-                  m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                  m.pose.orientation.w)))):
+    for msg_type, (read, compare) in READERS.items():
         for candidate in (data, b'\x00\x01\x00\x00' + data):
             fields = read(candidate)
             if fields is not None:
                 assert compare(fields, deserialize_message(candidate, msg_type))
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.sampled_from([
+    joint_state(7, 9, 'base_link', ['joint1', 'joint2'], [0.3, 0.9], [0.1, -0.2], [1.0, 2.0]),
+    multi_array([('answers_joint_state_ns:10000000@/c#1', 2, 2)], 0, [1.5, -2.5]),
+    pose_stamped('base_link', (1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0))]), st.data())
+def test_one_byte_changed_is_read_as_rclpy_reads_it(msg, data):
+    """Bytes no rclpy writer makes (a raw publisher, a C++ string holding a NUL): with any one
+    byte after the header replaced, what a reader accepts rclpy decodes identically."""
+    good = serialize_message(msg)
+    at = data.draw(st.integers(4, len(good) - 1))
+    bad = good[:at] + bytes([data.draw(st.integers(0, 255))]) + good[at + 1:]
+    read, same = READERS[type(msg)]
+    fields = read(bad)
+    if fields is not None:
+        assert same(fields, deserialize_message(bad, type(msg)))
+
+
+def test_strings_end_at_their_first_nul_as_in_rclpy():
+    # a name 'joint1\0yz' as a C++ peer's std::string may send it: rclpy reads 'joint1'
+    raw = serialize_message(joint_state(0, 0, 'map', ['joint1xyz'], [1.0], [], []))
+    raw = raw.replace(b'joint1x', b'joint1\0')
+    assert deserialize_message(raw, JointState).name == ['joint1']
+    assert read_joint_state(raw)[3] == ['joint1']
+    # written up to the first NUL, as rclpy writes a Python str
+    for text in ('base_link\0junk', 'base_link'):
+        encoded = encode_joint_state(0, 0, text, [text], [1.0])
+        assert b'junk' not in encoded
+        assert len(encoded) == len(encode_joint_state(0, 0, 'base_link', ['base_link'], [1.0]))
+        back = deserialize_message(encoded, JointState)
+        assert (back.header.frame_id, back.name) == ('base_link', ['base_link'])
+    command = encode_float64_multi_array((1.0, 2.0), 'tag\0junk')
+    assert b'junk' not in command
+    assert deserialize_message(command, Float64MultiArray).layout.dim[0].label == 'tag'
 
 
 def test_what_is_not_read_is_left_to_rclpy():
