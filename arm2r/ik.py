@@ -352,6 +352,16 @@ def _largest_move(q: tuple[float, float], q_now: tuple[float, float]) -> float:
     return max(m1 if m1 == m1 else math.inf, m2 if m2 == m2 else math.inf)
 
 
+class IKRequest(NamedTuple):
+    """What the kinematics node keeps of an IK request until its answer: the request's stamp
+    (s, ns) and frame, which the answer copies, and its target (m), which the logs quote."""
+    sec: int
+    nanosec: int
+    frame_id: str
+    x: float
+    y: float
+
+
 class IKRequests(Generic[RequestT]):
     """IK requests between arrival and answer, and the counts of their outcomes (sim time, ns).
 

@@ -224,6 +224,33 @@ class JointStateEncoder:
         return bytes(buf)
 
 
+class JointStateLayouts:
+    """:class:`JointStateEncoder` s of fixed ``names``, one per (frame_id, array sizes) met,
+    for messages whose frame and sizes vary from one to the next (the IK answers: the request's
+    frame; a solution or nothing). At most ``max_layouts`` are kept (all dropped when full), so
+    peers sending ever new frames cost bounded memory."""
+
+    def __init__(self, names: Sequence[str], max_layouts: int = 16) -> None:
+        self._names = tuple(names)
+        self._max = max_layouts
+        self._encoders: dict[tuple[str, tuple[int, int, int]], JointStateEncoder] = {}
+
+    def __len__(self) -> int:
+        """How many layouts are kept."""
+        return len(self._encoders)
+
+    def encode(self, sec: int, nanosec: int, frame_id: str, position: Sequence[float] = (),
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        """CDR bytes of the JointState stamped (``sec``, ``nanosec``) in ``frame_id``."""
+        key = frame_id, (len(position), len(velocity), len(effort))
+        encoder = self._encoders.get(key)
+        if encoder is None:
+            if len(self._encoders) >= self._max:
+                self._encoders.clear()
+            encoder = self._encoders[key] = JointStateEncoder(self._names, frame_id, key[1])
+        return encoder.encode(sec, nanosec, position, velocity, effort)
+
+
 def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
                        position: Sequence[float], velocity: Sequence[float] = (),
                        effort: Sequence[float] = ()) -> bytes:

@@ -18,7 +18,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from helpers import big_endian_joint_state
 
-from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, encode_float64_multi_array,
+from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, JointStateLayouts,
+                        encode_float64_multi_array,
                         encode_joint_state, read_float64_multi_array, read_joint_state,
                         read_pose_stamped)
 
@@ -85,6 +86,18 @@ def test_an_encoded_joint_state_is_what_rclpy_reads(sec, nanosec, frame_id, name
     # The encoder's bytes are reused: the next message does not carry the last one's values.
     again = encoder.encode(sec, nanosec, effort, position, velocity)
     assert bits(deserialize_message(again, JointState).position) == bits(effort)
+
+
+def test_layouts_encode_each_frame_and_size_and_stay_bounded():
+    layouts = JointStateLayouts(['joint1', 'joint2'], max_layouts=4)
+    for i in range(50):  # ever new frames, as a peer may send: at most 4 layouts kept
+        frame = f'frame{i}'
+        solved = deserialize_message(layouts.encode(i, 7, frame, (0.5, -0.5)), JointState)
+        empty = deserialize_message(layouts.encode(i, 8, frame), JointState)
+        assert (solved.header.frame_id, solved.name, list(solved.position)) == (
+            frame, ['joint1', 'joint2'], [0.5, -0.5])
+        assert (empty.header.stamp.nanosec, list(empty.position)) == (8, [])
+        assert len(layouts) <= 4
 
 
 def multi_array(dims, data_offset, data) -> Float64MultiArray:

@@ -20,7 +20,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from builtin_interfaces.msg import Time
@@ -39,6 +39,7 @@ from arm2r.ik import (
     FollowedClock,
     ForceArrow,
     IKAnswer,
+    IKRequest,
     IKRequests,
     JointSample,
     KinematicsConfig,
@@ -61,23 +62,10 @@ from arm2r.ros.common import (
     stamp_to_ns,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
-from arm2r.wire import JointStateEncoder, read_joint_state, read_pose_stamped
+from arm2r.wire import JointStateLayouts, read_joint_state, read_pose_stamped
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
-
-
-class IKRequest(NamedTuple):
-    """What the node keeps of an IK request until its answer: stamp (s, ns), frame, target (m)."""
-    sec: int
-    nanosec: int
-    frame_id: str
-    x: float
-    y: float
-
-
-#: The IK answers' byte layouts kept (by frame_id and solved or not; cleared when full).
-MAX_ANSWER_LAYOUTS = 16
 
 
 def _all_finite(values: Sequence[float]) -> bool:
@@ -114,8 +102,9 @@ class KinematicsNode(Node):
         self._marker_pub = publisher(MarkerArray, '~/markers')
         # Reused, filled in place (publish converts at once): no nested messages built per state.
         self._pose, self._twist = PoseStamped(), TwistStamped()
-        self._answer_names = tuple(self._binding.config.joint_names)
-        self._answer_encoders: dict[tuple[str, bool], JointStateEncoder] = {}
+        # The IK answers in their wire form: name = joint_names (read-only), position the
+        # solution or empty, velocity and effort empty, stamp and frame the request's.
+        self._answers = JointStateLayouts(self._binding.config.joint_names)
         self.diagnostics = NodeDiagnostics(self, self._status)
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
@@ -325,16 +314,8 @@ class KinematicsNode(Node):
         if solution is not None and not _all_finite(solution):
             self._internal_error(f'non-finite IK solution {solution}')
             solution = None
-        # The answer in its wire form (arm2r.wire): name = joint_names (read-only), position the
-        # solution or empty, velocity and effort empty, stamp and frame the request's.
-        frame = answer_frame(request.frame_id)
-        encoder = self._answer_encoders.get((frame, solution is None))
-        if encoder is None:  # one layout per frame and outcome, a few in all (bounded anyway)
-            if len(self._answer_encoders) >= MAX_ANSWER_LAYOUTS:
-                self._answer_encoders.clear()
-            encoder = self._answer_encoders[frame, solution is None] = JointStateEncoder(
-                self._answer_names, frame, (0 if solution is None else 2, 0, 0))
-        self._ik_pub.publish(encoder.encode(request.sec, request.nanosec, solution or ()))
+        self._ik_pub.publish(self._answers.encode(
+            request.sec, request.nanosec, answer_frame(request.frame_id), solution or ()))
 
     # ------------------------------------------------------------------ force target, markers
 
