@@ -1,4 +1,4 @@
-"""The closed loop's two messages in their wire form, read and written without rclpy.
+"""The loop's messages in their wire form (CDR bytes), read and written without rclpy.
 
 ``sensor_msgs/JointState`` (the simulator's ``joint_states``, which the controller and the
 kinematics node read, and the IK answers), ``std_msgs/Float64MultiArray`` (the controller's
