@@ -128,10 +128,14 @@ sys.exit(run_node(Huge, sys.argv))
 
 
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='glibc and /proc')
-def test_run_node_gives_freed_huge_blocks_back():
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_run_node_gives_freed_huge_blocks_back(executor):
     """Every executable's run_node sets the heap policy before rclpy starts: the node's
-    10 MiB strings, once freed, leave nothing resident (10 MiB each without it)."""
-    result = _python(_NODE)  # in this session's ROS_DOMAIN_ID (conftest)
+    10 MiB strings, once freed, leave nothing resident (10 MiB each without it). The node
+    ends with rclpy.shutdown() from its callback: exit 0 on either executor (the
+    EventsExecutor raises ExternalShutdownException out of spin_once)."""
+    # in this session's ROS_DOMAIN_ID (conftest)
+    result = _python(_NODE, env={'ARM2R_EXECUTOR': executor})
     assert result.returncode == 0, result.stderr[-2000:]
     assert float(result.stdout.split()[-1]) == pytest.approx(0.0, abs=2.0)
 

@@ -38,6 +38,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -679,8 +680,11 @@ def run_node(make_nodes: Callable[[], Node | list[Node]], argv: Sequence[str]) -
                 executor.add_node(node)
             # spin_once in a loop, not spin(): the loop must see the stop flag (and
             # EventsExecutor.spin() does not return when the context shuts down, rclpy 7.1.6).
-            while not stop.is_set and rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+            try:
+                while not stop.is_set and rclpy.ok():
+                    executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                pass  # rclpy.shutdown() from a callback: the EventsExecutor raises, a clean stop
             stopped = stop.is_set
             return 0
         except Exception:
