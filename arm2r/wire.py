@@ -17,10 +17,11 @@ share of each process's per-message work (docs/benchmarks.md, "The wire form"). 
 subscribe with ``raw=True`` and publish bytes; these functions are their only codec, pinned to
 rclpy's ``serialize_message`` / ``deserialize_message`` by test/test_wire.py over random
 messages. A reader returns None for anything but plain little-endian CDR of sequences of at
-most ``max_len`` elements (a big-endian or XCDR2 peer, a huge message, a truncated or
-malformed one): the caller then hands the bytes to rclpy's deserializer, which decodes what
-rclpy can, and raises on what it cannot, so nothing is decided here that rclpy would decide
-otherwise.
+most ``max_len`` elements (a big-endian or XCDR2 peer, a huge message, a malformed one): the
+caller then hands the bytes to rclpy's deserializer, which decodes what rclpy can, and raises
+on what it cannot, so nothing is decided here that rclpy would decide otherwise, with one
+exception: bytes that end before a field they announce are :data:`TRUNCATED`, malformed,
+where rclpy's deserializer may read a sequence running past the end as empty.
 
 Units and conventions are the messages': stamps in (s, ns), positions in rad, velocities in
 rad/s, efforts in N m, in the order of ``name``.
@@ -35,6 +36,16 @@ from collections.abc import Sequence
 CDR_LE = b'\x00\x01\x00\x00'
 #: The longest sequence a reader decodes itself (longer: None, for rclpy's deserializer).
 MAX_FAST_LEN = 64
+#: What a reader returns for bytes that end before a field they announce (a cut message, a
+#: string or sequence longer than what follows): malformed, rejected without asking rclpy.
+#: rclpy's deserializer finds them broken too: it raises, or writes "sequence size exceeds
+#: remaining buffer" to stderr (one line per message) and reads that sequence as empty, a
+#: lenient reading not followed here (a message announcing more than it holds is no message).
+TRUNCATED = 'truncated'
+
+
+class _CutShortError(Exception):
+    """The bytes end before the field being read."""
 
 _U32 = struct.Struct('<I')
 _read_u32 = _U32.unpack_from
@@ -49,7 +60,9 @@ def _read_string(data: bytes, pos: int) -> tuple[str, int] | None:
     (length,) = _read_u32(data, pos)
     pos += 4
     end = pos + length
-    if length == 0 or end > len(data) or data[end - 1] != 0:
+    if end > len(data):
+        raise _CutShortError
+    if length == 0 or data[end - 1] != 0:
         return None
     raw = data[pos:end - 1]
     if b'\0' in raw:  # rclpy reads a C string: up to its first NUL
@@ -63,21 +76,24 @@ def _read_doubles(data: bytes, pos: int, max_len: int) -> tuple[tuple[float, ...
     pos += 4
     if not count:
         return (), pos
+    if 8 * count > len(data) - pos:
+        raise _CutShortError  # whatever the alignment, the values cannot all be there
     if count > max_len:
         return None
     if not pos & 4:  # 8-aligned from the end of the header (at byte 4): pos % 8 == 4
         pos += 4
     end = pos + 8 * count
     if end > len(data):
-        return None
+        raise _CutShortError
     return struct.unpack_from(f'<{count}d', data, pos), end
 
 
 def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
     """``sensor_msgs/JointState`` from its CDR bytes: (sec, nanosec, frame_id, name, position,
-    velocity, effort), ``name`` a list of str, the arrays tuples of float; None when it is not
-    plain little-endian CDR, a sequence has more than ``max_len`` elements, or it is malformed
-    (then use rclpy's deserializer)."""
+    velocity, effort), ``name`` a list of str, the arrays tuples of float; :data:`TRUNCATED`
+    when the bytes end before a field; None when it is not plain little-endian CDR, a sequence
+    has more than ``max_len`` elements, or it is otherwise malformed (then use rclpy's
+    deserializer)."""
     if data[:2] != b'\x00\x01':
         return None
     try:
@@ -88,9 +104,11 @@ def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
         frame_id, pos = frame
         pos = (pos + 3) & ~3
         (count,) = _read_u32(data, pos)
+        pos += 4
+        if 4 * count > len(data) - pos:  # each name is at least its 4-byte length
+            raise _CutShortError
         if count > max_len:
             return None
-        pos += 4
         names = []
         for _ in range(count):
             item = _read_string(data, (pos + 3) & ~3)
@@ -105,7 +123,9 @@ def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
                 return None
             values, pos = item
             arrays.append(values)
-    except (struct.error, UnicodeDecodeError):
+    except (struct.error, _CutShortError):
+        return TRUNCATED
+    except UnicodeDecodeError:
         return None
     return (sec, nanosec, frame_id, names, *arrays)
 
@@ -115,7 +135,8 @@ _read_pose = struct.Struct('<7d').unpack_from  # position x, y, z; orientation x
 
 def read_pose_stamped(data: bytes) -> tuple | None:
     """``geometry_msgs/PoseStamped`` from its CDR bytes: (sec, nanosec, frame_id, (x, y, z),
-    (qx, qy, qz, qw)) in m and as a quaternion; None as :func:`read_joint_state`."""
+    (qx, qy, qz, qw)) in m and as a quaternion; :data:`TRUNCATED` or None as
+    :func:`read_joint_state`."""
     if data[:2] != b'\x00\x01':
         return None
     try:
@@ -126,22 +147,26 @@ def read_pose_stamped(data: bytes) -> tuple | None:
         frame_id, pos = frame
         pos += -(pos - 4) % 8  # the doubles, 8-aligned from the end of the header
         values = _read_pose(data, pos)
-    except (struct.error, UnicodeDecodeError):
+    except (struct.error, _CutShortError):
+        return TRUNCATED
+    except UnicodeDecodeError:
         return None
     return sec, nanosec, frame_id, values[:3], values[3:]
 
 
 def read_float64_multi_array(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
     """``std_msgs/Float64MultiArray`` from its CDR bytes: (dims, data_offset, data), ``dims``
-    a tuple of (label, size, stride), ``data`` a tuple of float; None as
+    a tuple of (label, size, stride), ``data`` a tuple of float; :data:`TRUNCATED` or None as
     :func:`read_joint_state`."""
     if data[:2] != b'\x00\x01':
         return None
     try:
         (count,) = _read_u32(data, 4)
+        pos = 8
+        if 12 * count > len(data) - pos:  # each dim is at least a label length, size, stride
+            raise _CutShortError
         if count > max_len:
             return None
-        pos = 8
         dims = []
         for _ in range(count):
             item = _read_string(data, pos)
@@ -154,7 +179,9 @@ def read_float64_multi_array(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple 
             dims.append((label, size, stride))
         (data_offset,) = _read_u32(data, pos)
         item = _read_doubles(data, pos + 4, max_len)
-    except (struct.error, UnicodeDecodeError):
+    except (struct.error, _CutShortError):
+        return TRUNCATED
+    except UnicodeDecodeError:
         return None
     if item is None:
         return None

@@ -7,7 +7,9 @@ support), never arm2r.wire itself. No DDS.
 
 from __future__ import annotations
 
+import os
 import struct
+import tempfile
 
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -18,7 +20,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from helpers import big_endian_joint_state
 
-from arm2r.wire import (MAX_FAST_LEN, JointStateEncoder, JointStateLayouts,
+from arm2r.wire import (MAX_FAST_LEN, TRUNCATED, JointStateEncoder, JointStateLayouts,
                         encode_float64_multi_array,
                         encode_joint_state, read_float64_multi_array, read_joint_state,
                         read_pose_stamped)
@@ -163,15 +165,43 @@ READERS = {
 }
 
 
+def rclpy_finds_broken(data: bytes, msg_type: type) -> bool:
+    """Whether rclpy's deserializer raises on ``data`` or reports a sequence running past the
+    bytes (on stderr, from C: it then reads that sequence as empty and goes on)."""
+    with tempfile.TemporaryFile() as err:
+        saved = os.dup(2)
+        os.dup2(err.fileno(), 2)
+        try:
+            deserialize_message(data, msg_type)
+            raised = False
+        except Exception:  # rclpy's RMWError, whatever its text
+            raised = True
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        err.seek(0)
+        return raised or b'sequence size exceeds remaining buffer' in err.read()
+
+
+def assert_read_as_rclpy_reads(msg_type: type, data: bytes) -> None:
+    """The reader of ``msg_type`` on ``data``: what it reads, rclpy reads identically; what it
+    finds cut short, rclpy finds broken too; None leaves ``data`` to rclpy (nothing to check)."""
+    read, same = READERS[msg_type]
+    fields = read(data)
+    if fields is TRUNCATED:
+        assert rclpy_finds_broken(data, msg_type)
+    elif fields is not None:
+        assert same(fields, deserialize_message(data, msg_type))
+
+
 @settings(max_examples=500, deadline=None)
 @given(st.binary(max_size=160))
 def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
-    """Random bytes: a reader never raises, and what it accepts rclpy decodes identically."""
-    for msg_type, (read, compare) in READERS.items():
+    """Random bytes: a reader never raises, what it accepts rclpy decodes identically, and
+    what it finds cut short rclpy cannot read."""
+    for msg_type in READERS:
         for candidate in (data, b'\x00\x01\x00\x00' + data):
-            fields = read(candidate)
-            if fields is not None:
-                assert compare(fields, deserialize_message(candidate, msg_type))
+            assert_read_as_rclpy_reads(msg_type, candidate)
 
 
 @settings(max_examples=600, deadline=None)
@@ -181,14 +211,12 @@ def test_bytes_read_at_all_are_read_as_rclpy_reads_them(data):
     pose_stamped('base_link', (1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0))]), st.data())
 def test_one_byte_changed_is_read_as_rclpy_reads_it(msg, data):
     """Bytes no rclpy writer makes (a raw publisher, a C++ string holding a NUL): with any one
-    byte after the header replaced, what a reader accepts rclpy decodes identically."""
+    byte after the header replaced (or the bytes cut there), a reader agrees with rclpy."""
     good = serialize_message(msg)
     at = data.draw(st.integers(4, len(good) - 1))
-    bad = good[:at] + bytes([data.draw(st.integers(0, 255))]) + good[at + 1:]
-    read, same = READERS[type(msg)]
-    fields = read(bad)
-    if fields is not None:
-        assert same(fields, deserialize_message(bad, type(msg)))
+    assert_read_as_rclpy_reads(type(msg), good[:at] + bytes([data.draw(st.integers(0, 255))])
+                               + good[at + 1:])
+    assert_read_as_rclpy_reads(type(msg), good[:at])
 
 
 def test_strings_end_at_their_first_nul_as_in_rclpy():
@@ -211,11 +239,14 @@ def test_strings_end_at_their_first_nul_as_in_rclpy():
 
 def test_what_is_not_read_is_left_to_rclpy():
     # rclpy's bytes may end in padding; the encoder's end at the last field. Every strict prefix
-    # of those is too short for its last field (no guess from a cut message).
+    # of those is too short for its last field: cut short, which rclpy cannot read either (no
+    # guess from a cut message).
     state = JointStateEncoder(['a', 'b'], 'f').encode(1, 2, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0))
-    assert read_joint_state(state) is not None
-    for cut in range(len(state)):
-        assert read_joint_state(state[:cut]) is None, cut
+    assert read_joint_state(state).__class__ is tuple
+    assert read_joint_state(state[:1]) is None  # not even the encapsulation header
+    for cut in range(2, len(state)):
+        assert read_joint_state(state[:cut]) is TRUNCATED, cut
+        assert rclpy_finds_broken(state[:cut], JointState), cut
     # Big-endian CDR (another DDS may send it): not read here, rclpy reads it.
     be = (b'\x00\x00\x00\x00' + struct.pack('>II', 0, 0) + struct.pack('>I', 2) + bytes(4)
           + struct.pack('>2d', 1.5, -2.5))
@@ -225,11 +256,22 @@ def test_what_is_not_read_is_left_to_rclpy():
     assert read_joint_state(be_state) is None
     assert fields_of(deserialize_message(be_state, JointState)) == fields_of(
         joint_state(3, 4, '', ['a', 'b'], [1.0, 2.0], [3.0, 4.0], []))
-    # A string without its NUL, an empty string length, a count beyond the bytes.
+    # A string without its NUL, an empty string length: rclpy decides; a count beyond the
+    # bytes: cut short.
     assert read_joint_state(b'\x00\x01\x00\x00' + bytes(8) + struct.pack('<I', 1) + b'x') is None
     assert read_joint_state(b'\x00\x01\x00\x00' + bytes(8) + struct.pack('<I', 0)) is None
     assert read_float64_multi_array(b'\x00\x01\x00\x00' + struct.pack('<III', 0, 0, 3)
-                                    + bytes(16)) is None
+                                    + bytes(16)) is TRUNCATED
+    # counts beyond any bound and beyond the bytes: cut short, not left to rclpy's
+    # deserializer, which writes a stderr line per such message and may go on with the
+    # sequence empty (the Float64MultiArray below comes out with no dims and no data)
+    for data, msg_type, read in (
+            (b'\x00\x01\x00\x00' + struct.pack('<iII', 1, 0, 1) + bytes(4)
+             + struct.pack('<I', 1000), JointState, read_joint_state),
+            (b'\x00\x01\x00\x00' + struct.pack('<I', 10**6) + bytes(8), Float64MultiArray,
+             read_float64_multi_array)):
+        assert read(data) is TRUNCATED
+        assert rclpy_finds_broken(data, msg_type)
 
 
 @pytest.mark.parametrize('n', [MAX_FAST_LEN, MAX_FAST_LEN + 1])

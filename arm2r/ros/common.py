@@ -611,16 +611,18 @@ def expected_answer(stamp_ns: int, source: str | None) -> tuple[str, tuple[int, 
 
 
 def message_from_wire(data: bytes, msg_type: type, reject: Callable[[str, str], None],
-                      topic: str) -> Any | None:
+                      topic: str, truncated: bool = False) -> Any | None:
     """rclpy's message of the CDR bytes ``data`` (what a raw subscription takes), for what
     :mod:`arm2r.wire`'s readers leave to rclpy (another encoding, a huge or malformed message);
-    None after ``reject(topic, reason)`` when rclpy cannot decode it either."""
-    try:
-        return deserialize_message(data, msg_type)
-    except Exception:  # rclpy's RMWError (Fast CDR's), UnicodeDecodeError: its text says less
-        reject(topic, f'malformed message: {len(data)} bytes are not a {msg_type.__name__} in '
-               'CDR')
-        return None
+    None after ``reject(topic, reason)`` when rclpy cannot decode it either, or at once when the
+    reader found the bytes ``truncated`` (:data:`arm2r.wire.TRUNCATED`: rclpy would raise)."""
+    if not truncated:
+        try:
+            return deserialize_message(data, msg_type)
+        except Exception:  # rclpy's RMWError (Fast CDR's), UnicodeDecodeError: says less
+            pass
+    reject(topic, f'malformed message: {len(data)} bytes are not a {msg_type.__name__} in CDR')
+    return None
 
 
 #: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS

@@ -40,7 +40,7 @@ from arm2r.ros.common import (DESCRIPTION_QOS, NO_PUB_EVENTS, NO_SUB_EVENTS, Nod
 from arm2r.simulator import (ALL_PARAMETERS, MAX_TICK_WALL_S, RATE_WARN_FRACTION,
                              CommandRefusedError, DynamicsConfig, Pacer, RateMeter, Simulator)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
-from arm2r.wire import JointStateEncoder, read_float64_multi_array
+from arm2r.wire import TRUNCATED, JointStateEncoder, read_float64_multi_array
 
 _monotonic = time.monotonic
 COMMAND_TOPIC = 'effort_controller/commands'
@@ -188,9 +188,9 @@ class DynamicsNode(Node):
 
     def _on_command_wire(self, data: bytes) -> None:
         command = read_float64_multi_array(data)
-        if command is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
+        if command.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
             msg = message_from_wire(data, Float64MultiArray, self.diagnostics.reject,
-                                    COMMAND_TOPIC)
+                                    COMMAND_TOPIC, command is TRUNCATED)
             if msg is not None:
                 self.on_command(msg)
             return

@@ -62,7 +62,7 @@ from arm2r.ros.common import (
     stamp_to_ns,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
-from arm2r.wire import JointStateLayouts, read_joint_state, read_pose_stamped
+from arm2r.wire import TRUNCATED, JointStateLayouts, read_joint_state, read_pose_stamped
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
@@ -172,8 +172,9 @@ class KinematicsNode(Node):
 
     def _on_joint_state_wire(self, data: bytes) -> None:
         state = read_joint_state(data)
-        if state is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
-            msg = message_from_wire(data, JointState, self.diagnostics.reject, 'joint_states')
+        if state.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
+            msg = message_from_wire(data, JointState, self.diagnostics.reject, 'joint_states',
+                                    state is TRUNCATED)
             if msg is not None:
                 self.on_joint_state(msg)
             return
@@ -258,8 +259,9 @@ class KinematicsNode(Node):
 
     def _on_ik_request_wire(self, data: bytes) -> None:
         request = read_pose_stamped(data)
-        if request is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
-            msg = message_from_wire(data, PoseStamped, self.diagnostics.reject, 'ik_request')
+        if request.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
+            msg = message_from_wire(data, PoseStamped, self.diagnostics.reject, 'ik_request',
+                                    request is TRUNCATED)
             if msg is not None:
                 self.on_ik_request(msg)
             return

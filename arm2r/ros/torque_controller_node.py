@@ -65,7 +65,7 @@ from arm2r.ros.common import (
     truncate,
 )
 from arm2r.stamps import NS_PER_S
-from arm2r.wire import encode_float64_multi_array, read_joint_state
+from arm2r.wire import TRUNCATED, encode_float64_multi_array, read_joint_state
 
 #: The controller's parameters and the model source's (model_source, frame_prefix).
 PARAMETERS = core.PARAMETERS + MODEL_PARAMETERS
@@ -186,8 +186,9 @@ class TorqueControllerNode(Node):
 
     def _on_joint_state_wire(self, data: bytes) -> None:
         state = read_joint_state(data)
-        if state is None:  # not the plain form arm2r.wire reads: rclpy decodes, or rejects
-            msg = message_from_wire(data, JointState, self.diagnostics.reject, STATE_TOPIC)
+        if state.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
+            msg = message_from_wire(data, JointState, self.diagnostics.reject, STATE_TOPIC,
+                                    state is TRUNCATED)
             if msg is not None:
                 self.on_joint_state(msg)
             return
