@@ -64,10 +64,8 @@ def _read_string(data: bytes, pos: int) -> tuple[str, int] | None:
         raise _CutShortError
     if length == 0 or data[end - 1] != 0:
         return None
-    raw = data[pos:end - 1]
-    if b'\0' in raw:  # rclpy reads a C string: up to its first NUL
-        raw = raw[:raw.index(b'\0')]
-    return raw.decode(), end
+    # rclpy reads a C string: up to its first NUL (the terminator, or one before it)
+    return data[pos:data.find(0, pos, end)].decode(), end
 
 
 def _read_doubles(data: bytes, pos: int, max_len: int) -> tuple[tuple[float, ...], int] | None:
