@@ -86,20 +86,27 @@ def _read_doubles(data: bytes, pos: int, max_len: int) -> tuple[tuple[float, ...
     return struct.unpack_from(f'<{count}d', data, pos), end
 
 
+def _read_header(data: bytes) -> tuple[int, int, str, int] | None:
+    """(sec, nanosec, frame_id, end) of a std_msgs/Header at the start of plain little-endian
+    CDR ``data``; None when it is not that or the frame is malformed."""
+    if data[:2] != b'\x00\x01':
+        return None
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    frame = _read_string(data, 12)
+    return None if frame is None else (sec, nanosec, *frame)
+
+
 def read_joint_state(data: bytes, max_len: int = MAX_FAST_LEN) -> tuple | None:
     """``sensor_msgs/JointState`` from its CDR bytes: (sec, nanosec, frame_id, name, position,
     velocity, effort), ``name`` a list of str, the arrays tuples of float; :data:`TRUNCATED`
     when the bytes end before a field; None when it is not plain little-endian CDR, a sequence
     has more than ``max_len`` elements, or it is otherwise malformed (then use rclpy's
     deserializer)."""
-    if data[:2] != b'\x00\x01':
-        return None
     try:
-        sec, nanosec = _STAMP.unpack_from(data, 4)
-        frame = _read_string(data, 12)
-        if frame is None:
+        header = _read_header(data)
+        if header is None:
             return None
-        frame_id, pos = frame
+        sec, nanosec, frame_id, pos = header
         pos = (pos + 3) & ~3
         (count,) = _read_u32(data, pos)
         pos += 4
@@ -135,14 +142,11 @@ def read_pose_stamped(data: bytes) -> tuple | None:
     """``geometry_msgs/PoseStamped`` from its CDR bytes: (sec, nanosec, frame_id, (x, y, z),
     (qx, qy, qz, qw)) in m and as a quaternion; :data:`TRUNCATED` or None as
     :func:`read_joint_state`."""
-    if data[:2] != b'\x00\x01':
-        return None
     try:
-        sec, nanosec = _STAMP.unpack_from(data, 4)
-        frame = _read_string(data, 12)
-        if frame is None:
+        header = _read_header(data)
+        if header is None:
             return None
-        frame_id, pos = frame
+        sec, nanosec, frame_id, pos = header
         pos += -(pos - 4) % 8  # the doubles, 8-aligned from the end of the header
         values = _read_pose(data, pos)
     except (struct.error, _CutShortError):

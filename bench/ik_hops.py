@@ -62,6 +62,11 @@ def _log_calls(obj: Any, name: str, log: list[float]) -> None:
     setattr(obj, name, logged)
 
 
+def _subscription(node: Any, topic: str) -> Any:
+    """The node's subscription whose topic ends in ``/topic``."""
+    return next(sub for sub in node.subscriptions if sub.topic_name.endswith('/' + topic))
+
+
 def _entities(node: Any) -> dict[str, int]:
     return {kind: len(list(getattr(node, kind))) for kind in (
         'subscriptions', 'publishers', 'timers', 'services', 'clients', 'guards', 'waitables')}
@@ -76,17 +81,12 @@ def child(kind: str, executor: str) -> int:
     published: list[float] = []
     if kind == 'bare':
         node = rb.BareIK(context)
-        names = {'ik_request': '_on_request', 'joint_states': '_on_state'}
         answer_pub = node._pub
     else:
         node = rb.arm2r_node('kinematics', context, {})
-        names = {'ik_request': '_on_ik_request_wire', 'joint_states': '_on_joint_state_wire'}
         answer_pub = node._ik_pub
-    for topic, method in names.items():
-        _log_calls(node, method, requests if topic == 'ik_request' else states)
-        for sub in node.subscriptions:  # a subscription holds the bound method it was given
-            if sub.topic_name.endswith('/' + topic):
-                sub.callback = getattr(node, method)
+    for topic, log in (('ik_request', requests), ('joint_states', states)):
+        _log_calls(_subscription(node, topic), 'callback', log)  # the executor calls it
     _log_calls(answer_pub, 'publish', published)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -207,8 +207,9 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
         timed(node, name, name.lstrip('_').replace('_', ' ') + ' (outputs unsubscribed)'
               if name != '_publish_answer' else 'answer: build + publish')
     timed(node._ik_pub, 'publish', 'answer: Publisher.publish')
-    timed(node, '_on_ik_request_wire', 'request callback (wire form)')
-    timed(node, '_on_joint_state_wire', 'state callback (wire form)')
+    on_request, on_state = (_subscription(node, t) for t in ('ik_request', 'joint_states'))
+    timed(on_request, 'callback', 'request callback (wire form)')
+    timed(on_state, 'callback', 'state callback (wire form)')
     # the states as the simulator sends them: CDR bytes (arm2r.wire)
     encode_state = JointStateEncoder(['joint1', 'joint2']).encode
     request = PoseStamped()
@@ -219,10 +220,10 @@ def parts(batches: int = 5, n: int = 3000) -> dict[str, float]:
 
     def round_trip() -> None:
         nonlocal t_ns
-        node._on_ik_request_wire(request)
+        on_request.callback(request)
         t_ns += 1_000_000
         sec, nanosec = divmod(t_ns, 1_000_000_000)
-        node._on_joint_state_wire(encode_state(sec, nanosec, (0.3, 0.9), (0.0, 0.0), (0.0, 0.0)))
+        on_state.callback(encode_state(sec, nanosec, (0.3, 0.9), (0.0, 0.0), (0.0, 0.0)))
 
     for _ in range(500):
         round_trip()

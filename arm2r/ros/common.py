@@ -46,6 +46,7 @@ from rclpy.time import Time as RosTime
 from std_msgs.msg import String
 
 from arm2r.params import ParamSpec, check_value
+from arm2r.wire import TRUNCATED
 
 if TYPE_CHECKING:
     from arm2r.ros.graph import GraphWatch
@@ -623,6 +624,40 @@ def message_from_wire(data: bytes, msg_type: type, reject: Callable[[str, str], 
             pass
     reject(topic, f'malformed message: {len(data)} bytes are not a {msg_type.__name__} in CDR')
     return None
+
+
+def joint_state_fields(msg: Any) -> tuple:
+    """A sensor_msgs/JointState message as :func:`arm2r.wire.read_joint_state` reads its bytes:
+    (sec, nanosec, frame_id, name, position, velocity, effort), the sequences as they are."""
+    stamp = msg.header.stamp
+    return (stamp.sec, stamp.nanosec, msg.header.frame_id, msg.name, msg.position,
+            msg.velocity, msg.effort)
+
+
+def subscribe_wire(node: Node, msg_type: type, topic: str, qos: QoSProfile | int,
+                   read: Callable[[bytes], Any], on_fields: Callable[..., None],
+                   reject: Callable[[str, str], None], name: str, *,
+                   on_message: Callable[[Any], None] | None = None,
+                   message_fields: Callable[[Any], tuple] | None = None) -> Any:
+    """A raw subscription (the CDR bytes, docs/NODES.md#wire-form): ``on_fields(*read(data))``
+    when :mod:`arm2r.wire`'s reader reads them, else rclpy's message of them
+    (:func:`message_from_wire`; rejected under ``name`` when malformed) to ``on_message``, or
+    as ``on_fields(*message_fields(msg))``. No QoS event handlers (:data:`NO_SUB_EVENTS`)."""
+    if on_message is None:
+        def on_message(msg: Any) -> None:
+            on_fields(*message_fields(msg))
+
+    def on_bytes(data: bytes) -> None:
+        fields = read(data)
+        if fields.__class__ is tuple:
+            on_fields(*fields)
+            return
+        msg = message_from_wire(data, msg_type, reject, name, fields is TRUNCATED)
+        if msg is not None:
+            on_message(msg)
+
+    return node.create_subscription(msg_type, topic, on_bytes, qos,
+                                    event_callbacks=NO_SUB_EVENTS, raw=True)
 
 
 #: Bound of the shutdown after a stop signal: destroying the nodes and the context (DDS

@@ -34,13 +34,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from arm2r.ros.common import (DESCRIPTION_QOS, NO_PUB_EVENTS, NO_SUB_EVENTS, NodeDiagnostics,
-                              ParameterBinding, answer_tag, expected_answer, message_from_wire,
-                              parse_cli, run_node)
+from arm2r.ros.common import (DESCRIPTION_QOS, NO_PUB_EVENTS, NodeDiagnostics,
+                              ParameterBinding, answer_tag, expected_answer, parse_cli, run_node,
+                              subscribe_wire)
 from arm2r.simulator import (ALL_PARAMETERS, MAX_TICK_WALL_S, RATE_WARN_FRACTION,
                              CommandRefusedError, DynamicsConfig, Pacer, RateMeter, Simulator)
 from arm2r.stamps import NS_PER_S, format_seconds, seconds_to_ns
-from arm2r.wire import TRUNCATED, JointStateEncoder, read_float64_multi_array
+from arm2r.wire import JointStateEncoder, read_float64_multi_array
 
 _monotonic = time.monotonic
 COMMAND_TOPIC = 'effort_controller/commands'
@@ -77,8 +77,10 @@ class DynamicsNode(Node):
         # As robot_state_publisher offers it: the last description, kept for late joiners.
         self._description_pub = publisher(String, 'robot_description', DESCRIPTION_QOS)
         self._description = ''
-        sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command_wire,
-                                       10, event_callbacks=NO_SUB_EVENTS, raw=True)
+        sub = subscribe_wire(self, Float64MultiArray, COMMAND_TOPIC, 10,
+                             read_float64_multi_array, self._on_command_fields,
+                             lambda *rejected: self.diagnostics.reject(*rejected), COMMAND_TOPIC,
+                             on_message=self.on_command)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
@@ -186,16 +188,8 @@ class DynamicsNode(Node):
 
     # ----------------------------------------------------------------- callbacks
 
-    def _on_command_wire(self, data: bytes) -> None:
-        command = read_float64_multi_array(data)
-        if command.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
-            msg = message_from_wire(data, Float64MultiArray, self.diagnostics.reject,
-                                    COMMAND_TOPIC, command is TRUNCATED)
-            if msg is not None:
-                self.on_command(msg)
-            return
-        dims, _, efforts = command
-        self._command(efforts, dims[0][0] if dims else None)
+    def _on_command_fields(self, dims: tuple, _data_offset: int, efforts: tuple) -> None:
+        self._command(efforts, dims[0][0] if dims else None)  # arm2r.wire's reading
 
     def on_command(self, msg: Float64MultiArray) -> None:
         """Handle one command message (what the subscription's wire form falls back to)."""

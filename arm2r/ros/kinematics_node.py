@@ -55,14 +55,15 @@ from arm2r.ros.common import (
     ParameterBinding,
     StampClock,
     follow_robot_description,
-    message_from_wire,
+    joint_state_fields,
     parse_cli,
     publishing_nodes,
     run_node,
     stamp_to_ns,
+    subscribe_wire,
 )
 from arm2r.stamps import NS_PER_S, seconds_to_ns
-from arm2r.wire import TRUNCATED, JointStateLayouts, read_joint_state, read_pose_stamped
+from arm2r.wire import JointStateLayouts, read_joint_state, read_pose_stamped
 
 #: re-exported: the node's parameters and config are validated ROS-free in arm2r.ik
 __all__ = ['ALL_PARAMETERS', 'PARAMETERS', 'KinematicsConfig', 'KinematicsNode', 'main']
@@ -109,14 +110,15 @@ class KinematicsNode(Node):
         # Requests may come in bursts (a bag replay publishes them all before un-pausing).
         # Subscribed before joint_states: the SingleThreadedExecutor takes what is ready in
         # subscription order, so a request sent just before a state is due at that state.
-        self.create_subscription(  # in its wire form too (arm2r.wire)
-            PoseStamped, '~/ik_request', self._on_ik_request_wire,
-            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
-            event_callbacks=NO_SUB_EVENTS, raw=True)
-        # joint_states in its wire form (arm2r.wire, docs/NODES.md#kinematics)
-        self._states_sub = self.create_subscription(
-            JointState, 'joint_states', self._on_joint_state_wire, reliable,
-            event_callbacks=NO_SUB_EVENTS, raw=True)
+        # Both in their wire form (arm2r.wire, docs/NODES.md#wire-form).
+        reject = self.diagnostics.reject
+        subscribe_wire(self, PoseStamped, '~/ik_request',
+                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                       read_pose_stamped, self._ik_request, reject, 'ik_request',
+                       on_message=self.on_ik_request)
+        self._states_sub = subscribe_wire(self, JointState, 'joint_states', reliable,
+                                          read_joint_state, self._joint_state, reject,
+                                          'joint_states', message_fields=joint_state_fields)
         self._state_nodes = lambda: publishing_nodes(self, self._states_sub.topic_name)
         subscribe(WrenchStamped, 'torque_controller/target_wrench', self._on_wrench)
         description = follow_robot_description(self, self._model, self._binding,
@@ -170,28 +172,11 @@ class KinematicsNode(Node):
 
     # ------------------------------------------------------------------ joint states
 
-    def _on_joint_state_wire(self, data: bytes) -> None:
-        state = read_joint_state(data)
-        if state.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
-            msg = message_from_wire(data, JointState, self.diagnostics.reject, 'joint_states',
-                                    state is TRUNCATED)
-            if msg is not None:
-                self.on_joint_state(msg)
-            return
-        sec, nanosec, _, names, position, velocity, effort = state
-        self._joint_state(names, position, velocity, effort, sec, nanosec)
-
-    def on_joint_state(self, msg: JointState) -> None:
-        """Handle one joint state message (what the subscription's wire form falls back to)."""
-        stamp = msg.header.stamp
-        self._joint_state(msg.name, msg.position, msg.velocity, msg.effort, stamp.sec,
-                          stamp.nanosec)
-
-    def _joint_state(self, names: Sequence[str], position: Sequence[float],
-                     velocity: Sequence[float], effort: Sequence[float], sec: int,
-                     nanosec: int) -> None:
-        """One joint state: names, positions (rad), velocities (rad/s), efforts (N m), stamp
-        (s, ns)."""
+    def _joint_state(self, sec: int, nanosec: int, _frame_id: str, names: Sequence[str],
+                     position: Sequence[float], velocity: Sequence[float],
+                     effort: Sequence[float]) -> None:
+        """One joint state (arm2r.wire's reading): stamp (s, ns), names, positions (rad),
+        velocities (rad/s), efforts (N m)."""
         sample = parse_joint_state(names, position, velocity, effort, self.config.joint_names)
         if isinstance(sample, str):
             self.diagnostics.reject('joint_states', sample)
@@ -256,16 +241,6 @@ class KinematicsNode(Node):
         self.diagnostics.log.error(f'{text}: not published', throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ IK
-
-    def _on_ik_request_wire(self, data: bytes) -> None:
-        request = read_pose_stamped(data)
-        if request.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
-            msg = message_from_wire(data, PoseStamped, self.diagnostics.reject, 'ik_request',
-                                    request is TRUNCATED)
-            if msg is not None:
-                self.on_ik_request(msg)
-            return
-        self._ik_request(*request)
 
     def on_ik_request(self, msg: PoseStamped) -> None:
         """Handle one IK request message (what the subscription's wire form falls back to)."""

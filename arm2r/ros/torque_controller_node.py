@@ -49,6 +49,7 @@ from arm2r.description import PARAMETERS as MODEL_PARAMETERS, ModelSource, prefi
 from arm2r.ik import check_frame
 from arm2r.ros.common import (
     follow_robot_description,
+    joint_state_fields,
     MAX_SOURCE_CHARS,
     NO_PUB_EVENTS,
     NO_SUB_EVENTS,
@@ -57,15 +58,15 @@ from arm2r.ros.common import (
     StampClock,
     ThrottledLogger,
     answer_label,
-    message_from_wire,
     parse_cli,
     publishing_nodes,
     run_node,
     stamp_to_ns,
+    subscribe_wire,
     truncate,
 )
 from arm2r.stamps import NS_PER_S
-from arm2r.wire import TRUNCATED, encode_float64_multi_array, read_joint_state
+from arm2r.wire import encode_float64_multi_array, read_joint_state
 
 #: The controller's parameters and the model source's (model_source, frame_prefix).
 PARAMETERS = core.PARAMETERS + MODEL_PARAMETERS
@@ -139,9 +140,10 @@ class TorqueControllerNode(Node):
         self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, reliable10,
                                                   event_callbacks=NO_PUB_EVENTS)
         # The states and the commands travel in their wire form (arm2r.wire, docs/NODES.md).
-        self._state_sub = self.create_subscription(
-            JointState, STATE_TOPIC, self._on_joint_state_wire, reliable10,
-            event_callbacks=NO_SUB_EVENTS, raw=True)
+        self._state_sub = subscribe_wire(
+            self, JointState, STATE_TOPIC, reliable10, read_joint_state, self._joint_state,
+            lambda *rejected: self.diagnostics.reject(*rejected), STATE_TOPIC,
+            message_fields=joint_state_fields)
         self._single_source = lambda: self._state_sub.get_publisher_count() <= 1
         self._one_simulator = lambda: publishing_nodes(self, self._state_sub.topic_name) <= 1
         self._subscribe(WrenchStamped, WRENCH_TOPIC, self._on_target_wrench, deep)
@@ -184,25 +186,11 @@ class TorqueControllerNode(Node):
         return sizes_reason(names, position, velocity) or match_joint_names(
             names, self._joint_names)
 
-    def _on_joint_state_wire(self, data: bytes) -> None:
-        state = read_joint_state(data)
-        if state.__class__ is not tuple:  # arm2r.wire leaves it to rclpy, or it is cut short
-            msg = message_from_wire(data, JointState, self.diagnostics.reject, STATE_TOPIC,
-                                    state is TRUNCATED)
-            if msg is not None:
-                self.on_joint_state(msg)
-            return
-        sec, nanosec, _, names, position, velocity, _ = state
-        self._joint_state(names, position, velocity, sec, nanosec)
-
-    def on_joint_state(self, msg: JointState) -> None:
-        """Handle one joint state message (what the subscription's wire form falls back to)."""
-        stamp = msg.header.stamp
-        self._joint_state(msg.name, msg.position, msg.velocity, stamp.sec, stamp.nanosec)
-
-    def _joint_state(self, names: Sequence[str], position: Sequence[float],
-                     velocity: Sequence[float], sec: int, nanosec: int) -> None:
-        """One joint state: names, positions (rad), velocities (rad/s), stamp (s, ns)."""
+    def _joint_state(self, sec: int, nanosec: int, _frame_id: str, names: Sequence[str],
+                     position: Sequence[float], velocity: Sequence[float],
+                     _effort: Sequence[float]) -> None:
+        """One joint state (arm2r.wire's reading): stamp (s, ns), names, positions (rad),
+        velocities (rad/s); the frame and the efforts are not used."""
         start = _perf_counter()
         expected = self._joint_names
         # The fast path of _match_names inline (names in order, as the simulator sends them):
